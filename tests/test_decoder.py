@@ -109,3 +109,27 @@ def test_decoding_is_flip_equivariant():
 def test_mismatched_fields_raise():
     with pytest.raises(ValueError, match="keypoint model"):
         CompositeFieldDecoder("hand").decode(np.zeros((46, 5, 9, 9)), np.zeros((45, 9, 9, 9)))
+
+
+def test_higher_seed_thresholds_grow_a_prefix_of_the_instances():
+    """One growth at a low seed threshold gives exactly what decoding at each higher one gives."""
+    from pifhands.data import synthetic
+
+    for _, sample in synthetic.iter_samples("bench", "val", 3, "hand-body-nzl"):
+        cif, caf = oracle_fields(sample, noise=1.0, seed=int(sample.image_id))
+        cif[:, 0] *= np.random.default_rng(1).uniform(0.05, 1.0, size=cif[:, 0].shape)  # seeds of all strengths
+        low = CompositeFieldDecoder("hand-body-nzl", 8, DecoderConfig(seed_threshold=0.01))
+        grown = low.grow(cif, caf)
+        assert grown.monotone and len(grown.instances) > 0
+        counts = set()
+        for t in (0.01, 0.1, 0.3, 0.5, 0.7, 0.9):
+            direct = CompositeFieldDecoder("hand-body-nzl", 8, DecoderConfig(seed_threshold=t)).decode(cif, caf)
+            shared = low.finish(grown, t)
+            counts.add(len(shared))
+            assert len(direct) == len(shared)
+            for a, b in zip(direct, shared):
+                assert a.score == b.score
+                np.testing.assert_array_equal(a.keypoints, b.keypoints)
+        assert len(counts) > 1  # the thresholds did remove instances
+        with pytest.raises(ValueError, match="lower threshold"):
+            low.finish(grown, 0.001)

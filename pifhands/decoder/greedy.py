@@ -123,6 +123,38 @@ def _hop_distances(n: int, bones) -> np.ndarray:
     return shortest_path(graph, directed=False, unweighted=True)
 
 
+@dataclass
+class Grown:
+    """Instances grown from one image's seeds (steps 1-3), before scoring and thresholds.
+
+    Seeds are visited from the strongest down, and a seed's growth depends only on the instances
+    grown before it. Where the visiting order is by seed score alone (`monotone`; true when all
+    score weights are equal), a decoding at a higher seed threshold visits exactly a prefix of
+    these seeds and grows the same instances: `prefix(t)` of them.
+    """
+
+    instances: list[tuple[np.ndarray, np.ndarray]]
+    seed_scores: list[float]
+    seed_threshold: float
+    monotone: bool
+    extent: tuple[float, float]
+
+    def prefix(self, seed_threshold: float) -> int:
+        """How many instances a decoding at `seed_threshold` grows (same other settings)."""
+        if seed_threshold < self.seed_threshold:
+            raise ValueError(f"instances grown at seed threshold {self.seed_threshold:g} cannot give "
+                             f"those of the lower threshold {seed_threshold:g}")
+        if not self.monotone:
+            raise ValueError("seeds were not visited in score order (unequal score weights); decode "
+                             "at each seed threshold instead")
+        n = 0
+        for score in self.seed_scores:
+            if not score > seed_threshold:
+                break
+            n += 1
+        return n
+
+
 class CompositeFieldDecoder:
     """Decode CIF/CAF fields of one image into instances of a keypoint model."""
 
@@ -360,6 +392,10 @@ class CompositeFieldDecoder:
         return self.decode(cif, caf)
 
     def decode(self, cif: np.ndarray, caf: np.ndarray) -> list[Annotation]:
+        return self.finish(self.grow(cif, caf))
+
+    def grow(self, cif: np.ndarray, caf: np.ndarray) -> "Grown":
+        """Steps 1-3: every instance grown from the seeds above `seed_threshold`, in seed order."""
         cfg = self.config
         cif = np.asarray(cif, dtype=np.float32)
         caf = np.asarray(caf, dtype=np.float32)
@@ -380,6 +416,7 @@ class CompositeFieldDecoder:
         # decoded keypoints per type: (x, y, radius^2) of every joint already claimed
         claimed: list[list[tuple[float, float, float]]] = [[] for _ in range(k)]
         instances: list[tuple[np.ndarray, np.ndarray]] = []
+        seed_scores: list[float] = []
         min_r = cfg.occupancy_min_radius
         for score, t, x, y in seeds:
             if any((x - px) ** 2 + (y - py) ** 2 < r2 for px, py, r2 in claimed[t]):
@@ -389,16 +426,28 @@ class CompositeFieldDecoder:
                 x, y = self._refine(vote_index, t, x, y, max(cfg.min_sigma, 0.5 * seed_scale), grid)
             xs, ys, cs, ss = self._grow((score, t, x, y, seed_scale), hr, cell, vote_index, caf_index, grid)
             instances.append((np.array([xs, ys, cs]).T, np.array(ss)))
+            seed_scores.append(score)
             for j in range(k):
                 if cs[j] > 0.0:
                     r = ss[j] if ss[j] > min_r else min_r
                     claimed[j].append((xs[j], ys[j], r * r))
             if len(instances) >= 4 * cfg.max_instances:
                 break
-        t2 = time.perf_counter()
-        annotations = self._finish(instances, ((grid[1] - 1) * self.stride, (grid[0] - 1) * self.stride))
-        self.last_timing = {"prepare_ms": (t1 - t0) * 1e3, "grow_ms": (t2 - t1) * 1e3,
-                            "finish_ms": (time.perf_counter() - t2) * 1e3}
+        order = [s for s, _, _, _ in seeds]
+        monotone = all(a >= b for a, b in zip(order, order[1:]))
+        extent = ((grid[1] - 1) * self.stride, (grid[0] - 1) * self.stride)
+        self.last_timing = {"prepare_ms": (t1 - t0) * 1e3, "grow_ms": (time.perf_counter() - t1) * 1e3}
+        return Grown(instances, seed_scores, cfg.seed_threshold, monotone, extent)
+
+    def finish(self, grown: "Grown", seed_threshold: float | None = None) -> list[Annotation]:
+        """Steps 4-5 on grown instances; a `seed_threshold` above the one they grew with keeps
+        only the instances a decoding at that threshold would have grown (see `Grown.prefix`)."""
+        t0 = time.perf_counter()
+        instances = grown.instances
+        if seed_threshold is not None and seed_threshold != grown.seed_threshold:
+            instances = instances[:grown.prefix(seed_threshold)]
+        annotations = self._finish(instances, grown.extent)
+        self.last_timing["finish_ms"] = (time.perf_counter() - t0) * 1e3
         return annotations
 
     def _seed_scale(self, cif: np.ndarray, t: int, x: float, y: float) -> float:

@@ -403,6 +403,23 @@ def decode_entry(cache: FieldCache, key: int, decoder) -> list[Annotation]:
     return to_original(decoder.decode(cif, caf), cache.entry(key))
 
 
+def grow_entry(cache: FieldCache, key: int, decoder):
+    """The decoder's grown instances (`Grown`) for one cached image; None where its CIF
+    confidence nowhere reaches `cif_threshold` (no instances, as in `decode_entry`)."""
+    cif, caf = cache.get(key)
+    floor = max(decoder.config.cif_threshold, 1e-6)
+    if float(cif[:, 0].max(initial=0.0)) < floor:
+        return None
+    return decoder.grow(cif, caf)
+
+
+def finish_entry(cache: FieldCache, key: int, decoder, grown, seed_threshold: float | None = None) -> list[Annotation]:
+    """Scored, thresholded annotations (original pixels) from `grow_entry`'s result."""
+    if grown is None:
+        return []
+    return to_original(decoder.finish(grown, seed_threshold), cache.entry(key))
+
+
 def iter_decoded(cache: FieldCache, keys: Iterable[int], decoder) -> Iterator[tuple[int, list[Annotation], float]]:
     """(key, annotations, decoder seconds) for each key."""
     for key in keys:

@@ -12,7 +12,9 @@ seed threshold, with both at 0, gives every (instance, keypoint) combination by 
 (`derive`). Where that decoding hit `max_instances`, the cap may have cut off instances that a
 higher threshold would let in; they all score at most the lowest score kept (thresholds only
 lower scores), so the filter stays exact for instance thresholds above that score, and the
-image is decoded directly for the others. `exact=True` decodes every combination directly; the
+image is decoded directly for the others. Seed thresholds share one growth per image too: seeds
+are visited from the strongest down, so a higher seed threshold grows a prefix of the instances
+grown at the lowest one (`pifhands.decoder.Grown`). `exact=True` decodes every combination directly; the
 tests check that both give the same instances.
 
 Metrics per combination:
@@ -210,7 +212,7 @@ def run_grid(cache, samples: Sequence[Sample], spec: GridSpec, base_config=None,
     holds the three thresholds and the metrics of the module docstring.
     """
     from ..decoder import CompositeFieldDecoder, DecoderConfig
-    from .fieldcache import decode_entry
+    from .fieldcache import decode_entry, finish_entry, grow_entry
 
     base = base_config or DecoderConfig()
     km = cache.model
@@ -228,6 +230,18 @@ def run_grid(cache, samples: Sequence[Sample], spec: GridSpec, base_config=None,
         return CompositeFieldDecoder(km, cache.stride, base.updated(seed_threshold=s, instance_threshold=i,
                                                                     keypoint_threshold=k))
 
+    # one growth per image serves every seed threshold when the decoder visits seeds in score
+    # order (see `Grown`); otherwise each seed threshold decodes again
+    grown: dict[int, Any] = {}
+    if not exact:
+        t0 = time.perf_counter()
+        dec_low = decoder_for(spec.seed_thresholds[0], 0.0, 0.0)
+        for key in keys:
+            grown[key] = grow_entry(cache, key, dec_low)
+            n_decodings += 1
+        if not all(g is None or g.monotone for g in grown.values()):
+            grown = {}
+        t_decode += time.perf_counter() - t0
     try:
         for s in spec.seed_thresholds:
             shared: dict[int, list[Annotation]] = {}
@@ -236,8 +250,11 @@ def run_grid(cache, samples: Sequence[Sample], spec: GridSpec, base_config=None,
             if not exact:
                 dec0 = decoder_for(s, 0.0, 0.0)
                 for key in keys:
-                    shared[key] = decode_entry(cache, key, dec0)
-                    n_decodings += 1
+                    if grown:
+                        shared[key] = finish_entry(cache, key, dec0, grown[key], s)
+                    else:
+                        shared[key] = decode_entry(cache, key, dec0)
+                        n_decodings += 1
                     if len(shared[key]) >= base.max_instances:
                         capped[key] = min(a.score for a in shared[key])
             t_shared = time.perf_counter() - t0
