@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from pifhands.data.annotation import Sample
+from pifhands.data.annotation import Annotation, Sample
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
 from pifhands.fields.encoder import encode_sample, targets_to_fields
 from pifhands.fields.flip import hflip_fields
@@ -133,3 +133,39 @@ def test_higher_seed_thresholds_grow_a_prefix_of_the_instances():
         assert len(counts) > 1  # the thresholds did remove instances
         with pytest.raises(ValueError, match="lower threshold"):
             low.finish(grown, 0.001)
+
+
+def _unlabel(a, names):
+    from pifhands.skeletons import get_model
+
+    km = get_model(a.model)
+    for n in names:
+        a.keypoints[km.index(n), 2] = 0.0
+    return a
+
+
+def test_fragments_split_by_unlabelled_joints_join_again():
+    """A hand without its wrist, and with a fingertip whose finger is unlabelled, is one instance."""
+    gt = _unlabel(posed_instance("hand", (120, 120), 90), ["wrist", "middle1", "middle2", "middle3"])
+    sample = Sample(1, "x", 241, 241, "hand", [gt])
+    cif, caf = oracle_fields(sample)
+    split = CompositeFieldDecoder("hand", 8, DecoderConfig(merge_fragments=False, instance_threshold=0.0)).decode(cif, caf)
+    assert len(split) == 5  # four fingers and the lone middle fingertip
+    preds = CompositeFieldDecoder("hand").decode(cif, caf)
+    assert len(preds) == 1
+    labelled = gt.visible
+    assert ((preds[0].keypoints[:, 2] > 0) == labelled).all()
+    np.testing.assert_allclose(preds[0].keypoints[labelled, :2], gt.keypoints[labelled, :2], atol=1e-3)
+
+
+def test_fragments_of_neighbours_do_not_join_crosswise():
+    """Two wristless hands side by side: every piece has candidate partners in both, so each
+    hand's fingers join only where that is unambiguous, and never with the other hand's."""
+    gts = [_unlabel(posed_instance("hand", (100, 120), 80), ["wrist"]),
+           _unlabel(posed_instance("hand", (150, 125), 80, angle=0.2), ["wrist"])]
+    sample = Sample(1, "x", 261, 241, "hand", gts)
+    preds = CompositeFieldDecoder("hand", 8, DecoderConfig(instance_threshold=0.0)).decode(*oracle_fields(sample))
+    for p in preds:
+        got = p.keypoints[:, 2] > 0
+        errs = [np.abs(p.keypoints[got, :2] - g.keypoints[got, :2]).max() for g in gts]
+        assert min(errs) < 1e-3, "a prediction mixes joints of both hands"

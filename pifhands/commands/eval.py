@@ -111,11 +111,15 @@ def run(args: argparse.Namespace) -> int:
     if args.predictions:
         return run_predictions(args, model)
     samples = load_eval_samples(args)
-    decoder_config = decoder_config_from_args(args)
+    # thresholds: the keypoint model's recipe for this dataset (as for a checkpoint), then the command line
+    from ..recipes import decoder_config_for
+
+    decoder_config = decoder_config_from_args(args, decoder_config_for(model, args.dataset))
     predictions: dict = {}
     stats = run_oracle(samples, model, FieldConfig(stride=args.stride), decoder_config, noise=args.oracle_noise,
                        progress=lambda it: tqdm(it, desc="oracle", unit="img"), predictions_out=predictions)
-    stats.update({"dataset": args.dataset, "preset": args.preset, "split": args.split})
+    stats.update({"dataset": args.dataset, "preset": args.preset, "split": args.split,
+                  "decoder_config": decoder_config.to_dict()})
     print_table([(k, stats[k]) for k in SUMMARY_KEYS + ("decoder_ms_median",)],
                 title=f"oracle {model} on {args.dataset}/{args.preset} ({len(samples)} images, noise {args.oracle_noise})")
     stats["metrics"] = report_metrics(args, samples, predictions, model,

@@ -16,7 +16,14 @@ Steps:
    accepts it only if the reverse association from there leads back to the joint.
    A new joint's confidence is sqrt(connection score x CIF map value there); growth continues
    from every joint found, weakest last.
-4. Keypoint NMS: a keypoint that sits on the same-type keypoint of a higher-scoring instance
+4. Fragment merging (`merge_fragments`): where a joint is missing, a tree skeleton falls apart
+   (a hand whose wrist is not seen becomes five fingers). Two instances without a keypoint type
+   in common join when they hold two joints linked by a chain of at most MERGE_MAX_HOPS bones
+   through joints missing from both, no farther apart than the reference pose allows
+   (`merge_slack` times the chain's length, scaled to the fragments' own bones), unless one of
+   them has candidate partners that cannot all be one instance (in a crowd, pieces of two
+   people stay apart rather than join crosswise).
+   Keypoint NMS: a keypoint that sits on the same-type keypoint of a higher-scoring instance
    loses its confidence. `keypoint_threshold` then zeroes low confidences (coordinates stay).
    The instance score is the score-weighted mean confidence over the keypoints that should be
    in the image: those found inside it, plus missing ones whose nearest found joint along the
@@ -43,6 +50,8 @@ from ..skeletons import KeypointModel, get_model
 
 #: the score of an instance with fewer confident joints is scaled by n / FIT_MIN_JOINTS
 FIT_MIN_JOINTS = 4
+#: fragments join across at most this many bones of joints missing from both
+MERGE_MAX_HOPS = 5
 
 
 @dataclass(frozen=True)
@@ -63,6 +72,8 @@ class DecoderConfig:
     nms: bool = True
     force_complete: bool = False
     max_instances: int = 100
+    merge_fragments: bool = True
+    merge_slack: float = 1.5
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -155,6 +166,34 @@ class Grown:
         return n
 
 
+def _gap_paths(n: int, bones: np.ndarray, lengths: np.ndarray, max_hops: int):
+    """Every ordered joint pair 2..max_hops bones apart: ends u, v, inner-joint mask (P, n), path length."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    if len(bones) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n), np.float32), np.zeros(0)
+    w = coo_matrix((np.r_[lengths, lengths], (np.r_[bones[:, 0], bones[:, 1]], np.r_[bones[:, 1], bones[:, 0]])),
+                   shape=(n, n)).tocsr()
+    dist, pred = shortest_path(w, directed=False, return_predecessors=True)
+    hops = _hop_distances(n, bones)
+    us, vs, inner, length = [], [], [], []
+    for u in range(n):
+        for v in range(n):
+            if u == v or not (2 <= hops[u, v] <= max_hops) or not np.isfinite(dist[u, v]):
+                continue
+            mask = np.zeros(n, np.float32)
+            k = pred[u, v]
+            while k != u:
+                mask[k] = 1.0
+                k = pred[u, k]
+            us.append(u)
+            vs.append(v)
+            inner.append(mask)
+            length.append(dist[u, v])
+    return np.array(us, np.int64), np.array(vs, np.int64), np.array(inner, np.float32).reshape(-1, n), np.array(length)
+
+
 class CompositeFieldDecoder:
     """Decode CIF/CAF fields of one image into instances of a keypoint model."""
 
@@ -171,6 +210,9 @@ class CompositeFieldDecoder:
             self.adjacency[a].append((bi, b, True))
             self.adjacency[b].append((bi, a, False))
         self.hops = _hop_distances(self.model.n_keypoints, self.model.bones)
+        self._ref_len = np.maximum(np.linalg.norm(self.pose[self.bones[:, 0]] - self.pose[self.bones[:, 1]], axis=1), 1e-9)
+        self._gap_u, self._gap_v, self._gap_inner, self._gap_len = _gap_paths(
+            self.model.n_keypoints, self.bones, self._ref_len, MERGE_MAX_HOPS)
         self.last_timing: dict[str, float] = {}
 
     # ---- preprocessing ------------------------------------------------
@@ -462,6 +504,8 @@ class CompositeFieldDecoder:
             return []
         data = np.stack([d for d, _ in instances])  # (N, K, 3)
         scales = np.stack([s for _, s in instances])
+        if cfg.merge_fragments and len(data) > 1:
+            data, scales = self._merge_fragments(data, scales)
         expected_weight, factor, fitted = self._expected(data, extent)
         score = (data[:, :, 2] * self.weights).sum(axis=1) / expected_weight * factor
         order = np.argsort(-score, kind="stable")
@@ -484,6 +528,90 @@ class CompositeFieldDecoder:
             out.append(Annotation(model=self.model.name, keypoints=kps, score=float(score[n]),
                                   extra={"scales": [round(float(s), 3) for s in scales[n]]}))
         return out
+
+    def _merge_fragments(self, data: np.ndarray, scales: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Join instances that joints missing from both split apart (module docstring, step 4).
+
+        Fragments A and B (no keypoint type in common) join when a joint u of A and a joint v of
+        B are linked in the skeleton by a path of at most MERGE_MAX_HOPS bones whose inner joints
+        neither has, and |u - v| is at most `merge_slack` times the reference pose's length of
+        that path scaled to the fragments' own bone lengths. A fragment whose candidate partners
+        could not all be one instance (two of them share a keypoint type) joins none: in a crowd
+        the pieces of two people stay apart rather than join crosswise. Candidates join best
+        ratio first. Only the `max_instances` strongest instances take part.
+        """
+        n_all = len(data)
+        rank = (data[:, :, 2] * self.weights).sum(axis=1)
+        part = np.argsort(-rank, kind="stable")[: self.config.max_instances]
+        found_all = data[:, :, 2] > 0
+        found = found_all[part]
+        xy = data[part, :, :2]
+        n = len(part)
+        if n < 2 or len(self._gap_u) == 0:
+            return data, scales
+        # per-fragment scale: median ratio of its bone lengths to the reference pose's
+        b0, b1 = self.bones[:, 0], self.bones[:, 1]
+        both = found[:, b0] & found[:, b1]
+        ratio = np.where(both, np.linalg.norm(xy[:, b0] - xy[:, b1], axis=2) / self._ref_len[None], np.nan)
+        frag_scale = np.full(n, np.nan)
+        have = both.any(axis=1)
+        if have.any():
+            frag_scale[have] = np.nanmedian(ratio[have], axis=1)
+        free = (found.astype(np.float32) @ self._gap_inner.T) == 0          # (n, P): no inner joint
+        ends_u = found[:, self._gap_u] & free
+        ends_v = found[:, self._gap_v] & free
+        candidates = []
+        for i in np.nonzero(ends_u.any(axis=1))[0]:
+            pairs = ends_u[i][None] & ends_v & ~(found & found[i][None]).any(axis=1)[:, None]
+            pairs[i] = False
+            j, g = np.nonzero(pairs)
+            if len(j) == 0:
+                continue
+            d = np.linalg.norm(xy[i, self._gap_u[g]] - xy[j, self._gap_v[g]], axis=1)
+            si, sj = frag_scale[i], frag_scale[j]
+            sc = np.where(np.isnan(sj), si, sj if np.isnan(si) else np.maximum(si, sj))
+            rel = d / np.maximum(sc * self._gap_len[g], 1e-9)
+            ok = np.nonzero(rel <= self.config.merge_slack)[0]  # NaN scale (two lone joints) never passes
+            candidates.extend(zip(rel[ok].tolist(), [int(i)] * len(ok), j[ok].tolist()))
+        # ambiguous pieces stay apart: a fragment whose candidate partners could not all belong
+        # to one instance (two of them share a keypoint type) joins none of them
+        partners: dict[int, set[int]] = {}
+        for _, i, j in candidates:
+            partners.setdefault(i, set()).add(j)
+            partners.setdefault(j, set()).add(i)
+        ambiguous = set()
+        for f, ps in partners.items():
+            ps = sorted(ps)
+            types = found[ps]
+            if (types.sum(axis=0) > 1).any():
+                ambiguous.add(f)
+        candidates = [c for c in candidates if c[1] not in ambiguous and c[2] not in ambiguous]
+        if not candidates:
+            return data, scales
+        candidates.sort()
+        alive = np.ones(n, dtype=bool)
+        host = np.arange(n)
+        data, scales = data.copy(), scales.copy()
+        r = rank[part].copy()
+        for _, i, j in candidates:
+            while not alive[i]:  # follow earlier merges to the fragments' current hosts
+                i = host[i]
+            while not alive[j]:
+                j = host[j]
+            if i == j or (found[i] & found[j]).any():
+                continue
+            if r[j] > r[i]:
+                i, j = j, i
+            take = found[j]
+            data[part[i], take] = data[part[j], take]
+            scales[part[i], take] = scales[part[j], take]
+            found[i] |= take
+            r[i] += r[j]
+            alive[j] = False
+            host[j] = i
+        keep = np.ones(n_all, dtype=bool)
+        keep[part[~alive]] = False
+        return data[keep], scales[keep]
 
     def _expected(self, data: np.ndarray, extent: tuple[float, float]):
         """Per instance: score weight of the joints that should be in the image, a small-instance

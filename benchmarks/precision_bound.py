@@ -1,0 +1,64 @@
+"""What localisation the OKS metric demands: AP of perfect detections with Gaussian position noise.
+
+    python benchmarks/precision_bound.py --model hand --images 100 --json
+
+Every ground-truth instance of the `bench` validation images is predicted once, with score 1,
+every labelled keypoint moved by independent Gaussian noise of standard deviation sigma pixels
+(per coordinate, original image pixels). Detection and grouping are perfect, so the AP that
+remains measures only how much position error the metric (the model's sigmas and the stated
+OKS area rule, `pifhands.eval.coco`) tolerates. A trained network has to localise at least this
+well to reach a given AP.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def noisy_ap(samples, model: str, sigma: float, seed: int = 0) -> dict:
+    from pifhands.eval.coco import evaluate_oks
+
+    rng = np.random.default_rng(seed)
+    predictions = {}
+    for s in samples:
+        out = []
+        for a in s.annotations:
+            b = a.copy()
+            b.keypoints[:, :2] += rng.normal(0.0, sigma, size=(len(b.keypoints), 2))
+            b.keypoints[:, 2] = 1.0
+            b.score = 1.0
+            out.append(b)
+        predictions[int(s.image_id)] = out
+    r = evaluate_oks(samples, predictions, model)
+    return {"sigma_px": sigma, "AP": r["AP"], "AP_small": r["AP_small"], "AP_large": r["AP_large"], "AR": r["AR"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--model", default="hand-body-nzl")
+    p.add_argument("--images", type=int, default=100)
+    p.add_argument("--sigmas", type=float, nargs="+", default=[0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0])
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    from pifhands.data import synthetic
+
+    samples = [s for _, s in synthetic.iter_samples("bench", "val", args.images, args.model)]
+    rows = [noisy_ap(samples, args.model, s) for s in args.sigmas]
+    if args.json:
+        print(json.dumps({"model": args.model, "images": args.images, "rows": rows}))
+    else:
+        print(f"{args.model}: AP of perfect detections with Gaussian keypoint noise ({args.images} bench val images)")
+        print(f"{'sigma px':>9} {'AP':>6} {'AP<32px':>8} {'AP>=32px':>9}")
+        for r in rows:
+            print(f"{r['sigma_px']:>9g} {r['AP']:>6.3f} {r['AP_small']:>8.3f} {r['AP_large']:>9.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
