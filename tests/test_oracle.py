@@ -37,12 +37,21 @@ def test_eval_command_needs_something_to_evaluate(capsys):
 
 
 @pytest.mark.skipif(not (FIXTURES / "mmpose_samples").is_dir(), reason="shared fixtures not available")
-@pytest.mark.parametrize("dataset,path", [("freihand", "mmpose_samples/freihand/test_freihand.json"),
-                                          ("rhd", "mmpose_samples/rhd/test_rhd.json"),
-                                          ("coco-wholebody", "mmpose_samples/coco/test_coco_wholebody.json"),
-                                          ("mpii-nzl", "mmpose_samples/panoptic/test_panoptic.json")])
-def test_oracle_on_real_hand_annotations(dataset, path, tmp_path):
+@pytest.mark.parametrize("model,dataset,path", [
+    ("hand", "freihand", "mmpose_samples/freihand/test_freihand.json"),
+    ("hand", "rhd", "mmpose_samples/rhd/test_rhd.json"),
+    ("hand", "onehand10k", "mmpose_samples/onehand10k/test_onehand10k.json"),  # wrists unlabelled
+    ("hand", "coco-wholebody", "mmpose_samples/coco/test_coco_wholebody.json"),
+    ("hand-body-nzl", "coco-wholebody", "mmpose_samples/coco/test_coco_wholebody.json"),
+    ("hand", "mpii-nzl", "mmpose_samples/panoptic/test_panoptic.json"),
+    ("hand-body-nzl", "mpii-nzl", "mmpose_samples/panoptic/test_panoptic.json"),  # no arms: hands join
+    ("body-mpii", "mpii", "mmpose_samples/mpii/test_mpii.json"),
+    ("body-mpii", "mpii", "mpii_val_mat/detections.mat"),
+])
+def test_oracle_on_real_annotations(model, dataset, path, tmp_path):
+    if not (FIXTURES / path).exists():
+        pytest.skip(f"fixture {path} not available")
     out = tmp_path / "stats.json"
-    assert main(["eval", "--oracle", "--model", "hand", "--dataset", dataset,
+    assert main(["eval", "--oracle", "--model", model, "--dataset", dataset,
                  "--annotations", str(FIXTURES / path), "--output", str(out)]) == 0
     assert json.loads(out.read_text())["AP"] >= 0.99

@@ -449,7 +449,9 @@ def test_panoptic_layout_annotates_every_right_hand(layout_sets):
 
     root, infos, memory = layout_sets
     path = root / "synthetic-panoptic" / "hand143_panopticdb" / "hands_v143_14817.json"
-    by_name = {f"imgs/{ls.index + 1:08d}.jpg": ls for ls in memory}
+    from pifhands.data.synthetic_layouts import PANOPTIC_VAL_FIRST
+
+    by_name = {f"imgs/{ls.index + PANOPTIC_VAL_FIRST:08d}.jpg": ls for ls in memory}
     for model in ("hand", "hand-body-nzl"):
         samples = load_source("synthetic-panoptic", path, model)
         with_right = [name for name, ls in by_name.items()
@@ -506,3 +508,23 @@ def test_synth_command_layout(tmp_path, capsys):
                               "--unannotated-share", "0.5"])
     with pytest.raises(UserError):
         args.func(args)
+
+
+def test_panoptic_train_and_val_share_one_file_without_colliding(tmp_path):
+    from pifhands.data.sources import load_records
+    from pifhands.data.synthetic_layouts import write_layout
+
+    folder = tmp_path / "synthetic-panoptic"
+    write_layout(folder, "panoptic", 3, preset="bench", split="train")
+    write_layout(folder, "panoptic", 2, preset="bench", split="val")
+    train = load_records("synthetic-panoptic", folder, "hand", split="train")
+    val = load_records("synthetic-panoptic", folder, "hand", split="val")
+    assert train and val
+    assert not {p for p, _ in train} & {p for p, _ in val}
+    # writing val again (smaller) replaces only val: train entries and images stay
+    write_layout(folder, "panoptic", 1, preset="bench", split="val")
+    again = load_records("synthetic-panoptic", folder, "hand", split="train")
+    assert [p for p, _ in again] == [p for p, _ in train]
+    assert all(Path(p).is_file() for p, _ in again)
+    assert len(load_records("synthetic-panoptic", folder, "hand", split="val")) <= len(val)
+    assert (folder / "scene_info_train.json").is_file() and (folder / "scene_info_val.json").is_file()

@@ -268,17 +268,28 @@ def write_mpii_release(images: Sequence[LayoutImage], out_dir: str | Path,
 
 # ---- (c) Panoptic hands_v143 --------------------------------------------------------------------
 def write_panoptic_hands(images: Sequence[LayoutImage], out_dir: str | Path, link: str = "copy",
-                         name: str = "hands_v143_14817.json") -> Path:
+                         name: str = "hands_v143_14817.json", validation: bool | None = None,
+                         number_from: int = 1) -> Path:
     """Write `out_dir/hand143_panopticdb/<name>` with one entry per labelled right hand, images `imgs/%08d.jpg`.
 
-    All right hands of one image share its img_paths (numbered by image, from 1); images
-    without a right hand are not written.
+    All right hands of one image share its img_paths (numbered by image, from `number_from`);
+    images without a right hand are not written. With `validation` set, every entry carries
+    `isValidation` (0/1) and the entries of the other split already in the file are kept, so
+    that a train and a val set share one file as the split flag tells them apart.
     """
     folder = Path(out_dir) / "hand143_panopticdb"
     (folder / "imgs").mkdir(parents=True, exist_ok=True)
     entries = []
+    path = folder / name
+    if validation is not None and path.is_file():
+        try:
+            kept = json.loads(path.read_text()).get("root", [])
+        except (OSError, json.JSONDecodeError, AttributeError):
+            kept = []
+        entries = [e for e in kept if isinstance(e, dict) and "isValidation" in e
+                   and bool(e["isValidation"]) != validation]
     for i, image in enumerate(images):
-        rel = f"imgs/{i + 1:08d}.jpg"
+        rel = f"imgs/{i + number_from:08d}.jpg"
         hands = [_part(p, "right_hand", N_HAND) for p in image.persons]
         hands = [h for h in hands if (h[:, 2] > 0).any()]
         if not hands:
@@ -286,9 +297,13 @@ def write_panoptic_hands(images: Sequence[LayoutImage], out_dir: str | Path, lin
         _place_image(image, folder / rel, link, None)
         for hand in hands:
             lo, hi = _labelled_box(hand)
-            entries.append({"img_paths": rel, "img_width": int(image.width), "img_height": int(image.height),
-                            "objpos": (0.5 * (lo + hi)).round(4).tolist(),
-                            "joint_self": _flag_points(hand, body=False)})
-    path = folder / name
-    path.write_text(json.dumps({"root": entries}))
+            entry = {"img_paths": rel, "img_width": int(image.width), "img_height": int(image.height),
+                     "objpos": (0.5 * (lo + hi)).round(4).tolist(),
+                     "joint_self": _flag_points(hand, body=False)}
+            if validation is not None:
+                entry["isValidation"] = int(validation)
+            entries.append(entry)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps({"root": entries}))
+    tmp.replace(path)
     return path

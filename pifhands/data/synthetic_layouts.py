@@ -54,6 +54,9 @@ CMU_SPLITS = {"train": "manual_train", "val": "manual_test"}
 #: the MPII JSON file stem of each synthetic split (HRNet names the validation file 'valid')
 MPII_SPLITS = {"train": "train", "val": "valid"}
 PANOPTIC_FILE = "hands_v143_14817.json"
+#: Panoptic-like images of the val split are numbered from here (train from 1): both splits
+#: share one hands_v143 file and one imgs/ folder, told apart by each entry's isValidation
+PANOPTIC_VAL_FIRST = 10_000_001
 
 
 @dataclass
@@ -105,7 +108,8 @@ def iter_layout_scenes(preset: str | SceneConfig, split: str, n_images: int, see
 _STALE = {
     "mpii-nzl": lambda split: (f"hand_labels/{CMU_SPLITS[split]}", re.compile(r"^\d{6}_\d{2}_[lr]\.(json|jpg)$")),
     "mpii": lambda split: ("images", re.compile(r"^\d{6}\.jpg$")),
-    "panoptic": lambda split: ("hand143_panopticdb/imgs", re.compile(r"^\d{8}\.jpg$")),
+    "panoptic": lambda split: ("hand143_panopticdb/imgs",
+                               re.compile(r"^1\d{7}\.jpg$" if split == "val" else r"^0\d{7}\.jpg$")),
 }
 
 
@@ -192,8 +196,9 @@ def write_layout(out_dir: str | Path, layout: str, n_images: int, seed: int | No
             written = {"annotations": str(path.relative_to(out)), "persons": len(rows),
                        "images": len({r["image"] for r in rows})}
         else:
-            path = write_panoptic_hands(images, out, link="hardlink", name=PANOPTIC_FILE)
-            entries = json.loads(path.read_text())["root"]
+            path = write_panoptic_hands(images, out, link="hardlink", name=PANOPTIC_FILE, validation=split == "val",
+                                        number_from=PANOPTIC_VAL_FIRST if split == "val" else 1)
+            entries = [e for e in json.loads(path.read_text())["root"] if bool(e["isValidation"]) == (split == "val")]
             written = {"annotations": str(path.relative_to(out)), "hands": len(entries),
                        "images": len({e["img_paths"] for e in entries})}
     finally:
@@ -210,7 +215,8 @@ def write_layout(out_dir: str | Path, layout: str, n_images: int, seed: int | No
         "split": split,
         "seed": base,
         "images": n_images,
-        "file_names": "image i is %06d.jpg % i (panoptic: imgs/%08d.jpg % (i + 1)); seed (seed, i)",
+        "file_names": ("image i is %06d.jpg % i (panoptic: imgs/%08d.jpg % (i + 1), val from "
+                       f"{PANOPTIC_VAL_FIRST}); seed (seed, i)"),
         "written": written,
         "visible_people": n_visible,
         "stats": overlap_stats(people_lists),
@@ -224,6 +230,8 @@ def write_layout(out_dir: str | Path, layout: str, n_images: int, seed: int | No
             "selection_seed": [base, "image index", SELECTION_SALT],
             "unannotated": {k: v for k, v in selection.items() if v},
         })
-    (out / "scene_info.json").write_text(json.dumps(info, indent=1, sort_keys=True))
+    text = json.dumps(info, indent=1, sort_keys=True)
+    (out / "scene_info.json").write_text(text)  # the split written last
+    (out / f"scene_info_{split}.json").write_text(text)
     return info
 

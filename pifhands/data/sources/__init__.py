@@ -290,7 +290,10 @@ def load_records(name: str, folder: str | Path, model: str | KeypointModel, spli
     found = split_annotations(name, folder, split)
     records = []
     for path, fmt in found:
-        for s in load_source(name, path, model, fmt, **options):
+        opts = dict(options)
+        if fmt == "panoptic-v143" and split is not None:
+            opts.setdefault("split", split)  # one file for both splits: entries carry isValidation
+        for s in load_source(name, path, model, fmt, **opts):
             if s.file_name:
                 records.append((str(image_path(s)), s))
     return records
