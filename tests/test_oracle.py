@@ -37,21 +37,24 @@ def test_eval_command_needs_something_to_evaluate(capsys):
 
 
 @pytest.mark.skipif(not (FIXTURES / "mmpose_samples").is_dir(), reason="shared fixtures not available")
-@pytest.mark.parametrize("model,dataset,path", [
-    ("hand", "freihand", "mmpose_samples/freihand/test_freihand.json"),
-    ("hand", "rhd", "mmpose_samples/rhd/test_rhd.json"),
-    ("hand", "onehand10k", "mmpose_samples/onehand10k/test_onehand10k.json"),  # wrists unlabelled
-    ("hand", "coco-wholebody", "mmpose_samples/coco/test_coco_wholebody.json"),
-    ("hand-body-nzl", "coco-wholebody", "mmpose_samples/coco/test_coco_wholebody.json"),
-    ("hand", "mpii-nzl", "mmpose_samples/panoptic/test_panoptic.json"),
-    ("hand-body-nzl", "mpii-nzl", "mmpose_samples/panoptic/test_panoptic.json"),  # no arms: hands join
-    ("body-mpii", "mpii", "mmpose_samples/mpii/test_mpii.json"),
-    ("body-mpii", "mpii", "mpii_val_mat/detections.mat"),
+@pytest.mark.parametrize("model,dataset,path,instance_threshold", [
+    ("hand", "freihand", "mmpose_samples/freihand/test_freihand.json", None),
+    ("hand", "rhd", "mmpose_samples/rhd/test_rhd.json", None),
+    ("hand", "onehand10k", "mmpose_samples/onehand10k/test_onehand10k.json", None),  # wrists unlabelled
+    ("hand", "coco-wholebody", "mmpose_samples/coco/test_coco_wholebody.json", None),
+    # people whose hands COCO-WholeBody marks invalid are body-only instances: 6 of 46 joints
+    # score about 0.13, below the default instance threshold (0.15)
+    ("hand-body-nzl", "coco-wholebody", "mmpose_samples/coco/test_coco_wholebody.json", "0.01"),
+    ("hand", "mpii-nzl", "mmpose_samples/panoptic/test_panoptic.json", None),
+    ("hand-body-nzl", "mpii-nzl", "mmpose_samples/panoptic/test_panoptic.json", None),  # no arms: hands join
+    ("body-mpii", "mpii", "mmpose_samples/mpii/test_mpii.json", None),
+    ("body-mpii", "mpii", "mpii_val_mat/detections.mat", None),
 ])
-def test_oracle_on_real_annotations(model, dataset, path, tmp_path):
+def test_oracle_on_real_annotations(model, dataset, path, instance_threshold, tmp_path):
     if not (FIXTURES / path).exists():
         pytest.skip(f"fixture {path} not available")
     out = tmp_path / "stats.json"
+    extra = ["--instance-threshold", instance_threshold] if instance_threshold else []
     assert main(["eval", "--oracle", "--model", model, "--dataset", dataset,
-                 "--annotations", str(FIXTURES / path), "--output", str(out)]) == 0
+                 "--annotations", str(FIXTURES / path), "--output", str(out)] + extra) == 0
     assert json.loads(out.read_text())["AP"] >= 0.99

@@ -111,10 +111,9 @@ def run(args: argparse.Namespace) -> int:
     if args.predictions:
         return run_predictions(args, model)
     samples = load_eval_samples(args)
-    # thresholds: the keypoint model's recipe for this dataset (as for a checkpoint), then the command line
-    from ..recipes import decoder_config_for
-
-    decoder_config = decoder_config_from_args(args, decoder_config_for(model, args.dataset))
+    # thresholds: the decoder's defaults, then the command line. The recipes' per-dataset
+    # thresholds describe trained networks' fields, not the oracle's (whose confidences are 1)
+    decoder_config = decoder_config_from_args(args)
     predictions: dict = {}
     stats = run_oracle(samples, model, FieldConfig(stride=args.stride), decoder_config, noise=args.oracle_noise,
                        progress=lambda it: tqdm(it, desc="oracle", unit="img"), predictions_out=predictions)
