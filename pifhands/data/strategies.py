@@ -43,6 +43,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from .annotation import Annotation, Sample
+from .handbox import HandBoxRule, estimate_hand_box, square
 
 LOG = logging.getLogger(__name__)
 
@@ -95,11 +96,11 @@ class MaskConfig:
     size is known).
     """
 
-    hand_shift: float = 0.5
-    hand_side: float = 1.6
-    hand_side_head: float = 2.2
-    hand_side_person: float = 0.4
-    min_side: float = 8.0
+    hand_shift: float = HandBoxRule.hand_shift
+    hand_side: float = HandBoxRule.hand_side
+    hand_side_head: float = HandBoxRule.hand_side_head
+    hand_side_person: float = HandBoxRule.hand_side_person
+    min_side: float = HandBoxRule.min_side
     body_pad: float = 1.0
     body_pad_share: float = 0.15
     mask_jointless: bool = True
@@ -331,29 +332,23 @@ def match_people(annotated: Sequence[AnnotatedPerson], people: Sequence[MpiiPers
 
 # ---- regions ------------------------------------------------------------------------------------
 def _square(centre: np.ndarray, side: float) -> np.ndarray:
-    return np.array([centre[0] - side / 2, centre[1] - side / 2, side, side])
+    return square(centre, side)
 
 
 def hand_box(person: MpiiPerson, side: str, config: MaskConfig = MaskConfig()) -> np.ndarray | None:
     """The estimated box (x, y, w, h) of one hand of an MPII person; None without a labelled wrist.
 
-    With a labelled elbow: centre = wrist + hand_shift * (wrist - elbow), side = hand_side *
-    forearm length. Without: centre = wrist, side = hand_side_head * head size (or
-    hand_side_person * 200 * scale). Sides below `min_side` px are raised to it.
+    The rule of `pifhands.data.handbox` with this config's constants: with a labelled elbow,
+    centre = wrist + hand_shift * (wrist - elbow), side = hand_side * forearm length; without,
+    centre = wrist, side = hand_side_head * head size (or hand_side_person * 200 * scale).
     """
     wj, ej = ARM_JOINTS[side]
     if not person.labelled[wj]:
         return None
-    wrist = person.body[wj, :2]
-    if person.has_forearm(side):
-        forearm = wrist - person.body[ej, :2]
-        length = float(np.linalg.norm(forearm))
-        return _square(wrist + config.hand_shift * forearm, max(config.hand_side * length, config.min_side))
-    if person.head_size:
-        return _square(wrist, max(config.hand_side_head * person.head_size, config.min_side))
-    if person.scale:
-        return _square(wrist, max(config.hand_side_person * 200.0 * person.scale, config.min_side))
-    return _square(wrist, config.min_side)
+    rule = HandBoxRule(config.hand_shift, config.hand_side, config.hand_side_head, config.hand_side_person,
+                       config.min_side)
+    elbow = person.body[ej, :2] if person.has_forearm(side) else None
+    return estimate_hand_box(person.body[wj, :2], elbow, person.head_size, person.scale, rule)
 
 
 def body_box(person: MpiiPerson, config: MaskConfig = MaskConfig()) -> np.ndarray | None:
