@@ -45,6 +45,7 @@ def test_eval_command_needs_something_to_evaluate(capsys):
     # people whose hands COCO-WholeBody marks invalid are body-only instances: 6 of 46 joints
     # score about 0.13, below the default instance threshold (0.15)
     ("hand-body-nzl", "coco-wholebody", "mmpose_samples/coco/test_coco_wholebody.json", "0.01"),
+    ("body-mpii", "coco-wholebody", "mmpose_samples/coco/test_coco_wholebody.json", None),  # derived pelvis, thorax
     ("hand", "mpii-nzl", "mmpose_samples/panoptic/test_panoptic.json", None),
     ("hand-body-nzl", "mpii-nzl", "mmpose_samples/panoptic/test_panoptic.json", None),  # no arms: hands join
     ("body-mpii", "mpii", "mmpose_samples/mpii/test_mpii.json", None),

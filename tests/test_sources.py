@@ -306,7 +306,18 @@ def test_coco_wholebody():
     fractional = next(a for s in hands for a in s.annotations if a.extra.get("fractional_flags"))
     assert fractional.n_labelled == 21
     mpii = load_source("coco-wholebody", path, "body-mpii")
-    assert mpii[0].known_types.sum() == 12 and not mpii[0].known_types[6:10].any()
+    assert mpii[0].known_types.sum() == 14 and not mpii[0].known_types[8:10].any()  # pelvis, thorax derived
+    derived = 0
+    for a in (a for s in mpii for a in s.annotations):
+        k = a.keypoints
+        if a.visible[2] and a.visible[3]:  # both hips: pelvis is their midpoint
+            np.testing.assert_allclose(k[6, :2], (k[2, :2] + k[3, :2]) / 2)
+            derived += 1
+        else:
+            assert not a.visible[6]
+        if a.visible[12] and a.visible[13]:
+            np.testing.assert_allclose(k[7, :2], (k[12, :2] + k[13, :2]) / 2)
+    assert derived > 0
 
 
 @needs_fixtures
@@ -427,34 +438,3 @@ def test_samples_serialise_to_coco(tmp_path):
                 np.testing.assert_allclose(x.keypoints, y.keypoints, atol=1e-3)
                 np.testing.assert_array_equal(x.known, y.known)
 
-
-def test_coco_wholebody_invalid_hands_become_ignore_regions(tmp_path):
-    """An unannotated hand is not background: its box (or the box its arm points to) is ignored."""
-    from pifhands.fields.encoder import encode_sample
-
-    body = np.zeros((17, 3))
-    body[9] = (60, 100, 2)   # left wrist (COCO order)
-    body[7] = (60, 70, 2)    # left elbow
-    body[10] = (140, 100, 2)  # right wrist
-    right = np.zeros((21, 3))
-    right[:, 0] = np.linspace(135, 150, 21)
-    right[:, 1] = np.linspace(105, 125, 21)
-    right[:, 2] = 2
-    ann = {"id": 1, "image_id": 1, "category_id": 1, "iscrowd": 0, "bbox": [40, 20, 120, 180], "area": 21600,
-           "keypoints": body.ravel().tolist(), "num_keypoints": 3,
-           "lefthand_kpts": [0.0] * 63, "lefthand_valid": False, "lefthand_box": [0, 0, 0, 0],
-           "righthand_kpts": right.ravel().tolist(), "righthand_valid": True, "righthand_box": [132, 102, 22, 26],
-           "face_kpts": [0.0] * 204, "face_valid": False, "foot_kpts": [0.0] * 18, "foot_valid": False}
-    path = tmp_path / "wb.json"
-    path.write_text(json.dumps({"images": [{"id": 1, "file_name": "a.jpg", "width": 200, "height": 220}],
-                                "annotations": [ann], "categories": [{"id": 1, "name": "person"}]}))
-    sample = load_source("coco-wholebody", path, "hand", fmt="coco-wholebody")[0]
-    assert len(sample.annotations) == 1  # the valid right hand
-    assert len(sample.ignore_boxes) == 1
-    x, y, w, h = sample.ignore_boxes[0]
-    # elbow (60, 70) -> wrist (60, 100): centred half a forearm beyond the wrist, 1.6 forearms wide
-    assert (x + w / 2, y + h / 2) == pytest.approx((60, 115)) and w == pytest.approx(48)
-    t = encode_sample(sample)
-    assert np.isnan(t.cif_conf[:, int(115 / 8), int(60 / 8)]).all()      # the left hand: ignored
-    assert (t.cif_conf[:, 2, 20] == 0).all()                              # background: negative
-    assert (t.cif_conf == 1).any()                                         # the right hand: positive

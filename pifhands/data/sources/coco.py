@@ -2,12 +2,13 @@
 
 COCO-WholeBody: per person `keypoints` (17 COCO body joints), `lefthand_kpts` / `righthand_kpts`
 (21 each, the person's own left/right), `lefthand_box` / `righthand_box` (x, y, w, h) and
-`lefthand_valid` / `righthand_valid`. A hand that is not valid counts as not labelled, and its
-region (the file's hand box, else the box estimated from the labelled wrist and elbow,
-`pifhands.data.handbox`) becomes an ignore box: an unannotated hand is not a negative. Hand flags
+`lefthand_valid` / `righthand_valid`. A hand that is not valid counts as not labelled (and is,
+for now, background in training: see docs/datasets.md). Hand flags
 may be fractional (0.04 .. 0.4 in some valid hands): any positive flag is labelled, as in the
 official evaluation. Body joints go to MPII's order where MPII has them (ankles, knees, hips,
-wrists, elbows, shoulders); pelvis, thorax, upper neck and head top are not annotated.
+wrists, elbows, shoulders); pelvis and thorax are the midpoints of the hips and of the
+shoulders where both are labelled (so that legs and arms stay connected through MPII's
+skeleton); upper neck and head top are not annotated.
 Crowd annotations become ignore boxes.
 
 Hand sets: one hand per annotation (`keypoints` flat or nested 21 x 3), side unknown, so they
@@ -32,7 +33,10 @@ from .records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as
 
 #: COCO body joint index for each MPII joint (-1: COCO has no such joint)
 COCO_FOR_MPII = np.array([16, 14, 12, 11, 13, 15, -1, -1, -1, -1, 10, 8, 6, 5, 7, 9])
-COCO_BODY_COVERAGE = tuple(bool(v >= 0) for v in COCO_FOR_MPII)
+#: MPII joints derived as the midpoint of two COCO-labelled MPII joints: pelvis of the hips,
+#: thorax of the shoulders (how COCO bodies are commonly put into MPII's order)
+DERIVED_MPII = {6: (2, 3), 7: (12, 13)}
+COCO_BODY_COVERAGE = tuple(bool(v >= 0) or j in DERIVED_MPII for j, v in enumerate(COCO_FOR_MPII))
 WHOLEBODY = Coverage(body=COCO_BODY_COVERAGE, left_hand=True, right_hand=True)
 HAND_SET = Coverage(unsided_hands=True)
 
@@ -54,10 +58,15 @@ def _coco_root(path: Path, data: dict[str, Any], image_root: Path | str | None) 
 
 
 def coco_body_to_mpii(kps: np.ndarray) -> np.ndarray:
-    """(17, 3) COCO body -> (16, 3) MPII order (zeros where MPII's joint has no COCO counterpart)."""
+    """(17, 3) COCO body -> (16, 3) MPII order: pelvis and thorax derived (`DERIVED_MPII`) where both
+    of their joints are labelled, upper neck and head top zero (COCO has no counterpart)."""
     out = np.zeros((N_BODY, 3))
     have = COCO_FOR_MPII >= 0
     out[have] = kps[COCO_FOR_MPII[have]]
+    for j, (a, b) in DERIVED_MPII.items():
+        if out[a, 2] > 0 and out[b, 2] > 0:
+            out[j, :2] = 0.5 * (out[a, :2] + out[b, :2])
+            out[j, 2] = min(out[a, 2], out[b, 2])
     return out
 
 
@@ -88,7 +97,6 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
     images = []
     for im, anns, crowd in _annotated_images(data):
         persons = []
-        unsure = []  # hands marked invalid: ignore regions, never negatives
         for a in anns:
             body = coco_body_to_mpii(as_points(a.get("keypoints", []), 17, "coco"))
             hands = []
@@ -101,10 +109,6 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
                 kps = np.where(v[:, None] > 0, np.column_stack([raw[:, :2], v]), 0.0)
                 box = a.get(f"{side}hand_box")
                 box = np.asarray(box, dtype=np.float64) if box is not None and np.any(box) else None
-                if not a.get(f"{side}hand_valid", False):
-                    region = box if box is not None else _arm_hand_box(body, side, a.get("bbox"))
-                    if region is not None:
-                        unsure.append(region)
                 extra = {"fractional_flags": True} if ((flags > 0) & (flags < 1)).any() else {}
                 hands.append(RawHand(kps, side=side, box=box, extra=extra))
             persons.append(RawPerson(body=body, hands=hands, bbox=np.asarray(a["bbox"], dtype=np.float64),
@@ -113,26 +117,9 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
         images.append(RawImage(file_name=im["file_name"], width=int(im.get("width", 0)),
                                height=int(im.get("height", 0)), persons=persons, coverage=WHOLEBODY,
                                image_id=int(im["id"]), image_root=str(root),
-                               ignore_boxes=np.asarray(list(crowd) + [list(b) for b in unsure],
-                                                       dtype=np.float64).reshape(-1, 4)))
+                               ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4)))
     fill_sizes(images)
     return images
-
-
-#: MPII-order wrist and elbow of each side
-_ARM = {"left": (15, 14), "right": (10, 11)}
-
-
-def _arm_hand_box(body: np.ndarray, side: str, person_box) -> np.ndarray | None:
-    """Where an unannotated hand is, from its labelled wrist (and elbow): `pifhands.data.handbox`."""
-    from ..handbox import estimate_hand_box
-
-    wj, ej = _ARM[side]
-    if body[wj, 2] <= 0:
-        return None
-    elbow = body[ej, :2] if body[ej, 2] > 0 else None
-    height = float(person_box[3]) if person_box is not None and len(person_box) == 4 else 0.0
-    return estimate_hand_box(body[wj, :2], elbow, person_scale=height / 200.0 if height > 0 else None)
 
 
 def reverse_fingers(kps: np.ndarray) -> np.ndarray:
