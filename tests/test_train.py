@@ -181,3 +181,42 @@ def test_sgd_with_ema_and_step_schedule(tmp_path):
     net = load_network(tmp_path / "last.pt")  # EMA weights by default
     k = "cif.conv.weight"
     assert torch.equal(net.state_dict()[k], ck["ema_state_dict"][k])
+
+
+def test_resume_after_the_process_is_killed(tmp_path):
+    """SIGKILL a real `pifhands train` run mid-way; --resume then ends with the weights of an
+    uninterrupted run (checkpoints are written atomically, so the kill never leaves a torn one)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    args = [sys.executable, "-m", "pifhands.cli", "train", "--model", "hand", "--dataset", "synthetic",
+            "--backbone", "compact-tiny", "--train-images", "8", "--val-images", "2", "--crop-size", "65",
+            "--batch-size", "2", "--epochs", "4", "--workers", "0", "--threads", "1", "--checkpoint-every", "1",
+            "--warmup-steps", "2", "--no-progress", "--set", f"data.cache_dir={tmp_path / 'cache'}"]
+    full = tmp_path / "full"
+    subprocess.run(args + ["--out", str(full)], check=True, capture_output=True, timeout=300)
+    part = tmp_path / "part"
+    proc = subprocess.Popen(args + ["--out", str(part)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    killed_at = None
+    while time.time() < deadline and proc.poll() is None:
+        log = part / "log.jsonl"
+        steps = [json.loads(line).get("step", 0) for line in log.read_text().splitlines() if line.strip()] \
+            if log.is_file() else []
+        if max(steps, default=0) >= 5:
+            proc.send_signal(signal.SIGKILL)
+            killed_at = max(steps)
+            break
+        time.sleep(0.05)
+    proc.wait(timeout=60)
+    assert killed_at is not None, "the run ended before it could be killed"
+    state = torch.load(part / "last.pt", weights_only=True)["train_state"]
+    assert 0 < state["step"] < 16  # stopped mid-way (16 steps in all)
+    subprocess.run(args + ["--out", str(part), "--resume"], check=True, capture_output=True, timeout=300)
+    a = torch.load(full / "last.pt", weights_only=True)
+    b = torch.load(part / "last.pt", weights_only=True)
+    assert b["train_state"]["step"] == a["train_state"]["step"] == 16
+    for k, v in a["state_dict"].items():
+        assert torch.equal(v, b["state_dict"][k]), k
