@@ -46,3 +46,36 @@ def test_bad_predictions_file_is_reported(tmp_path, capsys):
 def test_exactly_one_mode(capsys):
     assert main(["eval", "--model", "hand", "--images", "2", "--oracle", "--predictions", "x.json"]) == 2
     assert "one of" in capsys.readouterr().err
+
+
+def test_predict_then_eval_scores_like_eval_checkpoint(tmp_path):
+    """`pifhands predict` JSON re-scored with `eval --predictions` gives the AP that `eval
+    --checkpoint` gives on the same image files, also where the source numbers its images by
+    order and not by file name (the MPII layout: 000000.jpg is image 1)."""
+    import torch
+
+    from pifhands.data.synthetic_layouts import write_layout
+    from pifhands.network.checkpoint import save_checkpoint
+    from pifhands.network.model import create_network
+
+    torch.manual_seed(0)
+    net = create_network("body-mpii", backbone="compact-tiny").eval()
+    ck = tmp_path / "model.pt"
+    save_checkpoint(ck, net, {"model": "body-mpii", "augment": {"base_scale": 0.5}})
+    folder = tmp_path / "synthetic-mpii"
+    write_layout(folder, "mpii", 3, preset="bench", split="val")
+    annotations = folder / "annot" / "valid.json"
+    thresholds = ["--seed-threshold", "0.005", "--instance-threshold", "0.0", "--keypoint-threshold", "0.0",
+                  "--cif-threshold", "0.005", "--caf-threshold", "0.005"]
+    preds = tmp_path / "preds"
+    assert main(["predict", str(folder / "images"), "--checkpoint", str(ck), "-o", str(preds)] + thresholds) == 0
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert main(["eval", "--predictions", str(preds), "--model", "body-mpii", "--dataset", "synthetic-mpii",
+                 "--annotations", str(annotations), "--output", str(a)]) == 0
+    assert main(["eval", "--checkpoint", str(ck), "--dataset", "synthetic-mpii", "--annotations", str(annotations),
+                 "--output", str(b)] + thresholds) == 0
+    sa, sb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert sa["n_predictions"] == sb["n_predictions"] > 0
+    assert sa["images_with_predictions"] == 3
+    for key in ("AP", "AR", "AP50"):
+        assert sa[key] == pytest.approx(sb[key], abs=1e-12)

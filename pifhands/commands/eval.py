@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+from pathlib import Path
 
 from ..errors import UserError
 from ..eval.oracle import DEFAULT_NOISE
@@ -66,8 +67,14 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
                     f"or use --dataset synthetic")
 
 
-def read_predictions(path: str, model: str) -> dict[int, list]:
-    """Predictions per image id from a COCO results file or a folder/file of `pifhands predict` JSON."""
+def read_predictions(path: str, model: str, ids_by_name: dict[str, int] | None = None) -> dict[int, list]:
+    """Predictions per image id from a COCO results file or a folder/file of `pifhands predict` JSON.
+
+    A `pifhands predict` record names its image (`file_name`); where that name is in
+    `ids_by_name` (the ground truth's image file names, without folders), the record belongs to
+    that image whatever number its file name holds (MPII, say, numbers images by order, not by
+    name). COCO results entries, and records of unknown names, go by their `image_id`.
+    """
     import json
     from pathlib import Path
 
@@ -86,12 +93,17 @@ def read_predictions(path: str, model: str) -> dict[int, list]:
         records = data if isinstance(data, list) else [data]
         for rec in records:
             detections = rec.get("annotations") if isinstance(rec, dict) and "annotations" in rec else [rec]
+            named = None
+            if isinstance(rec, dict) and "annotations" in rec and ids_by_name and rec.get("file_name") in ids_by_name:
+                named = ids_by_name[rec["file_name"]]
             for d in detections:
-                if not isinstance(d, dict) or "keypoints" not in d or d.get("image_id") is None:
+                if not isinstance(d, dict) or "keypoints" not in d or (d.get("image_id") is None and named is None):
                     raise UserError(f"{f}: not a COCO results entry (needs image_id, keypoints, score): {str(d)[:80]}")
-                out.setdefault(int(d["image_id"]), []).append(
+                out.setdefault(named if named is not None else int(d["image_id"]), []).append(
                     Annotation(model, d["keypoints"], score=float(d.get("score", 1.0))))
-            if isinstance(rec, dict) and "annotations" in rec and rec.get("image_id") is not None:
+            if named is not None:
+                out.setdefault(named, [])
+            elif isinstance(rec, dict) and "annotations" in rec and rec.get("image_id") is not None:
                 out.setdefault(int(rec["image_id"]), [])
     return out
 
@@ -188,7 +200,11 @@ def run_predictions(args: argparse.Namespace, model: str) -> int:
     from ..eval.coco import evaluate_oks
 
     samples = load_eval_samples(args)
-    predictions = read_predictions(args.predictions, model)
+    names: dict[str, list[int]] = {}
+    for s in samples:
+        if s.file_name:
+            names.setdefault(Path(s.file_name).name, []).append(int(s.image_id))
+    predictions = read_predictions(args.predictions, model, {k: v[0] for k, v in names.items() if len(v) == 1})
     ids = {s.image_id for s in samples}
     unknown = sorted(set(predictions) - ids)
     if unknown:
