@@ -26,6 +26,8 @@ def add_decoder_arguments(parser: argparse.ArgumentParser) -> None:
                    help="accept associations without checking the reverse direction")
     g.add_argument("--no-keypoint-nms", dest="nms", action="store_false", default=None,
                    help="keep keypoints that sit on a stronger instance's keypoint")
+    g.add_argument("--no-merge-fragments", dest="merge_fragments", action="store_false", default=None,
+                   help="keep instances that joints missing from both split apart as separate instances")
 
 
 def decoder_config_from_args(args: argparse.Namespace, base: DecoderConfig | None = None) -> DecoderConfig:
@@ -33,7 +35,8 @@ def decoder_config_from_args(args: argparse.Namespace, base: DecoderConfig | Non
     return base.updated(seed_threshold=args.seed_threshold, instance_threshold=args.instance_threshold,
                         keypoint_threshold=args.keypoint_threshold, cif_threshold=args.cif_threshold,
                         caf_threshold=args.caf_threshold, force_complete=args.force_complete,
-                        reverse_match=args.reverse_match, nms=args.nms)
+                        reverse_match=args.reverse_match, nms=args.nms,
+                        merge_fragments=getattr(args, "merge_fragments", None))
 
 
 def print_table(rows: list[tuple[str, Any]], title: str = "") -> None:
