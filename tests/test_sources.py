@@ -438,3 +438,47 @@ def test_samples_serialise_to_coco(tmp_path):
                 np.testing.assert_allclose(x.keypoints, y.keypoints, atol=1e-3)
                 np.testing.assert_array_equal(x.known, y.known)
 
+
+
+def test_coco_wholebody_invalid_hands_get_no_loss_and_no_crowd(tmp_path):
+    """An unannotated hand is not background in training (its box, or the box its arm points
+    to, gets no loss), and evaluation does not treat it as a crowd region either."""
+    from pifhands.data.annotation import samples_from_coco, samples_to_coco
+    from pifhands.data.augment import AugmentConfig, augment
+    from pifhands.data.geometry import hflip_sample
+    from pifhands.fields.encoder import encode_sample
+
+    body = np.zeros((17, 3))
+    body[9] = (60, 100, 2)   # left wrist (COCO order)
+    body[7] = (60, 70, 2)    # left elbow
+    body[10] = (140, 100, 2)  # right wrist
+    right = np.zeros((21, 3))
+    right[:, 0] = np.linspace(135, 150, 21)
+    right[:, 1] = np.linspace(105, 125, 21)
+    right[:, 2] = 2
+    ann = {"id": 1, "image_id": 1, "category_id": 1, "iscrowd": 0, "bbox": [40, 20, 120, 180], "area": 21600,
+           "keypoints": body.ravel().tolist(), "num_keypoints": 3,
+           "lefthand_kpts": [0.0] * 63, "lefthand_valid": False, "lefthand_box": [0, 0, 0, 0],
+           "righthand_kpts": right.ravel().tolist(), "righthand_valid": True, "righthand_box": [132, 102, 22, 26],
+           "face_kpts": [0.0] * 204, "face_valid": False, "foot_kpts": [0.0] * 18, "foot_valid": False}
+    path = tmp_path / "wb.json"
+    path.write_text(json.dumps({"images": [{"id": 1, "file_name": "a.jpg", "width": 200, "height": 220}],
+                                "annotations": [ann], "categories": [{"id": 1, "name": "person"}]}))
+    sample = load_source("coco-wholebody", path, "hand", fmt="coco-wholebody")[0]
+    assert len(sample.annotations) == 1 and len(sample.ignore_boxes) == 0  # no crowd region
+    assert len(sample.unlabelled_boxes) == 1
+    x, y, w, h = sample.unlabelled_boxes[0]
+    # elbow (60, 70) -> wrist (60, 100): centred half a forearm beyond the wrist, 1.6 forearms wide
+    assert (x + w / 2, y + h / 2) == pytest.approx((60, 115)) and w == pytest.approx(48)
+    t = encode_sample(sample)
+    assert np.isnan(t.cif_conf[:, round(115 / 8), round(60 / 8)]).all()    # the left hand: no loss
+    assert (t.cif_conf[:, 2, 20] == 0).all()                                # background: negative
+    assert (t.cif_conf == 1).any()                                           # the right hand: positive
+    # the box survives flips, augmentation and the COCO JSON round trip
+    flipped = hflip_sample(sample)
+    assert flipped.unlabelled_boxes[0][0] == pytest.approx(200 - 1 - x - w)
+    _, aug = augment(np.zeros((220, 200, 3), np.uint8), sample, AugmentConfig(base_scale=0.5), np.random.default_rng(0),
+                     train=False)
+    assert aug.unlabelled_boxes[0][2] == pytest.approx(w * 0.5, rel=0.05)
+    back = samples_from_coco(samples_to_coco([sample], "hand"), "hand")[0]
+    np.testing.assert_allclose(back.unlabelled_boxes, sample.unlabelled_boxes, atol=1e-3)

@@ -154,9 +154,13 @@ class Sample:
     known_types: np.ndarray | None = None  # (K,) bool; None: any annotation's known flag
     source: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    #: x, y, w, h of things the source saw but did not annotate (COCO-WholeBody's invalid hands):
+    #: no loss in training, like ignore boxes, but not crowd regions in evaluation
+    unlabelled_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     def __post_init__(self) -> None:
         self.ignore_boxes = np.asarray(self.ignore_boxes, dtype=np.float64).reshape(-1, 4)
+        self.unlabelled_boxes = np.asarray(self.unlabelled_boxes, dtype=np.float64).reshape(-1, 4)
 
     def keypoint_model(self) -> KeypointModel:
         return get_model(self.model)
@@ -178,6 +182,8 @@ class Sample:
                                "width": int(self.width), "height": int(self.height)}
         if len(self.ignore_boxes):
             out["pifhands_ignore_boxes"] = [[round(float(v), 3) for v in b] for b in self.ignore_boxes]
+        if len(self.unlabelled_boxes):
+            out["pifhands_unlabelled_boxes"] = [[round(float(v), 3) for v in b] for b in self.unlabelled_boxes]
         if self.known_types is not None:
             out["pifhands_known_types"] = [int(v) for v in self.known_types]
         if self.source:
@@ -227,5 +233,6 @@ def samples_from_coco(data: Mapping[str, Any], model: str | None = None) -> list
             annotations=by_image.get(int(img["id"]), []),
             ignore_boxes=np.asarray(img.get("pifhands_ignore_boxes", np.zeros((0, 4))), dtype=np.float64),
             known_types=None if known is None else np.asarray(known, dtype=bool),
-            source=img.get("pifhands_source", ""), extra=dict(img.get("pifhands_extra", {}))))
+            source=img.get("pifhands_source", ""), extra=dict(img.get("pifhands_extra", {})),
+            unlabelled_boxes=np.asarray(img.get("pifhands_unlabelled_boxes", np.zeros((0, 4))), dtype=np.float64)))
     return samples

@@ -65,6 +65,8 @@ def transform_sample(sample: Sample, m: np.ndarray, scale: float, flip: bool, wi
             bbox = _box_through(a.box()[None], m)[0]
         anns.append(Annotation(a.model, kps, known, a.score, bbox, area, a.iscrowd, dict(a.extra)))
     boxes = _box_through(sample.ignore_boxes, m) if len(sample.ignore_boxes) else sample.ignore_boxes
+    unlabelled = (_box_through(sample.unlabelled_boxes, m) if len(sample.unlabelled_boxes)
+                  else sample.unlabelled_boxes)
     mask = None
     if sample.ignore_mask is not None:
         mask = cv2.warpAffine(np.asarray(sample.ignore_mask, dtype=np.uint8), m, (width, height),
@@ -73,7 +75,7 @@ def transform_sample(sample: Sample, m: np.ndarray, scale: float, flip: bool, wi
     if known_types is not None and perm is not None:
         known_types = np.asarray(known_types, dtype=bool)[perm]
     return Sample(sample.image_id, sample.file_name, width, height, sample.model, anns, boxes, mask,
-                  known_types, sample.source, dict(sample.extra))
+                  known_types, sample.source, dict(sample.extra), unlabelled)
 
 
 def _box_through(boxes: np.ndarray, m: np.ndarray) -> np.ndarray:

@@ -31,6 +31,8 @@ def hflip_sample(sample: Sample) -> Sample:
     flip = np.asarray(sample.keypoint_model().flip)
     boxes = sample.ignore_boxes.copy()
     boxes[:, 0] = width - 1 - boxes[:, 0] - boxes[:, 2]
+    unlabelled = sample.unlabelled_boxes.copy()
+    unlabelled[:, 0] = width - 1 - unlabelled[:, 0] - unlabelled[:, 2]
     known = None
     if sample.known_types is not None:
         known = np.asarray(sample.known_types, dtype=bool).copy()
@@ -39,4 +41,4 @@ def hflip_sample(sample: Sample) -> Sample:
                   model=sample.model, annotations=[hflip_annotation(a, width) for a in sample.annotations],
                   ignore_boxes=boxes,
                   ignore_mask=None if sample.ignore_mask is None else sample.ignore_mask[:, ::-1].copy(),
-                  known_types=known, source=sample.source, extra=dict(sample.extra))
+                  known_types=known, source=sample.source, extra=dict(sample.extra), unlabelled_boxes=unlabelled)

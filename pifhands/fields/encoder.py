@@ -52,7 +52,7 @@ def _cell_ignore_mask(sample: Sample, height: int, width: int, stride: int,
     px = np.arange(gw) * stride
     py = np.arange(gh) * stride
     ignored = np.zeros(grid_shape, dtype=bool)
-    for x, y, w, h in sample.ignore_boxes:
+    for x, y, w, h in np.concatenate([sample.ignore_boxes, sample.unlabelled_boxes]):
         cols = (px >= x) & (px <= x + w)
         rows = (py >= y) & (py <= y + h)
         ignored |= rows[:, None] & cols[None, :]

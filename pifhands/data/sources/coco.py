@@ -2,8 +2,10 @@
 
 COCO-WholeBody: per person `keypoints` (17 COCO body joints), `lefthand_kpts` / `righthand_kpts`
 (21 each, the person's own left/right), `lefthand_box` / `righthand_box` (x, y, w, h) and
-`lefthand_valid` / `righthand_valid`. A hand that is not valid counts as not labelled (and is,
-for now, background in training: see docs/datasets.md). Hand flags
+`lefthand_valid` / `righthand_valid`. A hand that is not valid counts as not labelled, and its
+region (the file's hand box, else the box estimated from the labelled wrist and elbow,
+`pifhands.data.handbox`) becomes an unlabelled box (`Sample.unlabelled_boxes`): no loss there in
+training, and no crowd region in evaluation. Hand flags
 may be fractional (0.04 .. 0.4 in some valid hands): any positive flag is labelled, as in the
 official evaluation. Body joints go to MPII's order where MPII has them (ankles, knees, hips,
 wrists, elbows, shoulders); pelvis and thorax are the midpoints of the hips and of the
@@ -97,6 +99,7 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
     images = []
     for im, anns, crowd in _annotated_images(data):
         persons = []
+        unsure = []  # hands marked invalid: no loss there in training (Sample.unlabelled_boxes)
         for a in anns:
             body = coco_body_to_mpii(as_points(a.get("keypoints", []), 17, "coco"))
             hands = []
@@ -109,6 +112,10 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
                 kps = np.where(v[:, None] > 0, np.column_stack([raw[:, :2], v]), 0.0)
                 box = a.get(f"{side}hand_box")
                 box = np.asarray(box, dtype=np.float64) if box is not None and np.any(box) else None
+                if not a.get(f"{side}hand_valid", False):
+                    region = box if box is not None else _arm_hand_box(body, side, a.get("bbox"))
+                    if region is not None:
+                        unsure.append(region)
                 extra = {"fractional_flags": True} if ((flags > 0) & (flags < 1)).any() else {}
                 hands.append(RawHand(kps, side=side, box=box, extra=extra))
             persons.append(RawPerson(body=body, hands=hands, bbox=np.asarray(a["bbox"], dtype=np.float64),
@@ -117,9 +124,26 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
         images.append(RawImage(file_name=im["file_name"], width=int(im.get("width", 0)),
                                height=int(im.get("height", 0)), persons=persons, coverage=WHOLEBODY,
                                image_id=int(im["id"]), image_root=str(root),
-                               ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4)))
+                               ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4),
+                               unlabelled_boxes=np.asarray(unsure, dtype=np.float64).reshape(-1, 4)))
     fill_sizes(images)
     return images
+
+
+#: MPII-order wrist and elbow of each side
+_ARM = {"left": (15, 14), "right": (10, 11)}
+
+
+def _arm_hand_box(body: np.ndarray, side: str, person_box) -> np.ndarray | None:
+    """Where an unannotated hand is, from its labelled wrist (and elbow): `pifhands.data.handbox`."""
+    from ..handbox import estimate_hand_box
+
+    wj, ej = _ARM[side]
+    if body[wj, 2] <= 0:
+        return None
+    elbow = body[ej, :2] if body[ej, 2] > 0 else None
+    height = float(person_box[3]) if person_box is not None and len(person_box) == 4 else 0.0
+    return estimate_hand_box(body[wj, :2], elbow, person_scale=height / 200.0 if height > 0 else None)
 
 
 def reverse_fingers(kps: np.ndarray) -> np.ndarray:

@@ -112,6 +112,7 @@ class RawImage:
     image_root: str = ""  # absolute directory the file name is relative to
     ignore_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # x, y, w, h
     extra: dict[str, Any] = field(default_factory=dict)
+    unlabelled_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # see Sample
 
     def path(self) -> Path:
         return Path(self.image_root) / self.file_name
@@ -337,5 +338,6 @@ def to_samples(images: Sequence[RawImage], model: str | KeypointModel, source: s
         extra["image_root"] = im.image_root
         samples.append(Sample(image_id=im.image_id, file_name=im.file_name, width=im.width, height=im.height,
                               model=name, annotations=anns, ignore_boxes=im.ignore_boxes,
-                              known_types=known.copy(), source=source, extra=extra))
+                              known_types=known.copy(), source=source, extra=extra,
+                              unlabelled_boxes=im.unlabelled_boxes))
     return samples
