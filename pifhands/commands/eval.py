@@ -76,7 +76,6 @@ def read_predictions(path: str, model: str, ids_by_name: dict[str, int] | None =
     name). COCO results entries, and records of unknown names, go by their `image_id`.
     """
     import json
-    from pathlib import Path
 
     from ..data.annotation import Annotation
 

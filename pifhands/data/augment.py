@@ -64,9 +64,8 @@ def transform_sample(sample: Sample, m: np.ndarray, scale: float, flip: bool, wi
         if a.iscrowd or a.bbox is not None:
             bbox = _box_through(a.box()[None], m)[0]
         anns.append(Annotation(a.model, kps, known, a.score, bbox, area, a.iscrowd, dict(a.extra)))
-    boxes = _box_through(sample.ignore_boxes, m) if len(sample.ignore_boxes) else sample.ignore_boxes
-    unlabelled = (_box_through(sample.unlabelled_boxes, m) if len(sample.unlabelled_boxes)
-                  else sample.unlabelled_boxes)
+    boxes = _box_through(sample.ignore_boxes, m)
+    unlabelled = _box_through(sample.unlabelled_boxes, m)
     mask = None
     if sample.ignore_mask is not None:
         mask = cv2.warpAffine(np.asarray(sample.ignore_mask, dtype=np.uint8), m, (width, height),
@@ -80,6 +79,8 @@ def transform_sample(sample: Sample, m: np.ndarray, scale: float, flip: bool, wi
 
 def _box_through(boxes: np.ndarray, m: np.ndarray) -> np.ndarray:
     """Axis-aligned boxes (x, y, w, h) around the transformed corners of each box."""
+    if len(boxes) == 0:
+        return boxes
     x, y, w, h = boxes.T
     corners = np.stack([np.stack([x, y], 1), np.stack([x + w, y], 1),
                         np.stack([x, y + h], 1), np.stack([x + w, y + h], 1)], axis=1)  # (N, 4, 2)

@@ -29,16 +29,20 @@ def hflip_sample(sample: Sample) -> Sample:
     """Mirror a whole sample (instances, ignore boxes and mask, per-type flags)."""
     width = sample.width
     flip = np.asarray(sample.keypoint_model().flip)
-    boxes = sample.ignore_boxes.copy()
-    boxes[:, 0] = width - 1 - boxes[:, 0] - boxes[:, 2]
-    unlabelled = sample.unlabelled_boxes.copy()
-    unlabelled[:, 0] = width - 1 - unlabelled[:, 0] - unlabelled[:, 2]
     known = None
     if sample.known_types is not None:
         known = np.asarray(sample.known_types, dtype=bool).copy()
         known[flip] = sample.known_types
     return Sample(image_id=sample.image_id, file_name=sample.file_name, width=width, height=sample.height,
                   model=sample.model, annotations=[hflip_annotation(a, width) for a in sample.annotations],
-                  ignore_boxes=boxes,
+                  ignore_boxes=_mirror_boxes(sample.ignore_boxes, width),
                   ignore_mask=None if sample.ignore_mask is None else sample.ignore_mask[:, ::-1].copy(),
-                  known_types=known, source=sample.source, extra=dict(sample.extra), unlabelled_boxes=unlabelled)
+                  known_types=known, source=sample.source, extra=dict(sample.extra),
+                  unlabelled_boxes=_mirror_boxes(sample.unlabelled_boxes, width))
+
+
+def _mirror_boxes(boxes: np.ndarray, width: int) -> np.ndarray:
+    """x, y, w, h boxes mirrored in an image of this width."""
+    out = boxes.copy()
+    out[:, 0] = width - 1 - boxes[:, 0] - boxes[:, 2]
+    return out

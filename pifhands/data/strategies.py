@@ -43,7 +43,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from .annotation import Annotation, Sample
-from .handbox import HandBoxRule, estimate_hand_box, square
+from .handbox import ARM_JOINTS, HandBoxRule, estimate_hand_box
 
 LOG = logging.getLogger(__name__)
 
@@ -56,10 +56,6 @@ __all__ = ["STRATEGIES", "MaskConfig", "MpiiPerson", "MpiiIndex", "OutsideBoxesM
 #: the strategy names `--strategy` accepts
 STRATEGIES = ("default", "privileged", "fusion")
 
-#: MPII joint ids used here (the order of `body-mpii`)
-_R_WRIST, _R_ELBOW, _L_ELBOW, _L_WRIST = 10, 11, 14, 15
-#: MPII wrist and elbow of each side (the person's own side)
-ARM_JOINTS = {"left": (_L_WRIST, _L_ELBOW), "right": (_R_WRIST, _R_ELBOW)}
 #: hand-body-nzl: wrist slot of each side and the elbow slots (42 left elbow, 43 right elbow)
 _NZL_WRIST = {"left": 0, "right": 21}
 _NZL_ELBOW = {"left": 42, "right": 43}
@@ -331,10 +327,6 @@ def match_people(annotated: Sequence[AnnotatedPerson], people: Sequence[MpiiPers
 
 
 # ---- regions ------------------------------------------------------------------------------------
-def _square(centre: np.ndarray, side: float) -> np.ndarray:
-    return square(centre, side)
-
-
 def hand_box(person: MpiiPerson, side: str, config: MaskConfig = MaskConfig()) -> np.ndarray | None:
     """The estimated box (x, y, w, h) of one hand of an MPII person; None without a labelled wrist.
 

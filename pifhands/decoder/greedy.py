@@ -36,6 +36,7 @@ Steps:
 """
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 import time
@@ -166,6 +167,15 @@ class Grown:
         return n
 
 
+@functools.lru_cache(maxsize=32)
+def _gap_paths_of(n: int, bone_pairs: tuple[tuple[int, int], ...], lengths: tuple[float, ...], max_hops: int):
+    """`_gap_paths` once per skeleton: decoders are built per image (`decode`), the paths are not."""
+    out = _gap_paths(n, np.asarray(bone_pairs, dtype=np.int64).reshape(-1, 2), np.asarray(lengths), max_hops)
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
 def _gap_paths(n: int, bones: np.ndarray, lengths: np.ndarray, max_hops: int):
     """Every ordered joint pair 2..max_hops bones apart: ends u, v, inner-joint mask (P, n), path length."""
     from scipy.sparse import coo_matrix
@@ -211,8 +221,9 @@ class CompositeFieldDecoder:
             self.adjacency[b].append((bi, a, False))
         self.hops = _hop_distances(self.model.n_keypoints, self.model.bones)
         self._ref_len = np.maximum(np.linalg.norm(self.pose[self.bones[:, 0]] - self.pose[self.bones[:, 1]], axis=1), 1e-9)
-        self._gap_u, self._gap_v, self._gap_inner, self._gap_len = _gap_paths(
-            self.model.n_keypoints, self.bones, self._ref_len, MERGE_MAX_HOPS)
+        self._gap_u, self._gap_v, self._gap_inner, self._gap_len = _gap_paths_of(
+            self.model.n_keypoints, tuple(map(tuple, self.bones.tolist())), tuple(self._ref_len.tolist()),
+            MERGE_MAX_HOPS)
         self.last_timing: dict[str, float] = {}
 
     # ---- preprocessing ------------------------------------------------

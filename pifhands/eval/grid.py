@@ -43,7 +43,7 @@ import itertools
 import json
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -247,18 +247,18 @@ def run_grid(cache, samples: Sequence[Sample], spec: GridSpec, base_config=None,
             shared: dict[int, list[Annotation]] = {}
             capped: dict[int, float] = {}  # image -> lowest score kept where the cap was reached
             t0 = time.perf_counter()
-            if not exact:
+            if grown:
+                # from a shared growth, finishing keeps every instance: `derive` applies the cap
+                # per combination, after its thresholds, as a direct decoding would
+                uncapped = CompositeFieldDecoder(km, cache.stride, base.updated(
+                    seed_threshold=s, instance_threshold=0.0, keypoint_threshold=0.0, max_instances=10 ** 9))
+                shared = {key: finish_entry(cache, key, uncapped, grown[key], s) for key in keys}
+            elif not exact:
                 dec0 = decoder_for(s, 0.0, 0.0)
-                # from a shared growth, finishing keeps every instance: `derive` applies the cap per
-                # combination, after its thresholds, as a direct decoding would
-                uncapped = CompositeFieldDecoder(km, cache.stride, replace(dec0.config, max_instances=10 ** 9))
                 for key in keys:
-                    if grown:
-                        shared[key] = finish_entry(cache, key, uncapped, grown[key], s)
-                    else:
-                        shared[key] = decode_entry(cache, key, dec0)
-                        n_decodings += 1
-                    if not grown and len(shared[key]) >= base.max_instances:
+                    shared[key] = decode_entry(cache, key, dec0)
+                    n_decodings += 1
+                    if len(shared[key]) >= base.max_instances:
                         capped[key] = min(a.score for a in shared[key])
             t_shared = time.perf_counter() - t0
             t_decode += t_shared

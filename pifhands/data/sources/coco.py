@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import UserError
+from ..handbox import ARM_JOINTS, estimate_hand_box
 from .records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order,
                       fill_sizes, resolve_image_root)
 
@@ -130,15 +131,9 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
     return images
 
 
-#: MPII-order wrist and elbow of each side
-_ARM = {"left": (15, 14), "right": (10, 11)}
-
-
 def _arm_hand_box(body: np.ndarray, side: str, person_box) -> np.ndarray | None:
     """Where an unannotated hand is, from its labelled wrist (and elbow): `pifhands.data.handbox`."""
-    from ..handbox import estimate_hand_box
-
-    wj, ej = _ARM[side]
+    wj, ej = ARM_JOINTS[side]
     if body[wj, 2] <= 0:
         return None
     elbow = body[ej, :2] if body[ej, 2] > 0 else None
