@@ -169,3 +169,21 @@ def test_fragments_of_neighbours_do_not_join_crosswise():
         got = p.keypoints[:, 2] > 0
         errs = [np.abs(p.keypoints[got, :2] - g.keypoints[got, :2]).max() for g in gts]
         assert min(errs) < 1e-3, "a prediction mixes joints of both hands"
+
+
+def test_finish_keep_all_is_the_plain_decoding_before_its_last_cut():
+    """`keep_all` only skips the final cut to `max_instances`: fragment merging still takes part
+    among the `max_instances` strongest, so the first `max_instances` are the plain decoding."""
+    gt = _unlabel(posed_instance("hand", (120, 120), 90), ["wrist", "middle1", "middle2", "middle3"])
+    cif, caf = oracle_fields(Sample(1, "x", 241, 241, "hand", [gt]))
+    longer = 0
+    for m in (1, 2, 3, 100):
+        dec = CompositeFieldDecoder("hand", 8, DecoderConfig(instance_threshold=0.0, max_instances=m))
+        plain = dec.decode(cif, caf)
+        every = dec.finish(dec.grow(cif, caf), keep_all=True)
+        longer += len(every) > len(plain)
+        assert len(plain) == min(m, len(every))
+        for a, b in zip(every, plain):
+            np.testing.assert_array_equal(a.keypoints, b.keypoints)
+            assert a.score == b.score
+    assert longer > 0

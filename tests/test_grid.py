@@ -21,6 +21,7 @@ from pifhands.eval.fieldcache import (FieldCache, decode_entry, fill_from_oracle
 from pifhands.network.checkpoint import save_checkpoint
 from pifhands.network.model import create_network
 from pifhands.predict import Predictor
+from pifhands.skeletons import get_model
 from tests.helpers import posed_instance
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -330,3 +331,21 @@ def test_ap_by_size_agrees_with_evaluate_oks():
             others = [o for o in samples if o is not s]
             assert got[label]["AP"] is not None and 0.0 <= got[label]["AP"] <= 1.0
             del alone, others
+
+
+def test_shared_grid_matches_the_exact_grid_where_the_cap_cuts_fragments():
+    """Five fragments of one wristless hand and a cap of two instances: fragment merging takes part
+    among the two strongest in a direct decoding, and so it must in the shared one."""
+    gt = posed_instance("hand", (120, 120), 90)
+    for name in ("wrist", "middle1", "middle2", "middle3"):
+        gt.keypoints[get_model("hand").index(name), 2] = 0.0
+    samples = [Sample(1, "x.png", 241, 241, "hand", [gt])]
+    cache = FieldCache("hand", 8, dtype=np.float32)
+    fill_from_oracle(cache, samples)
+    spec = G.GridSpec((0.1, 0.3), (0.0, 0.05), (0.0,))
+    for m in (2, 3):
+        base = DecoderConfig(max_instances=m)
+        shared, exact = G.run_grid(cache, samples, spec, base), G.run_grid(cache, samples, spec, base, exact=True)
+        keys = ("AP", "AR", "n_predictions", "n_duplicates", "n_missed")
+        for a, b in zip(shared["rows"], exact["rows"]):
+            assert {k: a[k] for k in keys} == {k: b[k] for k in keys}

@@ -166,6 +166,11 @@ def test_recipes_load_and_override():
     from pifhands.errors import UserError
     with pytest.raises(UserError):
         cfg.apply_overrides(c, ["optim.lrr=1"])
+    # the targets' grid follows the head's stride, or training stops with both settings named
+    assert cfg.field_config(cfg.apply_overrides(cfg.load_recipe("hand"), ["network.head.stride=4",
+                                                                            "fields.stride=4"])).stride == 4
+    with pytest.raises(UserError, match="fields.stride.*network.head.stride"):
+        cfg.field_config(cfg.apply_overrides(cfg.load_recipe("hand"), ["network.head.stride=4"]))
 
 
 def test_sgd_with_ema_and_step_schedule(tmp_path):

@@ -492,14 +492,19 @@ class CompositeFieldDecoder:
         self.last_timing = {"prepare_ms": (t1 - t0) * 1e3, "grow_ms": (time.perf_counter() - t1) * 1e3}
         return Grown(instances, seed_scores, cfg.seed_threshold, monotone, extent)
 
-    def finish(self, grown: "Grown", seed_threshold: float | None = None) -> list[Annotation]:
+    def finish(self, grown: "Grown", seed_threshold: float | None = None, keep_all: bool = False) -> list[Annotation]:
         """Steps 4-5 on grown instances; a `seed_threshold` above the one they grew with keeps
-        only the instances a decoding at that threshold would have grown (see `Grown.prefix`)."""
+        only the instances a decoding at that threshold would have grown (see `Grown.prefix`).
+
+        `keep_all` returns every instance above the thresholds instead of the `max_instances`
+        best; everything before that last cut (fragment merging among the `max_instances`
+        strongest included) is as in a plain decoding, so cutting the result later gives it.
+        """
         t0 = time.perf_counter()
         instances = grown.instances
         if seed_threshold is not None and seed_threshold != grown.seed_threshold:
             instances = instances[:grown.prefix(seed_threshold)]
-        annotations = self._finish(instances, grown.extent)
+        annotations = self._finish(instances, grown.extent, keep_all)
         self.last_timing["finish_ms"] = (time.perf_counter() - t0) * 1e3
         return annotations
 
@@ -509,7 +514,8 @@ class CompositeFieldDecoder:
         i = min(max(int(round(y / self.stride)), 0), gh - 1)
         return float(max(cif[t, 4, i, j], self.config.min_sigma))
 
-    def _finish(self, instances: list[tuple[np.ndarray, np.ndarray]], extent: tuple[float, float]) -> list[Annotation]:
+    def _finish(self, instances: list[tuple[np.ndarray, np.ndarray]], extent: tuple[float, float],
+                keep_all: bool = False) -> list[Annotation]:
         cfg = self.config
         if not instances:
             return []
@@ -528,7 +534,9 @@ class CompositeFieldDecoder:
         conf[conf < cfg.keypoint_threshold] = 0.0
         score = (conf * self.weights).sum(axis=1) / expected_weight * factor
         keep = np.nonzero(score >= max(cfg.instance_threshold, 1e-12))[0]
-        keep = keep[np.argsort(-score[keep], kind="stable")][:cfg.max_instances]
+        keep = keep[np.argsort(-score[keep], kind="stable")]
+        if not keep_all:
+            keep = keep[:cfg.max_instances]
         out = []
         for n in keep:
             kps = data[n].copy()
@@ -571,40 +579,49 @@ class CompositeFieldDecoder:
         free = (found.astype(np.float32) @ self._gap_inner.T) == 0          # (n, P): no inner joint
         ends_u = found[:, self._gap_u] & free
         ends_v = found[:, self._gap_v] & free
-        candidates = []
-        for i in np.nonzero(ends_u.any(axis=1))[0]:
-            pairs = ends_u[i][None] & ends_v & ~(found & found[i][None]).any(axis=1)[:, None]
-            pairs[i] = False
-            j, g = np.nonzero(pairs)
-            if len(j) == 0:
-                continue
-            d = np.linalg.norm(xy[i, self._gap_u[g]] - xy[j, self._gap_v[g]], axis=1)
-            si, sj = frag_scale[i], frag_scale[j]
-            sc = np.where(np.isnan(sj), si, sj if np.isnan(si) else np.maximum(si, sj))
-            rel = d / np.maximum(sc * self._gap_len[g], 1e-9)
-            ok = np.nonzero(rel <= self.config.merge_slack)[0]  # NaN scale (two lone joints) never passes
-            candidates.extend(zip(rel[ok].tolist(), [int(i)] * len(ok), j[ok].tolist()))
+        # pairs with no keypoint type in common and at least one free path between them
+        found_f = found.astype(np.float32)
+        disjoint = (found_f @ found_f.T) == 0
+        np.fill_diagonal(disjoint, False)
+        linked = (ends_u.astype(np.float32) @ ends_v.T.astype(np.float32)) > 0
+        # and whose bounding boxes are near enough for the longest path to bridge (a lower bound
+        # of every end-to-end distance; pairs of two unscaled lone joints never pass)
+        x, y = xy[:, :, 0], xy[:, :, 1]
+        x0, x1 = np.where(found, x, np.inf).min(axis=1), np.where(found, x, -np.inf).max(axis=1)
+        y0, y1 = np.where(found, y, np.inf).min(axis=1), np.where(found, y, -np.inf).max(axis=1)
+        gx = np.maximum(0.0, np.maximum(x0[None, :] - x1[:, None], x0[:, None] - x1[None, :]))
+        gy = np.maximum(0.0, np.maximum(y0[None, :] - y1[:, None], y0[:, None] - y1[None, :]))
+        reach = self.config.merge_slack * np.fmax(frag_scale[:, None], frag_scale[None, :]) * self._gap_len.max()
+        with np.errstate(invalid="ignore"):
+            near = gx * gx + gy * gy <= (reach * (1.0 + 1e-9)) ** 2
+        pi, pj = np.nonzero(disjoint & linked & near)
+        if len(pi) == 0:
+            return data, scales
+        q, g = np.nonzero(ends_u[pi] & ends_v[pj])
+        ci, cj = pi[q], pj[q]
+        d = np.linalg.norm(xy[ci, self._gap_u[g]] - xy[cj, self._gap_v[g]], axis=1)
+        si, sj = frag_scale[ci], frag_scale[cj]
+        sc = np.where(np.isnan(sj), si, np.where(np.isnan(si), sj, np.maximum(si, sj)))
+        rel = d / np.maximum(sc * self._gap_len[g], 1e-9)
+        ok = rel <= self.config.merge_slack  # NaN scale (two lone joints) never passes
+        rel, ci, cj = rel[ok], ci[ok], cj[ok]
         # ambiguous pieces stay apart: a fragment whose candidate partners could not all belong
         # to one instance (two of them share a keypoint type) joins none of them
-        partners: dict[int, set[int]] = {}
-        for _, i, j in candidates:
-            partners.setdefault(i, set()).add(j)
-            partners.setdefault(j, set()).add(i)
-        ambiguous = set()
-        for f, ps in partners.items():
-            ps = sorted(ps)
-            types = found[ps]
-            if (types.sum(axis=0) > 1).any():
-                ambiguous.add(f)
-        candidates = [c for c in candidates if c[1] not in ambiguous and c[2] not in ambiguous]
-        if not candidates:
+        partner = np.zeros((n, n), dtype=np.float32)
+        partner[ci, cj] = 1.0
+        partner[cj, ci] = 1.0
+        ambiguous = ((partner @ found_f) > 1).any(axis=1)
+        ok = ~ambiguous[ci] & ~ambiguous[cj]
+        if not ok.any():
             return data, scales
-        candidates.sort()
+        rel, ci, cj = rel[ok], ci[ok], cj[ok]
+        order = np.lexsort((cj, ci, rel))  # best ratio first
+        candidates = zip(ci[order].tolist(), cj[order].tolist())
         alive = np.ones(n, dtype=bool)
         host = np.arange(n)
         data, scales = data.copy(), scales.copy()
         r = rank[part].copy()
-        for _, i, j in candidates:
+        for i, j in candidates:
             while not alive[i]:  # follow earlier merges to the fragments' current hosts
                 i = host[i]
             while not alive[j]:
@@ -665,16 +682,17 @@ class CompositeFieldDecoder:
 
     def _keypoint_nms(self, data: np.ndarray, scales: np.ndarray) -> None:
         """Zero keypoints that sit on the same-type keypoint of a higher-scoring instance (in place)."""
-        xy = data[:, :, :2].transpose(1, 0, 2)  # (K, N, 2)
-        alive = (data[:, :, 2] > 0).T  # (K, N)
-        d2 = ((xy[:, :, None, :] - xy[:, None, :, :]) ** 2).sum(axis=3)  # (K, N, N)
-        radius = np.maximum(scales.T, self.config.occupancy_min_radius)  # (K, N)
-        n = data.shape[0]
-        higher = np.tril(np.ones((n, n), dtype=bool), k=-1)  # [j, i]: i ranks above j
-        suppressed = (higher[None] & alive[:, None, :] & alive[:, :, None]
-                      & (d2 < (radius[:, None, :] ** 2))).any(axis=2)  # (K, N) for j
-        data[:, :, 2][suppressed.T] = 0.0
-
+        conf = data[:, :, 2]
+        alive = conf > 0  # (N, K); suppressed keypoints still suppress lower ones, as they stand
+        radius2 = np.maximum(scales, self.config.occupancy_min_radius) ** 2
+        suppressed = np.zeros_like(alive)
+        for t in np.nonzero(alive.sum(axis=0) > 1)[0]:
+            idx = np.nonzero(alive[:, t])[0]  # instances holding type t, best first
+            xy = data[idx, t, :2]
+            d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)  # [j, i]
+            near = np.tril(d2 < radius2[idx, t][None, :], k=-1)  # i ranks above j and covers it
+            suppressed[idx[near.any(axis=1)], t] = True
+        conf[suppressed] = 0.0
 
 def decode(cif: np.ndarray, caf: np.ndarray, model: KeypointModel | str, config: DecoderConfig = DecoderConfig(),
            stride: int = 8) -> list[Annotation]:

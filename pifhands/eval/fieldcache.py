@@ -413,11 +413,13 @@ def grow_entry(cache: FieldCache, key: int, decoder):
     return decoder.grow(cif, caf)
 
 
-def finish_entry(cache: FieldCache, key: int, decoder, grown, seed_threshold: float | None = None) -> list[Annotation]:
-    """Scored, thresholded annotations (original pixels) from `grow_entry`'s result."""
+def finish_entry(cache: FieldCache, key: int, decoder, grown, seed_threshold: float | None = None,
+                 keep_all: bool = False) -> list[Annotation]:
+    """Scored, thresholded annotations (original pixels) from `grow_entry`'s result
+    (`keep_all`: not cut to the decoder's `max_instances`, see `CompositeFieldDecoder.finish`)."""
     if grown is None:
         return []
-    return to_original(decoder.finish(grown, seed_threshold), cache.entry(key))
+    return to_original(decoder.finish(grown, seed_threshold, keep_all), cache.entry(key))
 
 
 def iter_decoded(cache: FieldCache, keys: Iterable[int], decoder) -> Iterator[tuple[int, list[Annotation], float]]:

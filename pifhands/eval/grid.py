@@ -5,16 +5,19 @@
     >>> best = recommend(result["rows"])                                      # doctest: +SKIP
 
 The network runs once per image (`pifhands.eval.fieldcache`); only decoding repeats, and less
-often than there are combinations: instance and keypoint thresholds act only on the decoder's
-last step (keypoints below `keypoint_threshold` lose their confidence, the instance score is
-recomputed, instances below `instance_threshold` are dropped), so one decoding per image and
-seed threshold, with both at 0, gives every (instance, keypoint) combination by filtering
-(`derive`). Where that decoding hit `max_instances`, the cap may have cut off instances that a
-higher threshold would let in; they all score at most the lowest score kept (thresholds only
-lower scores), so the filter stays exact for instance thresholds above that score, and the
-image is decoded directly for the others. Seed thresholds share one growth per image too: seeds
-are visited from the strongest down, so a higher seed threshold grows a prefix of the instances
-grown at the lowest one (`pifhands.decoder.Grown`). `exact=True` decodes every combination directly; the
+often than there are combinations. Seeds are visited from the strongest down, so a higher seed
+threshold grows a prefix of the instances grown at the lowest one (`pifhands.decoder.Grown`): one
+growth per image serves every seed threshold. Instance and keypoint thresholds act only on the
+decoder's last step (keypoints below `keypoint_threshold` lose their confidence, the instance
+score is recomputed, instances below `instance_threshold` are dropped), so finishing that growth
+once per seed threshold with both at 0 and without the final cut to `max_instances`
+(`finish(..., keep_all=True)`) gives every (instance, keypoint) combination by filtering and
+cutting (`derive`). Where the seeds were not visited in score order (unequal score weights), each
+seed threshold is decoded at thresholds 0 instead; where that decoding hit `max_instances`, the
+cap may have cut off instances that a higher threshold would let in; they all score at most the
+lowest score kept (thresholds only lower scores), so the filter stays exact for instance
+thresholds above that score, and the image is decoded directly for the others.
+`exact=True` decodes every combination directly; the
 tests check that both give the same instances.
 
 Metrics per combination:
@@ -250,9 +253,11 @@ def run_grid(cache, samples: Sequence[Sample], spec: GridSpec, base_config=None,
             if grown:
                 # from a shared growth, finishing keeps every instance: `derive` applies the cap
                 # per combination, after its thresholds, as a direct decoding would
-                uncapped = CompositeFieldDecoder(km, cache.stride, base.updated(
-                    seed_threshold=s, instance_threshold=0.0, keypoint_threshold=0.0, max_instances=10 ** 9))
-                shared = {key: finish_entry(cache, key, uncapped, grown[key], s) for key in keys}
+                # (fragment merging still takes part among the `max_instances` strongest, as it does
+                # in a direct decoding)
+                at_zero = CompositeFieldDecoder(km, cache.stride, base.updated(
+                    seed_threshold=s, instance_threshold=0.0, keypoint_threshold=0.0))
+                shared = {key: finish_entry(cache, key, at_zero, grown[key], s, keep_all=True) for key in keys}
             elif not exact:
                 dec0 = decoder_for(s, 0.0, 0.0)
                 for key in keys:

@@ -114,7 +114,14 @@ def augment_config(config: Mapping[str, Any]) -> AugmentConfig:
 
 
 def field_config(config: Mapping[str, Any]) -> FieldConfig:
-    return FieldConfig(**config["fields"])
+    """The encoder's constants; their stride must be the network head's (targets and outputs share one grid)."""
+    fields = FieldConfig(**config["fields"])
+    head_stride = ((config.get("network") or {}).get("head") or {}).get("stride")
+    if head_stride is not None and int(head_stride) != fields.stride:
+        raise UserError(f"fields.stride ({fields.stride}) differs from network.head.stride ({head_stride}): "
+                        f"the targets must lie on the network's field grid; set both, e.g. "
+                        f"--set fields.stride={head_stride} --set network.head.stride={head_stride}")
+    return fields
 
 
 def loss_config(config: Mapping[str, Any]) -> LossConfig:
