@@ -122,6 +122,23 @@ def test_privileged_masks_exactly_the_unannotated_people_and_is_pure():
     assert box[0] < 350 and box[0] + box[2] > 400 and box[1] < 60 and box[1] + box[3] > 200
 
 
+def test_privileged_random_control_moves_the_same_boxes_elsewhere():
+    sample, index = _frame()
+    real = st.privileged([sample], index)[0]
+    control = st.apply_strategy("privileged-random", [sample], index)[0]
+    n0 = len(sample.ignore_boxes)
+    a, b = real.ignore_boxes[n0:], control.ignore_boxes[n0:]
+    assert len(a) == len(b) > 0 and control.extra["masking"]["strategy"] == "privileged-random"
+    np.testing.assert_allclose(b[:, 2:], a[:, 2:])  # same sizes: the same ignored area
+    assert not np.allclose(b[:, :2], a[:, :2])  # in other places
+    assert (b[:, 0] >= 0).all() and (b[:, 0] + b[:, 2] <= sample.width - 1 + 1e-9).all()
+    assert (b[:, 1] >= 0).all() and (b[:, 1] + b[:, 3] <= sample.height - 1 + 1e-9).all()
+    again = st.apply_strategy("privileged-random", [sample], index)[0]
+    np.testing.assert_array_equal(again.ignore_boxes, control.ignore_boxes)  # seeded by image id
+    other = st.apply_strategy("privileged-random", [sample], index, st.MaskConfig(random_seed=1))[0]
+    assert not np.allclose(other.ignore_boxes[n0:, :2], b[:, :2])
+
+
 def test_privileged_leaves_other_frames_alone():
     sample, index = _frame()
     nzsl = replace(sample, extra={"is_mpii": False, "mpii_image": ""})

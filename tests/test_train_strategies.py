@@ -30,3 +30,23 @@ def test_training_with_a_strategy(data_root, tmp_path, strategy, dataset):
     config = config.get("config", config)
     assert config["data"]["strategy"] == strategy
     assert (out / "last.pt").is_file()
+
+
+def test_trainer_draws_sources_by_their_weights(tmp_path):
+    """A FusedRecords training set keeps its weighted sampler in the trainer (weights 1 : 0 -> only
+    the first source's records are drawn)."""
+    from pifhands.data import synthetic
+    from pifhands.data.fusion import fuse
+    from pifhands.train import config as cfg
+    from pifhands.train.trainer import Trainer
+
+    pairs = list(synthetic.iter_samples("bench", "val", 4, "hand-body-nzl"))
+    a, b = pairs[:2], pairs[2:]
+    c = cfg.load_recipe("hand-body-nzl")
+    c["network"]["backbone"] = "compact-tiny"
+    c["train"].update(batch_size=1, workers=0, val_images=0)
+    for weights, allowed in (((1.0, 0.0), {0, 1}), ((0.0, 1.0), {2, 3})):
+        fused = fuse([a, b], ["first", "second"], weights)
+        trainer = Trainer(c, tmp_path / f"run{weights[0]:g}", fused, progress=False)
+        drawn = {int(i if isinstance(i, int) else i[0]) for i in trainer._loader().sampler}
+        assert drawn <= allowed and drawn

@@ -10,6 +10,7 @@ from pathlib import Path
 # 10-30x slower); passive waiting must be chosen before torch starts its thread pool.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from ..data.strategies import STRATEGIES
 from ..errors import UserError
 
 LOG = logging.getLogger(__name__)
@@ -40,8 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="continue a run (default checkpoint: OUT/last.pt)")
     p.add_argument("--dataset", help="dataset name; 'synthetic' trains on the generated world")
     p.add_argument("--data-root", help="folder holding the datasets (default datasets/)")
-    p.add_argument("--strategy", choices=("default", "privileged", "fusion"),
-                   help="masking strategy for partially annotated sources (docs/masking.md)")
+    p.add_argument("--strategy", choices=STRATEGIES,
+                   help="masking strategy for partially annotated sources (docs/masking.md; "
+                        "privileged-random is the ablation's control)")
     p.add_argument("--dataset-weights", help="shares of the '+'-joined --dataset sources, e.g. 0.7,0.3")
     p.add_argument("--preset", help="synthetic world preset (default bench)")
     p.add_argument("--train-images", type=int, help="synthetic training images to generate")

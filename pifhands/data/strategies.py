@@ -49,12 +49,16 @@ LOG = logging.getLogger(__name__)
 
 __all__ = ["STRATEGIES", "MaskConfig", "MpiiPerson", "MpiiIndex", "OutsideBoxesMask", "mpii_index", "image_key",
            "annotated_people", "match_people", "hand_box", "body_box", "jointless_box", "privileged_regions",
-           "privileged_sample", "inverse_mask_sample", "default", "privileged", "inverse_masking", "fusion",
+           "privileged_sample", "privileged_random_sample", "random_boxes_like", "inverse_mask_sample", "default",
+           "privileged", "inverse_masking", "fusion",
            "apply_strategy", "apply_to_records", "ignored_pixels", "masking_source", "is_mpii_frame",
            "stand_in_people", "hand_contained", "hand_box_check", "supervised_boxes", "AnnotatedPerson"]
 
-#: the strategy names `--strategy` accepts
-STRATEGIES = ("default", "privileged", "fusion")
+#: the strategy names `--strategy` accepts; `privileged-random` is the ablation's control (the
+#: privileged boxes' sizes at random places)
+STRATEGIES = ("default", "privileged", "fusion", "privileged-random")
+#: seeds the random places of `privileged-random`
+RANDOM_BOX_SALT = 0x524E44  # "RND"
 
 #: hand-body-nzl: wrist slot of each side and the elbow slots (42 left elbow, 43 right elbow)
 _NZL_WRIST = {"left": 0, "right": 21}
@@ -90,6 +94,8 @@ class MaskConfig:
     Matching: `head_iou` (head-box IoU that makes two people the same), `wrist_match`
     (wrist distance, in head sizes, for the last-resort match; `wrist_match_px` when no head
     size is known).
+
+    Control (`privileged-random`): `random_seed` seeds where the boxes of the same sizes go.
     """
 
     hand_shift: float = HandBoxRule.hand_shift
@@ -107,6 +113,7 @@ class MaskConfig:
     head_iou: float = 0.3
     wrist_match: float = 0.5
     wrist_match_px: float = 30.0
+    random_seed: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -460,6 +467,36 @@ def privileged_sample(sample: Sample, index: MpiiIndex, config: MaskConfig = Mas
                                     "regions": info}})
 
 
+def random_boxes_like(boxes: np.ndarray, width: int, height: int, rng: np.random.Generator) -> np.ndarray:
+    """Boxes (x, y, w, h) of the same sizes as `boxes`, each placed uniformly at random inside the image."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    w = np.minimum(boxes[:, 2], width - 1.0)
+    h = np.minimum(boxes[:, 3], height - 1.0)
+    x = rng.uniform(0.0, 1.0, len(boxes)) * (width - 1.0 - w)
+    y = rng.uniform(0.0, 1.0, len(boxes)) * (height - 1.0 - h)
+    return np.stack([x, y, w, h], axis=1)
+
+
+def privileged_random_sample(sample: Sample, index: MpiiIndex, config: MaskConfig = MaskConfig()) -> Sample:
+    """The ablation's control: privileged masking's boxes, each moved to a random place of the image.
+
+    The same number of boxes of the same sizes (so the same ignored area, up to overlaps), but
+    wherever chance puts them instead of over the unannotated people. The places depend only on
+    `config.random_seed` and the image id.
+    """
+    masked = privileged_sample(sample, index, config)
+    info = masked.extra["masking"]
+    n0 = len(sample.ignore_boxes)
+    added = masked.ignore_boxes[n0:]
+    if info["status"] != "masked" or not len(added):
+        return _with(masked, extra={"masking": dict(info, strategy="privileged-random")})
+    rng = np.random.default_rng([int(config.random_seed), int(sample.image_id) & 0x7FFFFFFF, RANDOM_BOX_SALT])
+    moved = random_boxes_like(added, sample.width, sample.height, rng)
+    return _with(masked, ignore_boxes=np.concatenate([sample.ignore_boxes, moved]),
+                 extra={"masking": dict(info, strategy="privileged-random",
+                                        random_boxes=[[round(float(v), 2) for v in b] for b in moved])})
+
+
 # ---- inverse masking -----------------------------------------------------------------------------
 class OutsideBoxesMask:
     """A (height, width) bool ignore mask that is True outside every box, built only when read.
@@ -547,13 +584,18 @@ def default(samples: Iterable[Sample]) -> list[Sample]:
     return list(samples)
 
 
-def privileged(samples: Iterable[Sample], index: MpiiIndex, config: MaskConfig = MaskConfig()) -> list[Sample]:
-    """Privileged masking on the MPII+NZL samples; other sources pass unchanged."""
+def privileged(samples: Iterable[Sample], index: MpiiIndex, config: MaskConfig = MaskConfig(),
+               randomised: bool = False) -> list[Sample]:
+    """Privileged masking on the MPII+NZL samples; other sources pass unchanged.
+
+    `randomised`: the control `privileged-random` (`privileged_random_sample`) instead.
+    """
     out = []
     n_frames = n_found = 0
+    one = privileged_random_sample if randomised else privileged_sample
     for s in samples:
         if masking_source(s) == "mpii-nzl":
-            s2 = privileged_sample(s, index, config)
+            s2 = one(s, index, config)
             status = s2.extra["masking"]["status"]
             n_frames += status != "not an MPII frame"
             n_found += status == "masked"
@@ -581,7 +623,7 @@ def fusion(samples: Iterable[Sample], index: MpiiIndex | None, config: MaskConfi
 
 def apply_strategy(name: str, samples: Iterable[Sample], index: MpiiIndex | None = None,
                    config: MaskConfig = MaskConfig()) -> list[Sample]:
-    """Apply strategy `name` ('default', 'privileged', 'fusion') to samples.
+    """Apply strategy `name` ('default', 'privileged', 'fusion', or the control 'privileged-random') to samples.
 
     `index` (from `mpii_index`) is required by 'privileged' and 'fusion' when the samples hold
     MPII+NZL frames from MPII.
@@ -595,8 +637,8 @@ def apply_strategy(name: str, samples: Iterable[Sample], index: MpiiIndex | None
     if needs_index and index is None:
         raise ValueError(f"strategy {name!r} needs MPII's complete annotation (an MpiiIndex) for the MPII+NZL "
                          "frames taken from MPII")
-    if name == "privileged":
-        return privileged(samples, index or {}, config)
+    if name in ("privileged", "privileged-random"):
+        return privileged(samples, index or {}, config, randomised=name == "privileged-random")
     return fusion(samples, index, config)
 
 

@@ -73,6 +73,8 @@ class Trainer:
         self.config = json.loads(json.dumps(config))  # a private, JSON-clean copy
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
+        # several sources mixed with weights (`pifhands.data.fusion.FusedRecords`) bring their sampler
+        self._weighted_sampler = getattr(train_records, "sampler", None)
         self.train_records = list(train_records)
         self.val_records = list(val_records)
         self.validate_fn = validate_fn
@@ -161,7 +163,7 @@ class Trainer:
     def _loader(self) -> DataLoader:
         t = self.config["train"]
         start = self.epoch_step * self.batch_size
-        fused = getattr(self.train_records, "sampler", None)  # several sources mixed with weights
+        fused = self._weighted_sampler
         sampler = (fused(self.seed, self.epoch, start) if fused is not None
                    else EpochSampler(len(self.train_records), self.seed, self.epoch, start))
         workers = int(t.get("workers", 0))
