@@ -225,3 +225,16 @@ def test_resume_after_the_process_is_killed(tmp_path):
     assert b["train_state"]["step"] == a["train_state"]["step"] == 16
     for k, v in a["state_dict"].items():
         assert torch.equal(v, b["state_dict"][k]), k
+
+
+def test_a_training_set_smaller_than_one_batch_stops_with_a_message(tmp_path):
+    from pifhands.data import synthetic
+    from pifhands.errors import UserError
+    from pifhands.train.trainer import Trainer
+
+    c = cfg.load_recipe("hand")
+    c["network"]["backbone"] = "compact-tiny"
+    c["train"].update(batch_size=4, val_images=0)
+    records = list(synthetic.iter_samples("bench", "val", 2, "hand"))
+    with pytest.raises(UserError, match="fewer than one batch"):
+        Trainer(c, tmp_path / "run", records, progress=False)

@@ -94,6 +94,10 @@ class Trainer:
         self.use_amp = bool(self.optim_cfg.get("amp")) and self.device.type == "cuda"
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp)
         self.batch_size = int(t["batch_size"])
+        if len(self.train_records) < self.batch_size:
+            # full batches only (drop_last): an epoch would hold no step, and training would loop
+            raise UserError(f"the training set holds {len(self.train_records)} images, fewer than one batch "
+                            f"of {self.batch_size}; use more images or a smaller --batch-size")
         self.steps_per_epoch = max(1, len(self.train_records) // self.batch_size)
         self.total_steps = self.steps_per_epoch * int(t["epochs"])
         self.epoch = 0

@@ -1,0 +1,242 @@
+"""Masking ablation: does privileged masking recover recall, does fusion add right-hand accuracy?
+
+    python benchmarks/ablation.py --minutes 5 --json
+
+Trains `hand-body-nzl` on the synthetic MPII+NZL-like set (bench preset, 40 % of the people
+left unannotated, `pifhands.data.synthetic_layouts`) and on the Panoptic-like set (every
+person's right hand and nothing else; drawn from other scenes than the MPII+NZL-like set), one
+row per strategy, two seeds each, equal training steps for every run, and scores each run on
+fully annotated bench validation images:
+
+| row | training data | strategy |
+|---|---|---|
+| `default` | MPII+NZL-like | as the annotations come |
+| `privileged` | MPII+NZL-like | ignore boxes over the people the complete (MPII-like) annotation lists and MPII+NZL leaves out |
+| `privileged-random` (control) | MPII+NZL-like | the same boxes, each moved to a random place |
+| `fusion` | MPII+NZL-like + Panoptic-like | privileged + inverse masking on the Panoptic-like set |
+| `fusion-no-inverse` (control) | MPII+NZL-like + Panoptic-like | privileged, the Panoptic-like set as it comes |
+
+The step count: `--steps`, or `--minutes` per run converted with the measured seconds per step
+of a short timing run of the `default` row (the strategies cost the same per step). Columns
+(mean and spread = half the range over the seeds): OKS AP and AR over the whole skeleton, over
+the hands (the mean of the left- and right-hand parts) and over the right hand; hand PCK at 0.2
+of the hand box and the pixel AUC (0-30 px) for both hands and for the right hand
+(`pifhands.eval.pck`: hands paired one to one by OKS, an unpaired hand missed at every
+threshold). Each run's result is kept in OUT/runs/ and reused on the next call with the same
+settings, so an interrupted table continues where it stopped.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+# OpenMP threads that spin while waiting starve each other on a busy 2-core machine; passive
+# waiting must be chosen before torch starts its thread pool.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+#: row -> (datasets joined by '+', strategy, is a control)
+ROWS = {
+    "default": ("synthetic-mpii-nzl", "default", False),
+    "privileged": ("synthetic-mpii-nzl", "privileged", False),
+    "privileged-random": ("synthetic-mpii-nzl", "privileged-random", True),
+    "fusion": ("synthetic-mpii-nzl+synthetic-panoptic", "fusion", False),
+    "fusion-no-inverse": ("synthetic-mpii-nzl+synthetic-panoptic", "privileged", True),
+}
+#: the Panoptic-like set is drawn from other scenes than the MPII+NZL-like one
+PANOPTIC_SEED_OFFSET = 7919
+#: the metric columns, in table order
+METRICS = ("AP", "AR", "AP_hands", "AR_hands", "AP_right", "AR_right", "PCK0.2_hands", "AUC_hands",
+           "PCK0.2_right", "AUC_right")
+
+
+def write_layouts(root: Path, preset: str, n_nzl: int, n_panoptic: int) -> dict:
+    """The three synthetic layouts under `root` (kept when already there with the same settings)."""
+    from pifhands.data.synthetic import get_preset
+    from pifhands.data.synthetic_layouts import write_layout
+
+    base = get_preset(preset).split_seed("train")
+    plan = {"synthetic-mpii-nzl": ("mpii-nzl", n_nzl, base), "synthetic-mpii": ("mpii", n_nzl, base),
+            "synthetic-panoptic": ("panoptic", n_panoptic, base + PANOPTIC_SEED_OFFSET)}
+    summary = {}
+    for name, (layout, n, seed) in plan.items():
+        folder = root / name
+        stamp = folder / "ablation_stamp.json"
+        want = {"layout": layout, "n": n, "seed": seed, "preset": preset}
+        if stamp.is_file() and json.loads(stamp.read_text()) == want:
+            summary[name] = want
+            continue
+        t0 = time.perf_counter()
+        info = write_layout(folder, layout, n, seed=seed, preset=preset, split="train")
+        stamp.write_text(json.dumps(want))
+        summary[name] = dict(want, seconds=round(time.perf_counter() - t0, 1),
+                             unannotated_share=info.get("unannotated_share_realised"))
+    return summary
+
+
+def run_config(args, row: str, seed: int, steps: int) -> dict:
+    from pifhands.train import config as cfg
+
+    dataset, strategy, _ = ROWS[row]
+    c = cfg.load_recipe(args.model)
+    c["dataset"] = dataset
+    c["data"].update(root=str(args.data_root), strategy=strategy,
+                     dataset_weights=args.dataset_weights if "+" in dataset else None)
+    c["train"].update(epochs=10_000, max_minutes=None, max_steps=int(steps), seed=int(seed), val_images=0)
+    c["optim"]["schedule_clock"] = "steps"
+    c["masking"]["random_seed"] = int(seed)
+    cfg.apply_overrides(c, args.overrides)
+    return c
+
+
+def train_once(config: dict, out: Path, progress: bool):
+    from pifhands.train.data import dataset_records
+    from pifhands.train.trainer import Trainer
+
+    train = dataset_records(config, "train")
+    trainer = Trainer(config, out, train, [], progress=progress)
+    trainer.run()
+    return trainer
+
+
+def score(trainer, config: dict, val: list) -> dict:
+    """The metric columns of one trained run on the validation pairs."""
+    from pifhands.eval.coco import evaluate_oks
+    from pifhands.eval.pck import hand_metrics
+    from pifhands.predict import Predictor
+    from pifhands.skeletons import get_model
+    from pifhands.train import config as cfg
+
+    km = get_model(config["model"])
+    predictor = Predictor(trainer.eval_network().eval(), decoder=cfg.decoder_settings(config, "synthetic"),
+                          scale=float(config["augment"]["base_scale"]))
+    samples, predictions = [], {}
+    for image, sample in val:
+        samples.append(sample)
+        predictions[sample.image_id] = predictor.predict_arrays([image])[0].annotations
+    whole = evaluate_oks(samples, predictions, km)
+    left = evaluate_oks(samples, predictions, km, keypoints=list(km.parts["left_hand"]))
+    right = evaluate_oks(samples, predictions, km, keypoints=list(km.parts["right_hand"]))
+    pck = hand_metrics(samples, predictions, km, normaliser="box")
+    return {"AP": whole["AP"], "AR": whole["AR"],
+            "AP_hands": (left["AP"] + right["AP"]) / 2, "AR_hands": (left["AR"] + right["AR"]) / 2,
+            "AP_right": right["AP"], "AR_right": right["AR"],
+            "PCK0.2_hands": pck["hands"]["PCK@0.2"], "AUC_hands": pck["hands"]["AUC"],
+            "PCK0.2_right": pck["right_hand"]["PCK@0.2"], "AUC_right": pck["right_hand"]["AUC"],
+            "EPE_hands": pck["hands"]["EPE"], "hands_paired": pck["hands"]["n_paired"],
+            "hands": pck["hands"]["n_hands"]}
+
+
+def seconds_per_step(args, n_steps: int = 30) -> float:
+    """Measured training seconds per step of the `default` row (after a few warm-up steps)."""
+    import tempfile
+
+    config = run_config(args, "default", 0, n_steps)
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = train_once(config, Path(tmp), progress=False)
+        return trainer.train_seconds / max(trainer.step, 1)
+
+
+def summarise(row: str, runs: list[dict], steps: int) -> dict:
+    dataset, strategy, control = ROWS[row]
+    out = {"row": row, "dataset": dataset, "strategy": strategy, "control": control, "steps": steps,
+           "seeds": [r["seed"] for r in runs]}
+    for m in METRICS + ("EPE_hands",):
+        vals = [r["metrics"][m] for r in runs if r["metrics"].get(m) is not None]
+        if vals:
+            out[m] = {"mean": float(np.mean(vals)), "spread": float((max(vals) - min(vals)) / 2),
+                      "values": [float(v) for v in vals]}
+    out["train_minutes"] = round(float(np.mean([r["train_seconds"] for r in runs])) / 60, 2)
+    return out
+
+
+def table(rows: list[dict]) -> str:
+    head = ["row"] + list(METRICS)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["row"] + (" (control)" if r["control"] else "")]
+        for m in METRICS:
+            v = r.get(m)
+            cells.append("–" if v is None else f"{v['mean']:.3f} ± {v['spread']:.3f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--minutes", type=float, default=5.0, help="training minutes per run (sets the step count)")
+    p.add_argument("--steps", type=int, help="training steps per run (instead of --minutes)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    p.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
+    p.add_argument("--model", default="hand-body-nzl", choices=("hand-body-nzl", "hand"))
+    p.add_argument("--train-images", type=int, default=2000, help="MPII+NZL-like training images")
+    p.add_argument("--panoptic-images", type=int, default=1000, help="Panoptic-like training images")
+    p.add_argument("--dataset-weights", default="0.7,0.3", help="MPII+NZL-like, Panoptic-like shares (fusion rows)")
+    p.add_argument("--val-images", type=int, default=100, help="fully annotated bench validation images")
+    p.add_argument("--data-root", type=Path, default=Path("/tmp/pifhands-ablation/datasets"))
+    p.add_argument("--out", type=Path, default=Path("/tmp/pifhands-ablation/out"))
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--json", action="store_true", help="print only the JSON rows, one per line")
+    args = p.parse_args(argv)
+
+    from pifhands.data import synthetic
+
+    def say(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    t_start = time.perf_counter()
+    layouts = write_layouts(args.data_root, "bench", args.train_images, args.panoptic_images)
+    say(f"layouts: {json.dumps(layouts)}")
+    steps = args.steps
+    rate = None
+    if not steps:
+        rate = seconds_per_step(args)
+        steps = max(1, int(args.minutes * 60 / rate))
+        say(f"{rate:.3f} s per step measured: {args.minutes:g} minutes = {steps} steps per run")
+    val = list(synthetic.iter_samples("bench", "val", args.val_images, args.model))
+    runs_dir = args.out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    results: dict[str, list[dict]] = {}
+    for row in args.rows:
+        for seed in args.seeds:
+            config = run_config(args, row, seed, steps)
+            key = {"row": row, "seed": seed, "steps": steps, "model": args.model, "val_images": args.val_images,
+                   "layouts": {k: {kk: v[kk] for kk in ("n", "seed")} for k, v in layouts.items()},
+                   "weights": config["data"]["dataset_weights"], "overrides": args.overrides}
+            cached = runs_dir / f"{row}-seed{seed}.json"
+            if cached.is_file():
+                old = json.loads(cached.read_text())
+                if old.get("key") == key:
+                    results.setdefault(row, []).append(old)
+                    say(f"{row} seed {seed}: reused {cached}")
+                    continue
+            t0 = time.perf_counter()
+            trainer = train_once(config, args.out / f"{row}-seed{seed}", progress=not args.json)
+            metrics = score(trainer, config, val)
+            run = {"key": key, "seed": seed, "steps": trainer.step, "train_seconds": trainer.train_seconds,
+                   "wall_seconds": round(time.perf_counter() - t0, 1), "metrics": metrics}
+            cached.write_text(json.dumps(run, indent=1))
+            results.setdefault(row, []).append(run)
+            say(f"{row} seed {seed}: " + ", ".join(f"{m} {metrics[m]:.3f}" for m in METRICS
+                                                   if metrics.get(m) is not None))
+    rows = [summarise(row, results[row], steps) for row in args.rows]
+    (args.out / "ablation.json").write_text(json.dumps({"rows": rows, "layouts": layouts,
+                                                       "seconds_per_step": rate, "steps": steps}, indent=1))
+    (args.out / "ablation.md").write_text(table(rows) + "\n")
+    for r in rows:
+        print(json.dumps(r))
+    if not args.json:
+        print(table(rows))
+    say(f"total {(time.perf_counter() - t_start) / 60:.1f} min; table in {args.out / 'ablation.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
