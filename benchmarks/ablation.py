@@ -22,8 +22,10 @@ of a short timing run of the `default` row (the strategies cost the same per ste
 the hands (the mean of the left- and right-hand parts) and over the right hand; hand PCK at 0.2
 of the hand box and the pixel AUC (0-30 px) for both hands and for the right hand
 (`pifhands.eval.pck`: hands paired one to one by OKS, an unpaired hand missed at every
-threshold). Each run's result is kept in OUT/runs/ and reused on the next call with the same
-settings, so an interrupted table continues where it stopped.
+threshold); and the mean CIF confidence at the field cell of every ground-truth hand, right-hand
+and arm joint, before decoding (what the network learnt a hand looks like). Each run's result is
+kept in OUT/runs/ and reused on the next call with the same settings, so an interrupted table
+continues where it stopped; `--rescore` recomputes the metrics from the runs' checkpoints.
 """
 from __future__ import annotations
 
@@ -54,7 +56,7 @@ ROWS = {
 PANOPTIC_SEED_OFFSET = 7919
 #: the metric columns, in table order
 METRICS = ("AP", "AR", "AP_hands", "AR_hands", "AP_right", "AR_right", "PCK0.2_hands", "AUC_hands",
-           "PCK0.2_right", "AUC_right")
+           "PCK0.2_right", "AUC_right", "conf_hands", "conf_right", "conf_arms")
 
 
 def write_layouts(root: Path, preset: str, n_nzl: int, n_panoptic: int) -> dict:
@@ -106,8 +108,31 @@ def train_once(config: dict, out: Path, progress: bool):
     return trainer
 
 
-def score(trainer, config: dict, val: list) -> dict:
-    """The metric columns of one trained run on the validation pairs."""
+def field_confidence(predictor, image: np.ndarray, sample) -> np.ndarray:
+    """(N, K) CIF confidence at the field cell nearest to each ground-truth keypoint (nan: not labelled).
+
+    What the network says at the joints before any decoding: the most direct measure of whether
+    it learnt that a hand is a hand (default training on partly annotated people teaches it that
+    some are background).
+    """
+    from pifhands.eval.fieldcache import network_fields
+
+    cif, _, fx, fy, _ = network_fields(predictor, image)
+    stride = predictor.net.stride
+    gh, gw = cif.shape[2:]
+    out = np.full((len(sample.annotations), cif.shape[0]), np.nan)
+    for n, a in enumerate(sample.annotations):
+        kp = a.keypoints
+        lab = kp[:, 2] > 0
+        j = np.clip(np.round(((kp[:, 0] + 0.5) * fx - 0.5) / stride).astype(int), 0, gw - 1)
+        i = np.clip(np.round(((kp[:, 1] + 0.5) * fy - 0.5) / stride).astype(int), 0, gh - 1)
+        k = np.arange(cif.shape[0])
+        out[n, lab] = cif[k[lab], 0, i[lab], j[lab]]
+    return out
+
+
+def score(network, config: dict, val: list) -> dict:
+    """The metric columns of one trained run (a network or a checkpoint path) on the validation pairs."""
     from pifhands.eval.coco import evaluate_oks
     from pifhands.eval.pck import hand_metrics
     from pifhands.predict import Predictor
@@ -115,12 +140,16 @@ def score(trainer, config: dict, val: list) -> dict:
     from pifhands.train import config as cfg
 
     km = get_model(config["model"])
-    predictor = Predictor(trainer.eval_network().eval(), decoder=cfg.decoder_settings(config, "synthetic"),
+    predictor = Predictor(network, decoder=cfg.decoder_settings(config, "synthetic"),
                           scale=float(config["augment"]["base_scale"]))
-    samples, predictions = [], {}
+    samples, predictions, conf = [], {}, []
     for image, sample in val:
         samples.append(sample)
         predictions[sample.image_id] = predictor.predict_arrays([image])[0].annotations
+        conf.append(field_confidence(predictor, image, sample))
+    conf = np.concatenate(conf) if conf else np.zeros((0, km.n_keypoints))
+    left_idx, right_idx = list(km.parts["left_hand"]), list(km.parts["right_hand"])
+    arm_idx = [k for k in range(km.n_keypoints) if k not in set(left_idx) | set(right_idx)]
     whole = evaluate_oks(samples, predictions, km)
     left = evaluate_oks(samples, predictions, km, keypoints=list(km.parts["left_hand"]))
     right = evaluate_oks(samples, predictions, km, keypoints=list(km.parts["right_hand"]))
@@ -131,7 +160,10 @@ def score(trainer, config: dict, val: list) -> dict:
             "PCK0.2_hands": pck["hands"]["PCK@0.2"], "AUC_hands": pck["hands"]["AUC"],
             "PCK0.2_right": pck["right_hand"]["PCK@0.2"], "AUC_right": pck["right_hand"]["AUC"],
             "EPE_hands": pck["hands"]["EPE"], "hands_paired": pck["hands"]["n_paired"],
-            "hands": pck["hands"]["n_hands"]}
+            "hands": pck["hands"]["n_hands"],
+            "conf_hands": float(np.nanmean(conf[:, left_idx + right_idx])),
+            "conf_right": float(np.nanmean(conf[:, right_idx])),
+            "conf_arms": float(np.nanmean(conf[:, arm_idx])) if arm_idx else None}
 
 
 def seconds_per_step(args, n_steps: int = 30) -> float:
@@ -175,7 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, help="training steps per run (instead of --minutes)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
-    p.add_argument("--model", default="hand-body-nzl", choices=("hand-body-nzl", "hand"))
+    p.add_argument("--model", default="hand-body-nzl", choices=("hand-body-nzl",),
+                   help="the model with both hands and arms (left, right and whole-skeleton columns)")
     p.add_argument("--train-images", type=int, default=2000, help="MPII+NZL-like training images")
     p.add_argument("--panoptic-images", type=int, default=1000, help="Panoptic-like training images")
     p.add_argument("--dataset-weights", default="0.7,0.3", help="MPII+NZL-like, Panoptic-like shares (fusion rows)")
@@ -184,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("/tmp/pifhands-ablation/out"))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--json", action="store_true", help="print only the JSON rows, one per line")
+    p.add_argument("--rescore", action="store_true",
+                   help="recompute the metrics of finished runs from their OUT/<row>-seed<k>/last.pt (no training)")
     args = p.parse_args(argv)
 
     from pifhands.data import synthetic
@@ -214,12 +249,18 @@ def main(argv: list[str] | None = None) -> int:
             if cached.is_file():
                 old = json.loads(cached.read_text())
                 if old.get("key") == key:
+                    last = args.out / f"{row}-seed{seed}" / "last.pt"
+                    if args.rescore and last.is_file():
+                        old["metrics"] = score(str(last), config, val)
+                        cached.write_text(json.dumps(old, indent=1))
+                        say(f"{row} seed {seed}: rescored from {last}")
+                    else:
+                        say(f"{row} seed {seed}: reused {cached}")
                     results.setdefault(row, []).append(old)
-                    say(f"{row} seed {seed}: reused {cached}")
                     continue
             t0 = time.perf_counter()
             trainer = train_once(config, args.out / f"{row}-seed{seed}", progress=not args.json)
-            metrics = score(trainer, config, val)
+            metrics = score(trainer.eval_network().eval(), config, val)
             run = {"key": key, "seed": seed, "steps": trainer.step, "train_seconds": trainer.train_seconds,
                    "wall_seconds": round(time.perf_counter() - t0, 1), "metrics": metrics}
             cached.write_text(json.dumps(run, indent=1))
