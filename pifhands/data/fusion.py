@@ -30,7 +30,7 @@ from torch.utils.data import Sampler
 
 from ..errors import UserError
 from .annotation import Sample
-from .strategies import STRATEGIES, MaskConfig, MpiiIndex, apply_to_records, mpii_index
+from .strategies import PRIVILEGED_STRATEGIES, STRATEGIES, MaskConfig, MpiiIndex, apply_to_records, mpii_index
 
 LOG = logging.getLogger(__name__)
 
@@ -224,7 +224,7 @@ def _summary(records: Sequence[Record]) -> dict[str, int]:
            "not_in_index": 0}
     for _, s in records:
         m = s.extra.get("masking") or {}
-        if m.get("strategy") in ("privileged", "privileged-random"):
+        if m.get("strategy") in PRIVILEGED_STRATEGIES:
             if m.get("status") == "masked":
                 out["masked"] += 1
                 out["unannotated_people"] += int(m.get("unannotated_people", 0))
@@ -283,7 +283,7 @@ def load_training_records(dataset: str, data_root: str | Path, model: str, split
         recs = list(load_records(name, root / name, model, split))
         lists.append(recs[: n or None])
     index = None
-    if strategy in ("privileged", "privileged-random", "fusion"):
+    if strategy in PRIVILEGED_STRATEGIES + ("fusion",):
         index = {}
         for name in names:
             comp = companion_mpii(name)
@@ -291,8 +291,8 @@ def load_training_records(dataset: str, data_root: str | Path, model: str, split
                 continue
             folder = Path(mpii_folder) if mpii_folder is not None else root / comp
             index.update(load_mpii_index(folder, comp, split))
-        if strategy != "fusion" and not any(companion_mpii(nm) for nm in names):
-            LOG.warning("strategy privileged: none of %s is an MPII+NZL-like set; nothing to mask", dataset)
+        if strategy in PRIVILEGED_STRATEGIES and not any(companion_mpii(nm) for nm in names):
+            LOG.warning("strategy %s: none of %s is an MPII+NZL-like set; nothing to mask", strategy, dataset)
     fused = fuse(lists, names, weights, strategy, index, mask_config)
     for name, s in fused.summary.items():
         LOG.info("%s (%s, %s): %s", name, split, strategy, ", ".join(f"{k} {v}" for k, v in s.items()))

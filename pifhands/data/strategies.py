@@ -47,7 +47,7 @@ from .handbox import ARM_JOINTS, HandBoxRule, estimate_hand_box
 
 LOG = logging.getLogger(__name__)
 
-__all__ = ["STRATEGIES", "MaskConfig", "MpiiPerson", "MpiiIndex", "OutsideBoxesMask", "mpii_index", "image_key",
+__all__ = ["STRATEGIES", "PRIVILEGED_STRATEGIES", "MaskConfig", "MpiiPerson", "MpiiIndex", "OutsideBoxesMask", "mpii_index", "image_key",
            "annotated_people", "match_people", "hand_box", "body_box", "jointless_box", "privileged_regions",
            "privileged_sample", "privileged_random_sample", "random_boxes_like", "inverse_mask_sample", "default",
            "privileged", "inverse_masking", "fusion",
@@ -57,6 +57,8 @@ __all__ = ["STRATEGIES", "MaskConfig", "MpiiPerson", "MpiiIndex", "OutsideBoxesM
 #: the strategy names `--strategy` accepts; `privileged-random` is the ablation's control (the
 #: privileged boxes' sizes at random places)
 STRATEGIES = ("default", "privileged", "fusion", "privileged-random")
+#: the strategies that mask MPII+NZL frames by privileged masking alone (they need the MPII index)
+PRIVILEGED_STRATEGIES = ("privileged", "privileged-random")
 #: seeds the random places of `privileged-random`
 RANDOM_BOX_SALT = 0x524E44  # "RND"
 
@@ -637,7 +639,7 @@ def apply_strategy(name: str, samples: Iterable[Sample], index: MpiiIndex | None
     if needs_index and index is None:
         raise ValueError(f"strategy {name!r} needs MPII's complete annotation (an MpiiIndex) for the MPII+NZL "
                          "frames taken from MPII")
-    if name in ("privileged", "privileged-random"):
+    if name in PRIVILEGED_STRATEGIES:
         return privileged(samples, index or {}, config, randomised=name == "privileged-random")
     return fusion(samples, index, config)
 

@@ -576,11 +576,11 @@ class CompositeFieldDecoder:
         have = both.any(axis=1)
         if have.any():
             frag_scale[have] = np.nanmedian(ratio[have], axis=1)
-        free = (found.astype(np.float32) @ self._gap_inner.T) == 0          # (n, P): no inner joint
+        found_f = found.astype(np.float32)
+        free = (found_f @ self._gap_inner.T) == 0          # (n, P): no inner joint
         ends_u = found[:, self._gap_u] & free
         ends_v = found[:, self._gap_v] & free
         # pairs with no keypoint type in common and at least one free path between them
-        found_f = found.astype(np.float32)
         disjoint = (found_f @ found_f.T) == 0
         np.fill_diagonal(disjoint, False)
         linked = (ends_u.astype(np.float32) @ ends_v.T.astype(np.float32)) > 0
@@ -600,8 +600,7 @@ class CompositeFieldDecoder:
         q, g = np.nonzero(ends_u[pi] & ends_v[pj])
         ci, cj = pi[q], pj[q]
         d = np.linalg.norm(xy[ci, self._gap_u[g]] - xy[cj, self._gap_v[g]], axis=1)
-        si, sj = frag_scale[ci], frag_scale[cj]
-        sc = np.where(np.isnan(sj), si, np.where(np.isnan(si), sj, np.maximum(si, sj)))
+        sc = np.fmax(frag_scale[ci], frag_scale[cj])  # the larger scale, or the one that is known
         rel = d / np.maximum(sc * self._gap_len[g], 1e-9)
         ok = rel <= self.config.merge_slack  # NaN scale (two lone joints) never passes
         rel, ci, cj = rel[ok], ci[ok], cj[ok]
@@ -693,6 +692,7 @@ class CompositeFieldDecoder:
             near = np.tril(d2 < radius2[idx, t][None, :], k=-1)  # i ranks above j and covers it
             suppressed[idx[near.any(axis=1)], t] = True
         conf[suppressed] = 0.0
+
 
 def decode(cif: np.ndarray, caf: np.ndarray, model: KeypointModel | str, config: DecoderConfig = DecoderConfig(),
            stride: int = 8) -> list[Annotation]:
