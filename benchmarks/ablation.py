@@ -1,12 +1,16 @@
 """Masking ablation: does privileged masking recover recall, does fusion add right-hand accuracy?
 
     python benchmarks/ablation.py --minutes 5 --json
+    python benchmarks/ablation.py --model hand --minutes 5 --json
 
-Trains `hand-body-nzl` on the synthetic MPII+NZL-like set (bench preset, 40 % of the people
+Trains `hand-body-nzl` (or `hand`) on the synthetic MPII+NZL-like set (bench preset, 40 % of the people
 left unannotated, `pifhands.data.synthetic_layouts`) and on the Panoptic-like set (every
 person's right hand and nothing else; drawn from other scenes than the MPII+NZL-like set), one
 row per strategy, two seeds each, equal training steps for every run, and scores each run on
-fully annotated bench validation images:
+fully annotated bench validation images. In `hand-body-nzl` the Panoptic-like set's unannotated
+types (left hand, arms) are ignored with every strategy, so inverse masking can only remove true
+negatives there; in `hand` (one hand type, no sides) its left hands are unannotated hands, the
+case inverse masking is for:
 
 | row | training data | strategy |
 |---|---|---|
@@ -131,10 +135,38 @@ def field_confidence(predictor, image: np.ndarray, sample) -> np.ndarray:
     return out
 
 
+def _right_hands_only(sample):
+    """The sample with its left hands marked crowd (`hand` model): detections on them are neither hits nor misses."""
+    from dataclasses import replace
+
+    anns = [a if a.extra.get("side") == "right" else replace(a, iscrowd=True) for a in sample.annotations]
+    return replace(sample, annotations=anns)
+
+
+def _right_hand_rows(samples, errors, km):
+    """The right-hand rows of `collect_errors` over every hand (`hand` model): each hand paired among all."""
+    from pifhands.eval.coco import part_instance
+    from pifhands.eval.pck import KeypointErrors
+
+    sel = np.arange(km.n_keypoints)
+    right = np.array([a.extra.get("side") == "right" for s in samples for a in s.annotations
+                      if not a.iscrowd and part_instance(a, km, sel)], dtype=bool)
+    if len(right) != len(errors.paired):
+        raise RuntimeError("right-hand rows do not line up with the collected errors")
+    return KeypointErrors(errors.names, errors.errors[right], errors.norm[right], errors.paired[right],
+                          errors.image_ids[right])
+
+
 def score(network, config: dict, val: list) -> dict:
-    """The metric columns of one trained run (a network or a checkpoint path) on the validation pairs."""
+    """The metric columns of one trained run (a network or a checkpoint path) on the validation pairs.
+
+    `hand-body-nzl`: whole skeleton, hands (mean of the two hand parts), right-hand part.
+    `hand` (one instance per hand, no sides): the whole-skeleton and hands columns are the same
+    (every hand), the right-hand columns score the right hands with the left ones marked crowd
+    (AP: detections on a left hand are ignored) or select the right-hand rows of PCK (hands paired among all hands).
+    """
     from pifhands.eval.coco import evaluate_oks
-    from pifhands.eval.pck import hand_metrics
+    from pifhands.eval.pck import collect_errors, hand_metrics, hand_summary
     from pifhands.predict import Predictor
     from pifhands.skeletons import get_model
     from pifhands.train import config as cfg
@@ -142,27 +174,39 @@ def score(network, config: dict, val: list) -> dict:
     km = get_model(config["model"])
     predictor = Predictor(network, decoder=cfg.decoder_settings(config, "synthetic"),
                           scale=float(config["augment"]["base_scale"]))
-    samples, predictions, conf = [], {}, []
+    samples, predictions, conf, right_rows = [], {}, [], []
     for image, sample in val:
         samples.append(sample)
         predictions[sample.image_id] = predictor.predict_arrays([image])[0].annotations
         conf.append(field_confidence(predictor, image, sample))
+        right_rows.extend(a.extra.get("side") == "right" for a in sample.annotations)
     conf = np.concatenate(conf) if conf else np.zeros((0, km.n_keypoints))
-    left_idx, right_idx = list(km.parts["left_hand"]), list(km.parts["right_hand"])
-    arm_idx = [k for k in range(km.n_keypoints) if k not in set(left_idx) | set(right_idx)]
     whole = evaluate_oks(samples, predictions, km)
-    left = evaluate_oks(samples, predictions, km, keypoints=list(km.parts["left_hand"]))
-    right = evaluate_oks(samples, predictions, km, keypoints=list(km.parts["right_hand"]))
-    pck = hand_metrics(samples, predictions, km, normaliser="box")
-    return {"AP": whole["AP"], "AR": whole["AR"],
-            "AP_hands": (left["AP"] + right["AP"]) / 2, "AR_hands": (left["AR"] + right["AR"]) / 2,
+    if "right_hand" in km.parts:
+        left_idx, right_idx = list(km.parts["left_hand"]), list(km.parts["right_hand"])
+        arm_idx = [k for k in range(km.n_keypoints) if k not in set(left_idx) | set(right_idx)]
+        left = evaluate_oks(samples, predictions, km, keypoints=left_idx)
+        right = evaluate_oks(samples, predictions, km, keypoints=right_idx)
+        hands_ap, hands_ar = (left["AP"] + right["AP"]) / 2, (left["AR"] + right["AR"]) / 2
+        pck = hand_metrics(samples, predictions, km, normaliser="box")
+        pck_hands, pck_right = pck["hands"], pck["right_hand"]
+        conf_hands, conf_right = conf[:, left_idx + right_idx], conf[:, right_idx]
+    else:  # one instance per hand; sides from the synthetic ground truth
+        arm_idx = []
+        right = evaluate_oks([_right_hands_only(s) for s in samples], predictions, km)
+        hands_ap, hands_ar = whole["AP"], whole["AR"]
+        errors = collect_errors(samples, predictions, km, normaliser="box")
+        pck_hands = hand_summary(errors, "box")
+        pck_right = hand_summary(_right_hand_rows(samples, errors, km), "box")
+        conf_hands, conf_right = conf, conf[np.asarray(right_rows, dtype=bool)]
+    return {"AP": whole["AP"], "AR": whole["AR"], "AP_hands": hands_ap, "AR_hands": hands_ar,
             "AP_right": right["AP"], "AR_right": right["AR"],
-            "PCK0.2_hands": pck["hands"]["PCK@0.2"], "AUC_hands": pck["hands"]["AUC"],
-            "PCK0.2_right": pck["right_hand"]["PCK@0.2"], "AUC_right": pck["right_hand"]["AUC"],
-            "EPE_hands": pck["hands"]["EPE"], "hands_paired": pck["hands"]["n_paired"],
-            "hands": pck["hands"]["n_hands"],
-            "conf_hands": float(np.nanmean(conf[:, left_idx + right_idx])),
-            "conf_right": float(np.nanmean(conf[:, right_idx])),
+            "PCK0.2_hands": pck_hands["PCK@0.2"], "AUC_hands": pck_hands["AUC"],
+            "PCK0.2_right": pck_right["PCK@0.2"], "AUC_right": pck_right["AUC"],
+            "EPE_hands": pck_hands["EPE"], "hands_paired": pck_hands["n_paired"],
+            "hands": pck_hands["n_hands"],
+            "conf_hands": float(np.nanmean(conf_hands)),
+            "conf_right": float(np.nanmean(conf_right)),
             "conf_arms": float(np.nanmean(conf[:, arm_idx])) if arm_idx else None}
 
 
@@ -207,19 +251,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, help="training steps per run (instead of --minutes)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
-    p.add_argument("--model", default="hand-body-nzl", choices=("hand-body-nzl",),
-                   help="the model with both hands and arms (left, right and whole-skeleton columns)")
+    p.add_argument("--model", default="hand-body-nzl", choices=("hand-body-nzl", "hand"),
+                   help="'hand-body-nzl' (both hands and arms: whole-skeleton, hands and right-hand columns) or "
+                        "'hand' (one instance per hand: left hands are unannotated hands in the Panoptic-like set, "
+                        "the case inverse masking is for)")
     p.add_argument("--train-images", type=int, default=2000, help="MPII+NZL-like training images")
     p.add_argument("--panoptic-images", type=int, default=1000, help="Panoptic-like training images")
     p.add_argument("--dataset-weights", default="0.7,0.3", help="MPII+NZL-like, Panoptic-like shares (fusion rows)")
     p.add_argument("--val-images", type=int, default=100, help="fully annotated bench validation images")
     p.add_argument("--data-root", type=Path, default=Path("/tmp/pifhands-ablation/datasets"))
-    p.add_argument("--out", type=Path, default=Path("/tmp/pifhands-ablation/out"))
+    p.add_argument("--out", type=Path, default=None,
+                   help="runs and table (default /tmp/pifhands-ablation/out, out-hand for --model hand)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--json", action="store_true", help="print only the JSON rows, one per line")
     p.add_argument("--rescore", action="store_true",
                    help="recompute the metrics of finished runs from their OUT/<row>-seed<k>/last.pt (no training)")
     args = p.parse_args(argv)
+    if args.out is None:
+        args.out = Path("/tmp/pifhands-ablation") / ("out" if args.model == "hand-body-nzl" else f"out-{args.model}")
 
     from pifhands.data import synthetic
 
