@@ -135,26 +135,16 @@ def field_confidence(predictor, image: np.ndarray, sample) -> np.ndarray:
     return out
 
 
+def _is_right(annotation) -> bool:
+    return annotation.extra.get("side") == "right"
+
+
 def _right_hands_only(sample):
     """The sample with its left hands marked crowd (`hand` model): detections on them are neither hits nor misses."""
     from dataclasses import replace
 
-    anns = [a if a.extra.get("side") == "right" else replace(a, iscrowd=True) for a in sample.annotations]
+    anns = [a if _is_right(a) else replace(a, iscrowd=True) for a in sample.annotations]
     return replace(sample, annotations=anns)
-
-
-def _right_hand_rows(samples, errors, km):
-    """The right-hand rows of `collect_errors` over every hand (`hand` model): each hand paired among all."""
-    from pifhands.eval.coco import part_instance
-    from pifhands.eval.pck import KeypointErrors
-
-    sel = np.arange(km.n_keypoints)
-    right = np.array([a.extra.get("side") == "right" for s in samples for a in s.annotations
-                      if not a.iscrowd and part_instance(a, km, sel)], dtype=bool)
-    if len(right) != len(errors.paired):
-        raise RuntimeError("right-hand rows do not line up with the collected errors")
-    return KeypointErrors(errors.names, errors.errors[right], errors.norm[right], errors.paired[right],
-                          errors.image_ids[right])
 
 
 def score(network, config: dict, val: list) -> dict:
@@ -179,7 +169,7 @@ def score(network, config: dict, val: list) -> dict:
         samples.append(sample)
         predictions[sample.image_id] = predictor.predict_arrays([image])[0].annotations
         conf.append(field_confidence(predictor, image, sample))
-        right_rows.extend(a.extra.get("side") == "right" for a in sample.annotations)
+        right_rows.extend(_is_right(a) for a in sample.annotations)
     conf = np.concatenate(conf) if conf else np.zeros((0, km.n_keypoints))
     whole = evaluate_oks(samples, predictions, km)
     if "right_hand" in km.parts:
@@ -195,9 +185,8 @@ def score(network, config: dict, val: list) -> dict:
         arm_idx = []
         right = evaluate_oks([_right_hands_only(s) for s in samples], predictions, km)
         hands_ap, hands_ar = whole["AP"], whole["AR"]
-        errors = collect_errors(samples, predictions, km, normaliser="box")
-        pck_hands = hand_summary(errors, "box")
-        pck_right = hand_summary(_right_hand_rows(samples, errors, km), "box")
+        pck_hands = hand_summary(collect_errors(samples, predictions, km, normaliser="box"), "box")
+        pck_right = hand_summary(collect_errors(samples, predictions, km, normaliser="box", report=_is_right), "box")
         conf_hands, conf_right = conf, conf[np.asarray(right_rows, dtype=bool)]
     return {"AP": whole["AP"], "AR": whole["AR"], "AP_hands": hands_ap, "AR_hands": hands_ar,
             "AP_right": right["AP"], "AR_right": right["AR"],

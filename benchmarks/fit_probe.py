@@ -27,19 +27,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def positive_cells(raw_cif, targets, head):
-    """Confidences and position errors (input px) of a network's CIF at the target's positive cells."""
-    import torch
-
-    from pifhands.network.heads import regression_parts
-
-    xy, _, _ = regression_parts(raw_cif, 1, head)
-    conf_t, txy = targets["cif_conf"], targets["cif_xy"]
-    pos = (conf_t == 1) & torch.isfinite(txy).all(2)
-    err = (xy[:, :, 0].permute(0, 1, 3, 4, 2)[pos] - txy.permute(0, 1, 3, 4, 2)[pos]).norm(dim=1)
-    return torch.sigmoid(raw_cif[:, :, 0])[pos], err
-
-
 def memorise(args) -> int:
     import torch
 
@@ -47,7 +34,7 @@ def memorise(args) -> int:
     from pifhands.data.augment import augment
     from pifhands.data.loader import to_float
     from pifhands.fields.encoder import encode_sample
-    from pifhands.network.losses import composite_loss
+    from pifhands.network.losses import cif_positive_fit, composite_loss
     from pifhands.network.model import NetworkConfig, PoseNetwork
     from pifhands.train import config as cfg
     from pifhands.train.trainer import build_optimizer
@@ -75,16 +62,15 @@ def memorise(args) -> int:
         g["lr"] = float(c["optim"]["lr"])
     loss_cfg, clip = cfg.loss_config(c), float(c["optim"].get("clip_grad_norm") or 0)
     t0 = time.perf_counter()
-    rows = []
     for step in range(args.steps + 1):
         if step % args.every == 0 or step == args.steps:
             net.eval()
             with torch.no_grad():
-                conf, err = positive_cells(net(x)["cif"], targets, net.config.head)
-            rows.append({"step": step, "seconds": round(time.perf_counter() - t0, 1),
-                         "positive_conf": round(float(conf.median()), 3), "error_px": round(float(err.median()), 2),
-                         "positive_cells": int(conf.numel())})
-            print(json.dumps(rows[-1]), flush=True)
+                conf, err = cif_positive_fit(net(x)["cif"], targets, net.config.head)
+            print(json.dumps({"step": step, "seconds": round(time.perf_counter() - t0, 1),
+                              "positive_conf": round(float(conf.median()), 3),
+                              "error_px": round(float(err.median()), 2), "positive_cells": int(conf.numel())}),
+                  flush=True)
             net.train()
         if step == args.steps:
             break
@@ -106,6 +92,7 @@ def fields(args) -> int:
     from pifhands.fields.encoder import encode_sample
     from pifhands.fields.meta import FieldConfig
     from pifhands.network.checkpoint import load_network, read_checkpoint
+    from pifhands.network.losses import cif_positive_fit
 
     data = read_checkpoint(args.checkpoint)
     net = load_network(data).eval()
@@ -118,7 +105,7 @@ def fields(args) -> int:
         t = {k: torch.from_numpy(v)[None] for k, v in encode_sample(s, out.shape[1], out.shape[0], fc).to_dict().items()}
         with torch.no_grad():
             raw = net(to_float(torch.from_numpy(out).permute(2, 0, 1)[None]))
-        conf, err = positive_cells(raw["cif"], t, net.config.head)
+        conf, err = cif_positive_fit(raw["cif"], t, net.config.head)
         confs.append(conf.numpy())
         errs.append(err.numpy() / scale)
     conf, err = np.concatenate(confs), np.concatenate(errs)

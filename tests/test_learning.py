@@ -18,8 +18,7 @@ from pifhands.data.augment import augment
 from pifhands.data.loader import to_float
 from pifhands.eval.coco import evaluate_oks
 from pifhands.fields.encoder import encode_sample
-from pifhands.network.heads import regression_parts
-from pifhands.network.losses import composite_loss
+from pifhands.network.losses import cif_positive_fit, composite_loss
 from pifhands.network.model import NetworkConfig, PoseNetwork
 from pifhands.predict import Predictor
 from pifhands.skeletons import get_model
@@ -79,10 +78,7 @@ def test_the_network_fits_one_crop_and_its_decoding_scores_high_ap():
     net.eval()
     with torch.no_grad():
         raw = net(x)
-    xy, _, _ = regression_parts(raw["cif"], 1, net.config.head)
-    positive = (tg["cif_conf"] == 1) & torch.isfinite(tg["cif_xy"]).all(2)
-    err = (xy[:, :, 0].permute(0, 1, 3, 4, 2)[positive] - tg["cif_xy"].permute(0, 1, 3, 4, 2)[positive]).norm(dim=1)
-    conf = torch.sigmoid(raw["cif"][:, :, 0])[positive]
+    conf, err = cif_positive_fit(raw["cif"], tg, net.config.head)
     assert float(conf.median()) > 0.5, "confidence at the positive cells did not rise"
     assert float(err.median()) < 1.5, "positions did not fit (median error in px)"
     # the decoder reads what the losses taught: the fitted crop decodes to its own ground truth

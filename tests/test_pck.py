@@ -290,3 +290,25 @@ def test_eval_command_reports_the_metric_set(tmp_path):
     assert metrics["oks"]["all"]["AP"] == pytest.approx(stats["AP"])
     assert metrics["hands"]["hand"]["n_hands"] > 0 and metrics["timing"]["decoder_ms_per_image"] >= 0
     assert (tmp_path / "plots" / "hand_pck_curve.png").is_file()
+
+
+def test_collect_errors_reports_a_subset_paired_among_all_instances():
+    """`report` keeps rows for some ground truths only; the pairing still sees every instance."""
+    from dataclasses import replace
+
+    from pifhands.data import synthetic
+    from pifhands.eval.pck import collect_errors, hand_summary
+
+    samples = [s for _, s in synthetic.iter_samples("bench", "val", 4, "hand")]
+    def is_right(a):
+        return a.extra.get("side") == "right"
+    n_right = sum(is_right(a) for s in samples for a in s.annotations)
+    perfect = {s.image_id: [replace(a, score=1.0) for a in s.annotations] for s in samples}
+    errors = collect_errors(samples, perfect, "hand", normaliser="box", report=is_right)
+    assert errors.n_instances == n_right > 0
+    assert hand_summary(errors, "box")["PCK@0.2"] == 1.0
+    # against right hands alone, equal-score left-hand predictions take right hands' places
+    alone = [replace(s, annotations=[a for a in s.annotations if is_right(a)]) for s in samples]
+    assert hand_summary(collect_errors(alone, perfect, "hand", normaliser="box"), "box")["PCK@0.2"] < 1.0
+    lefts = {k: [a for a in v if not is_right(a)] for k, v in perfect.items()}
+    assert hand_summary(collect_errors(samples, lefts, "hand", normaliser="box", report=is_right), "box")["PCK@0.2"] < 0.1

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable, Mapping, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -111,11 +111,15 @@ def _normaliser(a: Annotation, model: KeypointModel, keypoints: Sequence[int] | 
 
 def collect_errors(samples: Iterable[Sample], predictions: Mapping[int, Sequence[Annotation]],
                    model: KeypointModel | str, keypoints: Sequence[int] | None = None,
-                   normaliser: str | None = None, pairing: str = "oks", min_oks: float = 0.0) -> KeypointErrors:
+                   normaliser: str | None = None, pairing: str = "oks", min_oks: float = 0.0,
+                   report: Callable[[Annotation], bool] | None = None) -> KeypointErrors:
     """Errors of the ground-truth instances (or their part `keypoints`) against paired predictions.
 
     Only images whose source annotates the whole part are used; a ground truth enters when it
-    has a labelled keypoint of the part (for a hand part: not only the wrist).
+    has a labelled keypoint of the part (for a hand part: not only the wrist). With `report`,
+    every such ground truth still takes part in the pairing, but only those for which
+    `report(annotation)` holds get a row (e.g. the right hands of a model without sides, paired
+    among all hands so that a left-hand prediction cannot take a right hand's place).
     """
     km = get_model(model)
     sel = np.arange(km.n_keypoints) if keypoints is None else np.asarray(keypoints, dtype=np.int64)
@@ -138,6 +142,8 @@ def collect_errors(samples: Iterable[Sample], predictions: Mapping[int, Sequence
             raise ValueError(f"unknown pairing {pairing!r}: oks or order")
         for j, i in enumerate(chosen):
             a = s.annotations[i]
+            if report is not None and not report(a):
+                continue
             lab = a.visible[sel]
             err = np.full(len(sel), np.nan)
             err[lab] = np.inf

@@ -114,6 +114,16 @@ def field_loss(name: str, raw: torch.Tensor, targets: Mapping[str, torch.Tensor]
     return losses
 
 
+def cif_positive_fit(raw_cif: torch.Tensor, targets: Mapping[str, torch.Tensor], head: HeadConfig
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Confidence and position error (input px) of a raw CIF at the positive cells the regression loss sees."""
+    xy, _, _ = regression_parts(raw_cif, 1, head)
+    txy = targets["cif_xy"]
+    m = (targets["cif_conf"] == 1.0) & torch.isfinite(txy).all(dim=2)
+    err = torch.sqrt(((xy[:, :, 0].permute(0, 1, 3, 4, 2)[m] - txy.permute(0, 1, 3, 4, 2)[m].float()) ** 2).sum(dim=1))
+    return torch.sigmoid(raw_cif[:, :, 0].float())[m], err
+
+
 def composite_loss(raw: Mapping[str, torch.Tensor], targets: Mapping[str, torch.Tensor], head: HeadConfig,
                    config: LossConfig = LossConfig()) -> tuple[torch.Tensor, dict[str, float]]:
     """Weighted total loss and every named term (as floats, unweighted) for logging."""
