@@ -121,6 +121,26 @@ def test_occluded_and_unlabelled_keypoints():
     assert (t.cif_conf[0] == 1).sum() == 9 and (t.cif_conf[1] == 1).sum() == 0
 
 
+def test_occluded_keypoints_can_be_ignored_instead_of_positive():
+    cfg = FieldConfig(occluded="ignore")
+    kps = np.zeros((21, 3))
+    kps[0] = (40, 40, 1)    # occluded: its patch is ignored for type 0, nothing else
+    kps[1] = (80, 40, 2)    # visible: positive as always
+    hidden = Annotation("hand", kps)
+    other = np.zeros((21, 3))
+    other[0] = (48, 40, 2)  # another hand's visible wrist one cell away: its cells stay positive
+    t = encode_sample(Sample(1, "a", 161, 161, "hand", [hidden, Annotation("hand", other)]), config=cfg)
+    alone = encode_sample(Sample(1, "a", 161, 161, "hand", [hidden]), config=cfg)
+    assert (alone.cif_conf[0] == 1).sum() == 0 and np.isnan(alone.cif_conf[0]).sum() == 9
+    assert np.isnan(alone.cif_conf[1:]).sum() == 0 and (alone.cif_conf[1] == 1).sum() == 9
+    # the bone between the occluded wrist and the visible joint is still a target
+    assert (alone.caf_conf[0] == 1).any()
+    assert (t.cif_conf[0] == 1).sum() == 9  # the visible wrist's own patch
+    assert np.isfinite(t.cif_conf[0]).sum() == t.cif_conf[0].size - 3  # the hidden patch minus the overlap
+    with pytest.raises(ValueError, match="occluded"):
+        encode_sample(Sample(1, "a", 161, 161, "hand", [hidden]), config=FieldConfig(occluded="drop"))
+
+
 @pytest.mark.parametrize("model", ["hand-body-nzl", "body-mpii", "hand"])
 def test_flip_consistency(model):
     """Encoding a mirrored sample equals mirroring the encoded targets."""

@@ -6,8 +6,10 @@ Rules, applied in this order:
 1. every cell starts negative (background and padding alike);
 2. every cell whose pixel lies in an ignore box or ignore mask is ignored, for all types;
 3. types (and bones touching types) that the sample's source does not annotate are ignored everywhere;
-4. positives are written last and win over rule 2: a labelled keypoint inside an ignore region
-   of an unannotated neighbour stays supervised. A cell claimed by several instances of the same
+4. with `FieldConfig.occluded == "ignore"`, the CIF patch of an occluded keypoint (v = 1) is
+   ignored for its type instead of being positive (bones still end at occluded joints);
+5. positives are written last and win over rules 2 and 4: a labelled keypoint inside an ignore
+   region of an unannotated neighbour stays supervised. A cell claimed by several instances of the same
    type belongs to the nearest keypoint (CIF) or the nearest bone line (CAF).
 
 Bones end at labelled joints and at joints known to be out of frame (`Annotation.outside`).
@@ -200,6 +202,14 @@ def encode_annotations(annotations: Sequence[Annotation], model: KeypointModel |
     if len(bones):
         caf_base[~(known[bones[:, 0]] & known[bones[:, 1]])] = np.nan
 
+    if config.occluded not in ("positive", "ignore"):
+        raise ValueError(f"fields.occluded must be 'positive' or 'ignore', not {config.occluded!r}")
+    if config.occluded == "ignore" and len(kps):
+        occluded = labelled & (kps[:, :, 2] == 1)
+        if occluded.any():
+            patch, _, _ = encode_cif(kps, occluded, scales, grid, config, np.zeros_like(cif_base))
+            cif_base[patch == 1.0] = np.nan
+            labelled = labelled & ~occluded
     cif_conf, cif_xy, cif_scale = encode_cif(kps, labelled, scales, grid, config, cif_base)
     caf = encode_caf(kps, ends, scales, bones, grid, config, caf_base)
     return Targets(cif_conf, cif_xy, cif_scale, *caf)

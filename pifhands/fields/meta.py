@@ -40,6 +40,9 @@ class FieldConfig:
     caf_radius: float = 0.75     # distance (field cells) from the bone line for positive cells
     caf_trim: float = 0.15       # fraction of the bone at each end that is not part of the stencil
     min_scale: float = 1.0       # pixels; floor on keypoint scales
+    # occluded keypoints (v = 1): "positive" (CIF positives like visible ones) or "ignore" (their
+    # CIF patch is ignored: no confidence target, no regression; bones still end at them)
+    occluded: str = "positive"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -75,9 +75,30 @@ def regression_parts(raw: torch.Tensor, n_points: int, config: HeadConfig):
     x = (off[:, :, :, 0] + gx) * config.stride
     y = (off[:, :, :, 1] + gy) * config.stride
     xy = torch.stack((x, y), dim=3)
-    b = config.bmin + F.softplus(raw[:, :, 1 + 2 * n_points:1 + 3 * n_points].float()) * config.stride
-    s = F.softplus(raw[:, :, 1 + 3 * n_points:1 + 4 * n_points].float()) * config.stride
+    b = _spread(raw[:, :, 1 + 2 * n_points:1 + 3 * n_points].float(), config)
+    s = _scale(raw[:, :, 1 + 3 * n_points:1 + 4 * n_points].float(), config)
     return xy, b, s
+
+
+def regression_at(rows: torch.Tensor, cell_x: torch.Tensor, cell_y: torch.Tensor, n_points: int,
+                  config: HeadConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """`regression_parts` for selected cells only: raw channel rows (P, C) of cells at grid
+    columns/rows `cell_x`, `cell_y` (P,) -> xy (P, n_points, 2), b (P, n_points), s (P, n_points)."""
+    rows = rows.float()
+    off = rows[:, 1:1 + 2 * n_points].reshape(-1, n_points, 2)
+    grid = torch.stack((cell_x, cell_y), dim=1).to(rows.dtype)[:, None, :]
+    xy = (off + grid) * config.stride
+    b = _spread(rows[:, 1 + 2 * n_points:1 + 3 * n_points], config)
+    s = _scale(rows[:, 1 + 3 * n_points:1 + 4 * n_points], config)
+    return xy, b, s
+
+
+def _spread(raw_b: torch.Tensor, config: HeadConfig) -> torch.Tensor:
+    return config.bmin + F.softplus(raw_b) * config.stride
+
+
+def _scale(raw_s: torch.Tensor, config: HeadConfig) -> torch.Tensor:
+    return F.softplus(raw_s) * config.stride
 
 
 def decode_fields(raw: torch.Tensor, config: HeadConfig) -> torch.Tensor:
