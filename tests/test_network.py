@@ -138,3 +138,24 @@ def test_checkpoint_is_self_describing_and_weights_only(tmp_path):
     (tmp_path / "bad.pt").write_text("nope")
     with pytest.raises(UserError):
         read_checkpoint(tmp_path / "bad.pt")
+
+
+@pytest.mark.parametrize("n_points", [1, 2])
+def test_regression_at_selected_cells_equals_the_full_decoding(n_points):
+    """The loss decodes only gathered positive cells; it must read what decode_fields gives there."""
+    from pifhands.network.heads import regression_at, regression_parts
+
+    head = HeadConfig(stride=8, bmin=1.0)
+    torch.manual_seed(0)
+    raw = torch.randn(2, 3, 1 + 4 * n_points, 5, 7)
+    xy, b, s = regression_parts(raw, n_points, head)
+    n, f, i, j = torch.tensor([0, 1, 1, 0]), torch.tensor([2, 0, 1, 1]), torch.tensor([4, 0, 2, 3]), torch.tensor([6, 0, 3, 1])
+    rows = raw.permute(0, 1, 3, 4, 2)[n, f, i, j]
+    xy_at, b_at, s_at = regression_at(rows, j, i, n_points, head)
+    # equal up to the last bit of float32 (softplus may vectorise differently on a gathered layout)
+    for got, full in ((xy_at, xy[n, f, :, :, i, j]), (b_at, b[n, f, :, i, j]), (s_at, s[n, f, :, i, j])):
+        assert torch.allclose(got, full, rtol=1e-6, atol=0)
+    # and the absolute position of cell (i, j) with a zero offset is its pixel (8 j, 8 i)
+    zero = torch.zeros_like(rows)
+    xy0, _, _ = regression_at(zero, j, i, n_points, head)
+    assert torch.equal(xy0[:, 0], torch.stack((j * 8.0, i * 8.0), dim=1))

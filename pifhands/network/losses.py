@@ -27,7 +27,7 @@ from typing import Any, Mapping
 import torch
 import torch.nn.functional as F
 
-from .heads import HeadConfig, regression_at, regression_parts
+from .heads import HeadConfig, regression_at
 
 FIELD_TARGETS = {
     "cif": ("cif_conf", ("cif_xy",), ("cif_scale",)),
@@ -138,11 +138,12 @@ def field_loss(name: str, raw: torch.Tensor, targets: Mapping[str, torch.Tensor]
 def cif_positive_fit(raw_cif: torch.Tensor, targets: Mapping[str, torch.Tensor], head: HeadConfig
                      ) -> tuple[torch.Tensor, torch.Tensor]:
     """Confidence and position error (input px) of a raw CIF at the positive cells the regression loss sees."""
-    xy, _, _ = regression_parts(raw_cif, 1, head)
-    txy = targets["cif_xy"]
-    m = (targets["cif_conf"] == 1.0) & torch.isfinite(txy).all(dim=2)
-    err = torch.sqrt(((xy[:, :, 0].permute(0, 1, 3, 4, 2)[m] - txy.permute(0, 1, 3, 4, 2)[m].float()) ** 2).sum(dim=1))
-    return torch.sigmoid(raw_cif[:, :, 0].float())[m], err
+    rows, where, cx, cy = _positive_rows(raw_cif, targets["cif_conf"] == 1.0)
+    xy, _, _ = regression_at(rows, cx, cy, 1, head)
+    txy = _at(targets["cif_xy"], where, vector=True)
+    m = torch.isfinite(txy).all(dim=1)
+    err = torch.sqrt(((xy[:, 0][m] - txy[m]) ** 2).sum(dim=1))
+    return torch.sigmoid(rows[:, 0].float())[m], err
 
 
 def composite_loss(raw: Mapping[str, torch.Tensor], targets: Mapping[str, torch.Tensor], head: HeadConfig,
