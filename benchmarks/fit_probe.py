@@ -12,7 +12,9 @@ the error well below a pixel within a few hundred steps.
 `fields`: a checkpoint's median CIF confidence and position error (original pixels) at the
 positive cells of whole `bench` images of a split, at the recipe's resolution. Run it on
 `--split train` and `--split val`: equal figures mean the network underfits (it has not learnt
-even the images it trained on); much better training figures mean it does not generalise.
+even the images it trained on); much better training figures mean it does not generalise. The
+figures are given for all positive cells and split into those of visible and of occluded (v = 1)
+keypoints: nothing of the latter is in the image.
 """
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ import json
 import sys
 import time
 from pathlib import Path
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -98,21 +102,36 @@ def fields(args) -> int:
     net = load_network(data).eval()
     c = data["meta"]["config"]
     scale = float(c["augment"]["base_scale"])
-    fc = FieldConfig(**c["fields"])
-    confs, errs = [], []
+    # the positive cells of the default encoder (occluded keypoints included), whatever the run used
+    fc = FieldConfig(**{**c["fields"], "occluded": "positive"})
+    groups: dict[str, tuple[list, list]] = {"all": ([], []), "visible": ([], []), "occluded": ([], [])}
     for image, sample in synthetic.iter_samples("bench", args.split, args.images, c["model"]):
         out, s = augment(image, sample, AugmentConfig(base_scale=scale), np.random.default_rng(0), train=False)
         t = {k: torch.from_numpy(v)[None] for k, v in encode_sample(s, out.shape[1], out.shape[0], fc).to_dict().items()}
         with torch.no_grad():
             raw = net(to_float(torch.from_numpy(out).permute(2, 0, 1)[None]))
         conf, err = cif_positive_fit(raw["cif"], t, net.config.head)
-        confs.append(conf.numpy())
-        errs.append(err.numpy() / scale)
-    conf, err = np.concatenate(confs), np.concatenate(errs)
-    print(json.dumps({"checkpoint": str(args.checkpoint), "split": args.split, "images": args.images,
-                      "positive_cells": int(conf.size), "error_px_median": round(float(np.median(err)), 2),
-                      "positive_conf_median": round(float(np.median(conf)), 3),
-                      "positive_conf_p90": round(float(np.quantile(conf, 0.9)), 3)}))
+        # which of those cells belong to a visible keypoint: encode again without the occluded ones
+        hidden = [a.copy() for a in s.annotations]
+        for a in hidden:
+            a.keypoints[a.keypoints[:, 2] == 1, 2] = 0
+        shown = encode_sample(replace(s, annotations=hidden), out.shape[1], out.shape[0], fc).cif_conf
+        m = (t["cif_conf"][0] == 1.0) & torch.isfinite(t["cif_xy"][0]).all(dim=1)
+        visible = torch.from_numpy(shown == 1.0)[m].numpy()
+        c_np, e_np = conf.numpy(), err.numpy() / scale
+        for name, sel in (("all", slice(None)), ("visible", visible), ("occluded", ~visible)):
+            groups[name][0].append(c_np[sel])
+            groups[name][1].append(e_np[sel])
+    result = {"checkpoint": str(args.checkpoint), "split": args.split, "images": args.images}
+    for name, (cs, es) in groups.items():
+        conf, err = np.concatenate(cs), np.concatenate(es)
+        key = "" if name == "all" else f"{name}_"
+        result.update({f"{key}positive_cells": int(conf.size),
+                       f"{key}error_px_median": round(float(np.median(err)), 2) if err.size else None,
+                       f"{key}positive_conf_median": round(float(np.median(conf)), 3) if conf.size else None})
+        if name == "all":
+            result["positive_conf_p90"] = round(float(np.quantile(conf, 0.9)), 3)
+    print(json.dumps(result))
     return 0
 
 
