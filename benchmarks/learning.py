@@ -72,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         "images_seen": trainer.images_seen, "steps": trainer.step, "epochs": trainer.epoch,
         "AP": stats["AP"], "AP50": stats.get("AP50"), "AP75": stats.get("AP75"), "AR": stats["AR"],
         "AP_by_hand_size": stats["AP_by_hand_size"], "AP_by_part": stats.get("AP_by_part", {}),
+        "visible_joints": stats.get("visible_joints"),
         "n_val_images": stats["n_images"], "eval_seconds": round(time.perf_counter() - t1, 1),
         "generation_seconds": round(t_gen, 1),
         "network_ms_per_image": round(stats["network_seconds_per_image"] * 1e3, 1),

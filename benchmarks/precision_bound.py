@@ -51,7 +51,8 @@ def noisy_ap(samples, model: str, sigma: float, seed: int = 0, occluded_sigma: f
             out.append(b)
         predictions[int(s.image_id)] = out
     r = evaluate_oks(samples, predictions, model)
-    return {"sigma_px": sigma, "occluded_sigma_px": sigma if occluded_sigma is None else (None if occluded_sigma == NOT_PREDICTED else occluded_sigma), "AP": r["AP"], "AP_small": r["AP_small"], "AP_large": r["AP_large"], "AR": r["AR"]}
+    v = evaluate_oks(samples, predictions, model, visible_only=True)
+    return {"AP_visible_joints": v["AP"], "AP_large_visible_joints": v["AP_large"], "sigma_px": sigma, "occluded_sigma_px": sigma if occluded_sigma is None else (None if occluded_sigma == NOT_PREDICTED else occluded_sigma), "AP": r["AP"], "AP_small": r["AP_small"], "AP_large": r["AP_large"], "AR": r["AR"]}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -240,6 +240,14 @@ def evaluate_predictor(predictor: Predictor, samples_iter: Iterable[tuple[np.nda
     stats["AP_by_part"] = parts
     stats["AP_by_hand_size"] = {"all": stats.get("AP", 0.0), "<32px": stats.get("AP_small", -1.0),
                                 ">=32px": stats.get("AP_large", -1.0)}
+    # beside COCO's rule: only the visible joints scored (occluded ones are in no image)
+    try:
+        vis = evaluate_oks(samples, predictions, model, visible_only=True)
+        stats["visible_joints"] = {"AP": vis["AP"], "AR": vis["AR"], "AP50": vis.get("AP50", 0.0),
+                                   "AP_by_hand_size": {"all": vis["AP"], "<32px": vis.get("AP_small", -1.0),
+                                                       ">=32px": vis.get("AP_large", -1.0)}}
+    except ValueError:  # no visible joint in the whole ground truth
+        stats["visible_joints"] = None
     n = max(1, len(samples))
     stats["n_images"] = len(samples)
     stats["network_seconds_per_image"] = t_net / n

@@ -286,3 +286,23 @@ def test_ignore_regions_and_dropped_joints():
     sparse = gt.copy()
     sparse.keypoints[5:] = 0.0
     assert evaluate_oks([no_ignore], {1: [sparse]}, "hand")["AP"] == 0.0
+
+
+def test_visible_only_scores_only_the_visible_joints():
+    """COCO scores occluded joints (v = 1); `visible_only` leaves them out, and a person with none visible."""
+    from pifhands.data.annotation import Sample
+    from pifhands.eval.coco import evaluate_oks
+    from tests.helpers import posed_instance
+
+    gt = posed_instance("hand", (60.0, 60.0), 40.0)
+    gt.keypoints[14:, 2] = 1.0               # a third of the joints hidden
+    hidden = posed_instance("hand", (200.0, 60.0), 40.0)
+    hidden.keypoints[:, 2] = 1.0             # a hand with no visible joint at all
+    sample = Sample(1, "", 300, 200, "hand", annotations=[gt, hidden])
+    seen = gt.copy()
+    seen.keypoints[14:] = 0.0                # the prediction leaves the hidden joints out
+    seen.score = 0.8
+    assert evaluate_oks([sample], {1: [seen]}, "hand")["AP"] < 0.5   # OKS 14/21 against both truths
+    vis = evaluate_oks([sample], {1: [seen]}, "hand", visible_only=True)
+    assert vis["AP"] == pytest.approx(1.0) and vis["AR"] == pytest.approx(1.0)
+    assert vis["n_gt"] == 1                  # the wholly hidden hand is not a target there

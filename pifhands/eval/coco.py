@@ -127,7 +127,8 @@ def part_known(sample: Sample, sel: np.ndarray | None) -> bool:
     return bool(sample.types_known()[sel].all())
 
 
-def _gt_dict(samples: Sequence[Sample], model: KeypointModel, keypoints: np.ndarray | None) -> dict:
+def _gt_dict(samples: Sequence[Sample], model: KeypointModel, keypoints: np.ndarray | None,
+             visible_only: bool = False) -> dict:
     images, anns = [], []
     part = None if keypoints is None else [int(k) for k in keypoints]
     for s in samples:
@@ -135,6 +136,8 @@ def _gt_dict(samples: Sequence[Sample], model: KeypointModel, keypoints: np.ndar
         for a in s.annotations:
             kps = a.keypoints.copy()
             lab = a.visible
+            if visible_only:  # occluded joints (v = 1) are not scored; a person without visible ones is ignored
+                lab = lab & (kps[:, 2] >= 2)
             kps[~lab] = 0.0
             if keypoints is not None:
                 if not a.iscrowd and not part_instance(a, model, keypoints):
@@ -263,8 +266,11 @@ def _summaries(evaluator) -> dict[str, float]:
 
 def evaluate_oks(samples: Iterable[Sample], predictions: Mapping[int, Sequence[Annotation]],
                  model: KeypointModel | str, keypoints: Sequence[int] | None = None,
-                 max_detections: int = 100) -> dict[str, float]:
+                 max_detections: int = 100, visible_only: bool = False) -> dict[str, float]:
     """COCO keypoint AP/AR of `predictions` (image id -> annotations) against `samples`.
+
+    `visible_only` scores only the visible joints (v = 2) of the ground truth, a diagnostic
+    beside COCO's rule, which also scores occluded ones (v = 1) that no image shows.
 
     `keypoints` restricts the evaluation to a part of the model (e.g. the left hand): only those
     keypoints' sigmas and positions count, as COCO-WholeBody's per-part evaluation does, and only
@@ -276,7 +282,7 @@ def evaluate_oks(samples: Iterable[Sample], predictions: Mapping[int, Sequence[A
     sel = None if keypoints is None else np.asarray(keypoints, dtype=np.int64)
     samples = [s for s in samples if part_known(s, sel)]
     gt = COCO()
-    gt.dataset = _gt_dict(samples, km, sel)
+    gt.dataset = _gt_dict(samples, km, sel, visible_only)
     with contextlib.redirect_stdout(io.StringIO()):
         gt.createIndex()
     image_ids = {int(s.image_id) for s in samples}
