@@ -102,7 +102,7 @@ def fields(args) -> int:
     c = data["meta"]["config"]
     scale = float(c["augment"]["base_scale"])
     # the positive cells of the default encoder (occluded keypoints included), whatever the run used
-    fc = FieldConfig(**{**c["fields"], "occluded": "positive"})
+    fc = replace(FieldConfig(**c["fields"]), occluded="positive")
     groups: dict[str, tuple[list, list]] = {"all": ([], []), "visible": ([], []), "occluded": ([], [])}
     for image, sample in synthetic.iter_samples("bench", args.split, args.images, c["model"]):
         out, s = augment(image, sample, AugmentConfig(base_scale=scale), np.random.default_rng(0), train=False)
@@ -110,11 +110,8 @@ def fields(args) -> int:
         with torch.no_grad():
             raw = net(to_float(torch.from_numpy(out).permute(2, 0, 1)[None]))
         conf, err = cif_positive_fit(raw["cif"], t, net.config.head)
-        # which of those cells belong to a visible keypoint: encode again without the occluded ones
-        hidden = [a.copy() for a in s.annotations]
-        for a in hidden:
-            a.keypoints[a.keypoints[:, 2] == 1, 2] = 0
-        shown = encode_sample(replace(s, annotations=hidden), out.shape[1], out.shape[0], fc).cif_conf
+        # which of those cells belong to a visible keypoint: the positives left when occluded ones are ignored
+        shown = encode_sample(s, out.shape[1], out.shape[0], replace(fc, occluded="ignore")).cif_conf
         m = (t["cif_conf"][0] == 1.0) & torch.isfinite(t["cif_xy"][0]).all(dim=1)
         visible = torch.from_numpy(shown == 1.0)[m].numpy()
         c_np, e_np = conf.numpy(), err.numpy() / scale

@@ -11,8 +11,8 @@ well to reach a given AP.
 
 `--occluded-sigma S` gives the occluded keypoints (v = 1: hidden behind another person, a hand or
 the own torso; 28 % of the bench world's labelled keypoints) their own noise, and
-`--occluded-sigma none` leaves them unpredicted (placed far away): what a network that sees only
-visible joints can reach at best.
+`--occluded-sigma none` leaves them unpredicted (`(0, 0, 0)`, the evaluator's unused joint): what
+a network that sees only visible joints can reach at best.
 """
 from __future__ import annotations
 
@@ -52,7 +52,10 @@ def noisy_ap(samples, model: str, sigma: float, seed: int = 0, occluded_sigma: f
         predictions[int(s.image_id)] = out
     r = evaluate_oks(samples, predictions, model)
     v = evaluate_oks(samples, predictions, model, visible_only=True)
-    return {"AP_visible_joints": v["AP"], "AP_large_visible_joints": v["AP_large"], "sigma_px": sigma, "occluded_sigma_px": sigma if occluded_sigma is None else (None if occluded_sigma == NOT_PREDICTED else occluded_sigma), "AP": r["AP"], "AP_small": r["AP_small"], "AP_large": r["AP_large"], "AR": r["AR"]}
+    occ = sigma if occluded_sigma is None else occluded_sigma
+    return {"sigma_px": sigma, "occluded_sigma_px": None if occ == NOT_PREDICTED else occ,
+            "AP": r["AP"], "AP_small": r["AP_small"], "AP_large": r["AP_large"], "AR": r["AR"],
+            "AP_visible_joints": v["AP"], "AP_large_visible_joints": v["AP_large"]}
 
 
 def main(argv: list[str] | None = None) -> int:

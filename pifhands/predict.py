@@ -18,7 +18,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -213,6 +213,11 @@ def atomic_write_image(path: str | Path, rgb: np.ndarray) -> None:
 
 # ---- evaluation of a checkpoint -------------------------------------------
 
+def _ap_by_hand_size(stats: Mapping[str, Any]) -> dict[str, float]:
+    """The size bins of `evaluate_oks` under the names the reports use (-1: no ground truth there)."""
+    return {"all": stats.get("AP", 0.0), "<32px": stats.get("AP_small", -1.0), ">=32px": stats.get("AP_large", -1.0)}
+
+
 def evaluate_predictor(predictor: Predictor, samples_iter: Iterable[tuple[np.ndarray, Sample]],
                        max_images: int | None = None) -> dict[str, Any]:
     """OKS AP/AR (all, per size, per part) of a predictor over (image, Sample) pairs, with timings."""
@@ -238,14 +243,12 @@ def evaluate_predictor(predictor: Predictor, samples_iter: Iterable[tuple[np.nda
         except ValueError:
             continue
     stats["AP_by_part"] = parts
-    stats["AP_by_hand_size"] = {"all": stats.get("AP", 0.0), "<32px": stats.get("AP_small", -1.0),
-                                ">=32px": stats.get("AP_large", -1.0)}
+    stats["AP_by_hand_size"] = _ap_by_hand_size(stats)
     # beside COCO's rule: only the visible joints scored (occluded ones are in no image)
     try:
         vis = evaluate_oks(samples, predictions, model, visible_only=True)
         stats["visible_joints"] = {"AP": vis["AP"], "AR": vis["AR"], "AP50": vis.get("AP50", 0.0),
-                                   "AP_by_hand_size": {"all": vis["AP"], "<32px": vis.get("AP_small", -1.0),
-                                                       ">=32px": vis.get("AP_large", -1.0)}}
+                                   "AP_by_hand_size": _ap_by_hand_size(vis)}
     except ValueError:  # no visible joint in the whole ground truth
         stats["visible_joints"] = None
     n = max(1, len(samples))

@@ -202,8 +202,6 @@ def encode_annotations(annotations: Sequence[Annotation], model: KeypointModel |
     if len(bones):
         caf_base[~(known[bones[:, 0]] & known[bones[:, 1]])] = np.nan
 
-    if config.occluded not in ("positive", "ignore"):
-        raise ValueError(f"fields.occluded must be 'positive' or 'ignore', not {config.occluded!r}")
     if config.occluded == "ignore" and len(kps):
         occluded = labelled & (kps[:, :, 2] == 1)
         if occluded.any():

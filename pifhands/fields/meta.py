@@ -44,6 +44,10 @@ class FieldConfig:
     # CIF patch is ignored: no confidence target, no regression; bones still end at them)
     occluded: str = "positive"
 
+    def __post_init__(self) -> None:
+        if self.occluded not in ("positive", "ignore"):
+            raise ValueError(f"fields.occluded must be 'positive' or 'ignore', not {self.occluded!r}")
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
