@@ -4,7 +4,7 @@
     python benchmarks/ablation.py --model hand --minutes 5 --json
 
 Trains `hand-body-nzl` (or `hand`) on the synthetic MPII+NZL-like set (bench preset, 40 % of the people
-left unannotated, `pifhands.data.synthetic_layouts`) and on the Panoptic-like set (every
+left unannotated, `pifhands.synthetic.layouts`) and on the Panoptic-like set (every
 person's right hand and nothing else; drawn from other scenes than the MPII+NZL-like set), one
 row per strategy, two seeds each, equal training steps for every run, and scores each run on
 fully annotated bench validation images. In `hand-body-nzl` the Panoptic-like set's unannotated
@@ -25,7 +25,7 @@ of a short timing run of the `default` row (the strategies cost the same per ste
 (mean and spread = half the range over the seeds): OKS AP and AR over the whole skeleton, over
 the hands (the mean of the left- and right-hand parts) and over the right hand; hand PCK at 0.2
 of the hand box and the pixel AUC (0-30 px) for both hands and for the right hand
-(`pifhands.eval.pck`: hands paired one to one by OKS, an unpaired hand missed at every
+(`pifhands.evaluation.pck`: hands paired one to one by OKS, an unpaired hand missed at every
 threshold); and the mean CIF confidence at the field cell of every ground-truth hand, right-hand
 and arm joint, before decoding (what the network learnt a hand looks like). Each run's result is
 kept in OUT/runs/ and reused on the next call with the same settings, so an interrupted table
@@ -65,8 +65,8 @@ METRICS = ("AP", "AR", "AP_hands", "AR_hands", "AP_right", "AR_right", "PCK0.2_h
 
 def write_layouts(root: Path, preset: str, n_nzl: int, n_panoptic: int) -> dict:
     """The three synthetic layouts under `root` (kept when already there with the same settings)."""
-    from pifhands.data.synthetic import get_preset
-    from pifhands.data.synthetic_layouts import write_layout
+    from pifhands.synthetic.scene import get_preset
+    from pifhands.synthetic.layouts import write_layout
 
     base = get_preset(preset).split_seed("train")
     plan = {"synthetic-mpii-nzl": ("mpii-nzl", n_nzl, base), "synthetic-mpii": ("mpii", n_nzl, base),
@@ -88,7 +88,7 @@ def write_layouts(root: Path, preset: str, n_nzl: int, n_panoptic: int) -> dict:
 
 
 def run_config(args, row: str, seed: int, steps: int) -> dict:
-    from pifhands.train import config as cfg
+    from pifhands.training import recipe as cfg
 
     dataset, strategy, _ = ROWS[row]
     c = cfg.load_recipe(args.model)
@@ -103,8 +103,8 @@ def run_config(args, row: str, seed: int, steps: int) -> dict:
 
 
 def train_once(config: dict, out: Path, progress: bool):
-    from pifhands.train.data import dataset_records
-    from pifhands.train.trainer import Trainer
+    from pifhands.training.records import dataset_records
+    from pifhands.training.trainer import Trainer
 
     train = dataset_records(config, "train")
     trainer = Trainer(config, out, train, [], progress=progress)
@@ -119,7 +119,7 @@ def field_confidence(predictor, image: np.ndarray, sample) -> np.ndarray:
     it learnt that a hand is a hand (default training on partly annotated people teaches it that
     some are background).
     """
-    from pifhands.eval.fieldcache import network_fields
+    from pifhands.evaluation.fieldcache import network_fields
 
     cif, _, fx, fy, _ = network_fields(predictor, image)
     stride = predictor.net.stride
@@ -155,11 +155,11 @@ def score(network, config: dict, val: list) -> dict:
     (every hand), the right-hand columns score the right hands with the left ones marked crowd
     (AP: detections on a left hand are ignored) or select the right-hand rows of PCK (hands paired among all hands).
     """
-    from pifhands.eval.coco import evaluate_oks
-    from pifhands.eval.pck import collect_errors, hand_metrics, hand_summary
-    from pifhands.predict import Predictor
+    from pifhands.evaluation.coco import evaluate_oks
+    from pifhands.evaluation.pck import collect_errors, hand_metrics, hand_summary
+    from pifhands.inference.predictor import Predictor
     from pifhands.skeletons import get_model
-    from pifhands.train import config as cfg
+    from pifhands.training import recipe as cfg
 
     km = get_model(config["model"])
     predictor = Predictor(network, decoder=cfg.decoder_settings(config, "synthetic"),
@@ -259,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is None:
         args.out = Path("/tmp/pifhands-ablation") / ("out" if args.model == "hand-body-nzl" else f"out-{args.model}")
 
-    from pifhands.data import synthetic
+    from pifhands.synthetic import scene as synthetic
 
     def say(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)

@@ -28,12 +28,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pifhands.data import synthetic  # noqa: E402
-from pifhands.data.annotation import Annotation  # noqa: E402
+from pifhands.synthetic import scene as synthetic  # noqa: E402
+from pifhands.annotations.sample import Annotation  # noqa: E402
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig  # noqa: E402
-from pifhands.eval.coco import evaluate_oks  # noqa: E402
+from pifhands.evaluation.coco import evaluate_oks  # noqa: E402
 from pifhands.fields.encoder import encode_sample, targets_to_fields  # noqa: E402
-from pifhands.recipes import decoder_config_for  # noqa: E402
+from pifhands.training.recipe_files import decoder_config_for  # noqa: E402
 from pifhands.skeletons import get_model  # noqa: E402
 
 STRIDE = 8

@@ -33,14 +33,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def memorise(args) -> int:
     import torch
 
-    from pifhands.data import synthetic
-    from pifhands.data.augment import augment
-    from pifhands.data.loader import to_float
+    from pifhands.synthetic import scene as synthetic
+    from pifhands.training.augment import augment
+    from pifhands.training.datasets import to_float
     from pifhands.fields.encoder import encode_sample
     from pifhands.network.losses import cif_positive_fit, composite_loss
     from pifhands.network.model import NetworkConfig, PoseNetwork
-    from pifhands.train import config as cfg
-    from pifhands.train.trainer import build_optimizer
+    from pifhands.training import recipe as cfg
+    from pifhands.training.trainer import build_optimizer
 
     torch.manual_seed(args.seed)
     c = cfg.apply_overrides(cfg.load_recipe(args.model), args.overrides)
@@ -89,9 +89,9 @@ def memorise(args) -> int:
 def fields(args) -> int:
     import torch
 
-    from pifhands.data import synthetic
-    from pifhands.data.augment import AugmentConfig, augment
-    from pifhands.data.loader import to_float
+    from pifhands.synthetic import scene as synthetic
+    from pifhands.training.augment import AugmentConfig, augment
+    from pifhands.training.datasets import to_float
     from pifhands.fields.encoder import encode_sample
     from pifhands.fields.meta import FieldConfig
     from pifhands.network.checkpoint import load_network, read_checkpoint

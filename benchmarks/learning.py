@@ -22,7 +22,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pifhands.train import config as cfg  # noqa: E402
+from pifhands.training import recipe as cfg  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,9 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
 
-    from pifhands.data import synthetic
-    from pifhands.train.data import synthetic_records
-    from pifhands.train.trainer import Trainer
+    from pifhands.synthetic import scene as synthetic
+    from pifhands.training.records import synthetic_records
+    from pifhands.training.trainer import Trainer
 
     config = cfg.load_recipe(args.model)
     config["dataset"] = "synthetic"
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     trainer = Trainer(config, out, train, val, progress=not args.json)
     trainer.run()
     # final score on all val images, outside the budget
-    from pifhands.predict import Predictor, evaluate_predictor
+    from pifhands.inference.predictor import Predictor, evaluate_predictor
     net = trainer.eval_network().eval()
     predictor = Predictor(net, decoder=cfg.decoder_settings(config, "synthetic"),
                           scale=float(config["augment"]["base_scale"]))

@@ -6,7 +6,7 @@ Every ground-truth instance of the `bench` validation images is predicted once, 
 every labelled keypoint moved by independent Gaussian noise of standard deviation sigma pixels
 (per coordinate, original image pixels). Detection and grouping are perfect, so the AP that
 remains measures only how much position error the metric (the model's sigmas and the stated
-OKS area rule, `pifhands.eval.coco`) tolerates. A trained network has to localise at least this
+OKS area rule, `pifhands.evaluation.coco`) tolerates. A trained network has to localise at least this
 well to reach a given AP.
 
 `--occluded-sigma S` gives the occluded keypoints (v = 1: hidden behind another person, a hand or
@@ -31,7 +31,7 @@ NOT_PREDICTED = float("inf")
 
 def noisy_ap(samples, model: str, sigma: float, seed: int = 0, occluded_sigma: float | None = None) -> dict:
     """AP of the ground truth with N(0, sigma) per coordinate (`occluded_sigma` for v = 1 keypoints)."""
-    from pifhands.eval.coco import evaluate_oks
+    from pifhands.evaluation.coco import evaluate_oks
 
     rng = np.random.default_rng(seed)
     predictions = {}
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     occ = args.occluded_sigma
     if occ is not None:
         occ = NOT_PREDICTED if occ.lower() == "none" else float(occ)
-    from pifhands.data import synthetic
+    from pifhands.synthetic import scene as synthetic
 
     samples = [s for _, s in synthetic.iter_samples("bench", "val", args.images, args.model)]
     rows = [noisy_ap(samples, args.model, s, occluded_sigma=occ) for s in args.sigmas]

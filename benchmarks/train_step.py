@@ -26,7 +26,7 @@ def measure(backbone: str, model: str, batch: int, edge: int, steps: int) -> dic
     import numpy as np
     import torch
 
-    from pifhands.data.annotation import Annotation
+    from pifhands.annotations.sample import Annotation
     from pifhands.fields.encoder import encode_annotations
     from pifhands.network.losses import composite_loss
     from pifhands.network.model import create_network

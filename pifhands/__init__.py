@@ -5,7 +5,7 @@ __version__ = "0.1.0"
 def __getattr__(name: str):
     """`pifhands.Predictor`, imported on first use (keeps `import pifhands` light)."""
     if name == "Predictor":
-        from .predict import Predictor
+        from pifhands.inference.predictor import Predictor
 
         return Predictor
     raise AttributeError(f"module 'pifhands' has no attribute {name!r}")

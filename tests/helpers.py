@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pifhands.data.annotation import Annotation
+from pifhands.annotations.sample import Annotation
 from pifhands.skeletons import get_model
 
 

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pifhands.commands import check_data
-from pifhands.data.checks import check_data_root, duplicate_groups
-from pifhands.data.layouts import write_cmu_hands, write_mpii_json, write_mpii_release, write_panoptic_hands
+from pifhands.cli import check_data
+from pifhands.datasets.checks import check_data_root, duplicate_groups
+from pifhands.datasets.layouts import (write_cmu_hands, write_mpii_json, write_mpii_release, write_panoptic_hands)
 from tests.test_layouts import make_images
 
 FIXTURES = Path(os.environ.get("PIFHANDS_FIXTURES", Path(__file__).resolve().parents[2] / "shared" / "fixtures"))

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from pifhands.data.annotation import Annotation, Sample
+from pifhands.annotations.sample import Annotation, Sample
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
 from pifhands.fields.encoder import encode_sample, targets_to_fields
 from pifhands.fields.flip import hflip_fields
-from pifhands.eval.coco import evaluate_oks
+from pifhands.evaluation.coco import evaluate_oks
 
 from .helpers import posed_instance
 
@@ -101,7 +101,7 @@ def test_decoding_is_flip_equivariant():
     fcif, fcaf = hflip_fields(cif, caf, "hand-body-nzl", 449)
     mirrored = sorted(dec.decode(fcif, fcaf), key=lambda a: -a.keypoints[45, 0])
     assert len(direct) == len(mirrored) == 2
-    from pifhands.data.geometry import hflip_annotation
+    from pifhands.annotations.geometry import hflip_annotation
     for a, b in zip(direct, mirrored):
         np.testing.assert_allclose(hflip_annotation(b, 449).keypoints[:, :2], a.keypoints[:, :2], atol=1e-3)
 
@@ -113,7 +113,7 @@ def test_mismatched_fields_raise():
 
 def test_higher_seed_thresholds_grow_a_prefix_of_the_instances():
     """One growth at a low seed threshold gives exactly what decoding at each higher one gives."""
-    from pifhands.data import synthetic
+    from pifhands.synthetic import scene as synthetic
 
     for _, sample in synthetic.iter_samples("bench", "val", 3, "hand-body-nzl"):
         cif, caf = oracle_fields(sample, noise=1.0, seed=int(sample.image_id))

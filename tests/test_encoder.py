@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from pifhands.data.annotation import Annotation, Sample
-from pifhands.data.geometry import hflip_sample
+from pifhands.annotations.sample import Annotation, Sample
+from pifhands.annotations.geometry import hflip_sample
 from pifhands.fields.encoder import encode_sample
 from pifhands.fields.flip import hflip_targets
 from pifhands.fields.meta import FieldConfig, field_shape

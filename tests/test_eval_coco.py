@@ -133,9 +133,9 @@ def make_predictions(truth: list[dict], images: dict[int, dict], rng: np.random.
 
 
 def ours(path: Path, dataset: str, model: str, dts: list[dict], keypoints=None) -> dict:
-    from pifhands.data.annotation import Annotation
-    from pifhands.data.sources import load_source
-    from pifhands.eval.coco import evaluate_oks
+    from pifhands.annotations.sample import Annotation
+    from pifhands.datasets.registry import load_source
+    from pifhands.evaluation.coco import evaluate_oks
 
     samples = load_source(dataset, path, model)
     preds: dict[int, list] = {}
@@ -241,8 +241,8 @@ def test_wholebody_hand_parts_match_cocoeval(side):
 
 # ---- fixture-free checks of the per-part wrapper and the area rule ------------------------------
 def test_parts_wrapper_and_area_rule():
-    from pifhands.data.annotation import Annotation, Sample
-    from pifhands.eval.coco import KEYPOINT_BOX_ENLARGE, evaluate_oks, evaluate_oks_parts, oks_area
+    from pifhands.annotations.sample import Annotation, Sample
+    from pifhands.evaluation.coco import KEYPOINT_BOX_ENLARGE, evaluate_oks, evaluate_oks_parts, oks_area
     from pifhands.skeletons import get_model
     from tests.helpers import posed_instance
 
@@ -269,8 +269,8 @@ def test_parts_wrapper_and_area_rule():
 
 def test_ignore_regions_and_dropped_joints():
     """A detection inside an ignore box counts neither way; a dropped joint adds nothing to OKS."""
-    from pifhands.data.annotation import Annotation, Sample
-    from pifhands.eval.coco import evaluate_oks
+    from pifhands.annotations.sample import Annotation, Sample
+    from pifhands.evaluation.coco import evaluate_oks
     from tests.helpers import posed_instance
 
     gt = posed_instance("hand", (60.0, 60.0), 40.0)
@@ -290,8 +290,8 @@ def test_ignore_regions_and_dropped_joints():
 
 def test_visible_only_scores_only_the_visible_joints():
     """COCO scores occluded joints (v = 1); `visible_only` leaves them out, and a person with none visible."""
-    from pifhands.data.annotation import Sample
-    from pifhands.eval.coco import evaluate_oks
+    from pifhands.annotations.sample import Sample
+    from pifhands.evaluation.coco import evaluate_oks
     from tests.helpers import posed_instance
 
     gt = posed_instance("hand", (60.0, 60.0), 40.0)

@@ -2,9 +2,9 @@ import json
 
 import pytest
 
-from pifhands.cli import main
-from pifhands.data import synthetic
-from pifhands.eval.oracle import run_oracle
+from pifhands.cli.main import main
+from pifhands.synthetic import scene as synthetic
+from pifhands.evaluation.oracle import run_oracle
 
 
 def _oracle(model, n, noise):
@@ -54,7 +54,7 @@ def test_predict_then_eval_scores_like_eval_checkpoint(tmp_path):
     order and not by file name (the MPII layout: 000000.jpg is image 1)."""
     import torch
 
-    from pifhands.data.synthetic_layouts import write_layout
+    from pifhands.synthetic.layouts import write_layout
     from pifhands.network.checkpoint import save_checkpoint
     from pifhands.network.model import create_network
 

@@ -11,16 +11,15 @@ import numpy as np
 import pytest
 import torch
 
-from pifhands.cli import main
-from pifhands.data import synthetic
-from pifhands.data.annotation import Annotation, Sample
+from pifhands.cli.main import main
+from pifhands.synthetic import scene as synthetic
+from pifhands.annotations.sample import Annotation, Sample
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
-from pifhands.eval import grid as G
-from pifhands.eval.fieldcache import (FieldCache, decode_entry, fill_from_oracle, fill_from_predictor, pack_fields,
-                                      unpack_fields)
+from pifhands.evaluation import grid as G
+from pifhands.evaluation.fieldcache import (FieldCache, decode_entry, fill_from_oracle, fill_from_predictor, pack_fields, unpack_fields)
 from pifhands.network.checkpoint import save_checkpoint
 from pifhands.network.model import create_network
-from pifhands.predict import Predictor
+from pifhands.inference.predictor import Predictor
 from pifhands.skeletons import get_model
 from tests.helpers import posed_instance
 
@@ -300,8 +299,8 @@ def test_scan_scale_command(tmp_path, checkpoint):
 
 
 def test_ap_by_size_agrees_with_evaluate_oks():
-    from pifhands.eval.coco import evaluate_oks, oks_area
-    from pifhands.eval.scale_scan import ap_by_size
+    from pifhands.evaluation.coco import evaluate_oks, oks_area
+    from pifhands.evaluation.scale_scan import ap_by_size
 
     rng = np.random.default_rng(1)
     samples, predictions = [], {}

@@ -12,18 +12,18 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from pifhands.data import synthetic
-from pifhands.data.annotation import Sample
-from pifhands.data.augment import augment
-from pifhands.data.loader import to_float
-from pifhands.eval.coco import evaluate_oks
+from pifhands.synthetic import scene as synthetic
+from pifhands.annotations.sample import Sample
+from pifhands.training.augment import augment
+from pifhands.training.datasets import to_float
+from pifhands.evaluation.coco import evaluate_oks
 from pifhands.fields.encoder import encode_sample
 from pifhands.network.losses import cif_positive_fit, composite_loss
 from pifhands.network.model import NetworkConfig, PoseNetwork
-from pifhands.predict import Predictor
+from pifhands.inference.predictor import Predictor
 from pifhands.skeletons import get_model
-from pifhands.train import config as cfg
-from pifhands.train.trainer import build_optimizer
+from pifhands.training import recipe as cfg
+from pifhands.training.trainer import build_optimizer
 
 
 def _in_crop(sample: Sample, width: int, height: int) -> Sample:

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from pifhands.data.annotation import Annotation, Sample
-from pifhands.data import strategies as st
+from pifhands.annotations.sample import Annotation, Sample
+from pifhands.masking import strategies as st
 from pifhands.fields.encoder import encode_sample
 from pifhands.fields.meta import FieldConfig, field_shape
 from pifhands.network.heads import HeadConfig
@@ -189,7 +189,7 @@ def test_inverse_masking_leaves_loss_only_inside_the_hand_boxes(model):
 
 def test_inverse_mask_survives_augmentation():
     """The lazy mask converts wherever numpy reads it: through the training augmentation and encoder."""
-    from pifhands.data.augment import AugmentConfig, augment
+    from pifhands.training.augment import AugmentConfig, augment
 
     sample = Sample(3, "p.jpg", W, H, "hand", [_hand((50.0, 60.0), 36.0, is_left=False)],
                     known_types=np.ones(21, bool), source="panoptic")

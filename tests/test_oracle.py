@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from pifhands.cli import main
-from pifhands.data import synthetic
-from pifhands.eval.oracle import run_oracle
+from pifhands.cli.main import main
+from pifhands.synthetic import scene as synthetic
+from pifhands.evaluation.oracle import run_oracle
 
 FIXTURES = Path(os.environ.get("PIFHANDS_FIXTURES", Path(__file__).resolve().parents[2] / "shared" / "fixtures"))
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pifhands.data.annotation import Annotation, Sample
+from pifhands.annotations.sample import Annotation, Sample
 
 FIXTURES = Path(os.environ.get("PIFHANDS_FIXTURES", Path(__file__).resolve().parents[2] / "shared" / "fixtures"))
 VAL = FIXTURES / "mpii_val_mat"
@@ -65,8 +65,8 @@ def read_struct_joints(n):
 
 def our_pckh(exclude=()):
     """PCKh of pos_pred_src via the MPII adapter on detections.mat and score_predictions."""
-    from pifhands.data.sources import load_source
-    from pifhands.eval.report import score_predictions
+    from pifhands.datasets.registry import load_source
+    from pifhands.evaluation.report import score_predictions
 
     pred, *_ = read_arrays()
     _, img_index = read_struct_joints(pred.shape[2])
@@ -148,7 +148,7 @@ def test_pckh_matches_direct_computation():
 
 # ---- pairing ------------------------------------------------------------------------------------
 def test_oks_matrix_formula_and_greedy_pairing():
-    from pifhands.eval.matching import greedy_pairs, oks_matrix
+    from pifhands.evaluation.matching import greedy_pairs, oks_matrix
 
     gt_xy = np.array([[[0.0, 0.0], [10.0, 0.0]], [[100.0, 0.0], [110.0, 0.0]]])
     lab = np.array([[True, True], [True, False]])
@@ -183,7 +183,7 @@ def _hand(center, size=60.0, **kw):
 
 
 def test_unpaired_hand_is_missed_at_every_threshold():
-    from pifhands.eval.pck import hand_metrics
+    from pifhands.evaluation.pck import hand_metrics
 
     g1, g2 = _hand((80, 80)), _hand((300, 200))
     s = Sample(1, "", 400, 300, "hand", annotations=[g1, g2])
@@ -195,7 +195,7 @@ def test_unpaired_hand_is_missed_at_every_threshold():
 
 
 def test_epe_auc_and_normalisers():
-    from pifhands.eval.pck import hand_metrics
+    from pifhands.evaluation.pck import hand_metrics
 
     g = _hand((100, 100), bbox=np.array([70.0, 70.0, 100.0, 50.0]), extra={"head_size": 40.0})
     s = Sample(1, "", 300, 300, "hand", annotations=[g])
@@ -223,7 +223,7 @@ def test_epe_auc_and_normalisers():
 
 
 def test_hand_body_nzl_hands_are_paired_per_hand():
-    from pifhands.eval.pck import hand_metrics
+    from pifhands.evaluation.pck import hand_metrics
     from tests.helpers import posed_instance
 
     person = posed_instance("hand-body-nzl", (200, 150), 200.0)
@@ -249,7 +249,7 @@ def _mpii_sample():
 
 
 def test_score_predictions_report_json_and_plots(tmp_path):
-    from pifhands.eval.report import format_report, save_plots, score_predictions, write_stats
+    from pifhands.evaluation.report import format_report, save_plots, score_predictions, write_stats
 
     s = _mpii_sample()
     pred = s.annotations[0].copy()
@@ -270,7 +270,7 @@ def test_score_predictions_report_json_and_plots(tmp_path):
 
 
 def test_metric_plan_per_dataset():
-    from pifhands.eval.report import metric_plan
+    from pifhands.evaluation.report import metric_plan
 
     assert metric_plan("mpii-nzl", "hand-body-nzl")["hand_normaliser"] == "head"
     assert metric_plan("panoptic", "hand")["hand_normaliser"] == "box"
@@ -280,7 +280,7 @@ def test_metric_plan_per_dataset():
 
 
 def test_eval_command_reports_the_metric_set(tmp_path):
-    from pifhands.cli import main
+    from pifhands.cli.main import main
 
     out = tmp_path / "stats.json"
     assert main(["eval", "--oracle", "--model", "hand", "--images", "3", "--output", str(out),
@@ -296,8 +296,8 @@ def test_collect_errors_reports_a_subset_paired_among_all_instances():
     """`report` keeps rows for some ground truths only; the pairing still sees every instance."""
     from dataclasses import replace
 
-    from pifhands.data import synthetic
-    from pifhands.eval.pck import collect_errors, hand_summary
+    from pifhands.synthetic import scene as synthetic
+    from pifhands.evaluation.pck import collect_errors, hand_summary
 
     samples = [s for _, s in synthetic.iter_samples("bench", "val", 4, "hand")]
     def is_right(a):

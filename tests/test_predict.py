@@ -10,10 +10,10 @@ import pytest
 import torch
 from PIL import Image
 
-from pifhands.image_io import ImageReadError, read_image
+from pifhands._util.image_io import ImageReadError, read_image
 from pifhands.network.checkpoint import save_checkpoint
 from pifhands.network.model import create_network
-from pifhands.predict import Predictor, evaluate_checkpoint, image_id_of, prediction_record
+from pifhands.inference.predictor import Predictor, evaluate_checkpoint, image_id_of, prediction_record
 from tests.helpers import posed_instance
 
 
@@ -80,7 +80,7 @@ def test_predictor_maps_back_to_original_pixels(checkpoint):
 
 
 def test_evaluate_checkpoint_returns_ap_and_timing(checkpoint):
-    from pifhands.data.annotation import Sample
+    from pifhands.annotations.sample import Sample
     ann = posed_instance("hand", (40, 40), 40)
     pairs = [(np.zeros((81, 81, 3), np.uint8), Sample(1, "a", 81, 81, "hand", [ann]))]
     stats = evaluate_checkpoint(checkpoint, pairs)
@@ -89,7 +89,7 @@ def test_evaluate_checkpoint_returns_ap_and_timing(checkpoint):
 
 
 def test_predict_command_skips_hostile_files(tmp_path, checkpoint):
-    from pifhands.commands import predict as cmd
+    from pifhands.cli import predict as cmd
     import argparse
     expected = hostile_files(tmp_path / "in")
     parser = argparse.ArgumentParser()
@@ -150,8 +150,8 @@ class _OracleNet(torch.nn.Module):
 
 def test_prediction_path_round_trips_perfect_fields():
     """Perfect fields through resize, decode and the mapping back give AP 1 at any scale."""
-    from pifhands.data.annotation import Sample
-    from pifhands.predict import evaluate_predictor
+    from pifhands.annotations.sample import Sample
+    from pifhands.inference.predictor import evaluate_predictor
     ann = posed_instance("hand", (60.3, 50.7), 70)
     sample = Sample(1, "a", 121, 101, "hand", [ann])
     for scale in (1.0, 0.5):

@@ -9,16 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from pifhands.cli import main
-from pifhands.data import synthetic
-from pifhands.data.annotation import Sample
-from pifhands.data.augment import AugmentConfig
-from pifhands.data.loader import EpochSampler, PoseDataset
+from pifhands.cli.main import main
+from pifhands.synthetic import scene as synthetic
+from pifhands.annotations.sample import Sample
+from pifhands.training.augment import AugmentConfig
+from pifhands.training.datasets import EpochSampler, PoseDataset
 from pifhands.fields.meta import FieldConfig
 from pifhands.network.checkpoint import save_checkpoint
 from pifhands.network.model import create_network
-from pifhands.viz.fields import (IGNORED, NEGATIVE, POSITIVE, render_caf_panel, render_cif_panel, render_overview,
-                                 state_counts, state_image, training_view)
+from pifhands.viz.fields import (IGNORED, NEGATIVE, POSITIVE, render_caf_panel, render_cif_panel, render_overview, state_counts, state_image, training_view)
 
 SMALL = replace(synthetic.PRESETS["bench"], width=161, height=129, people=(1, 2))
 AUG = AugmentConfig(crop_size=97, base_scale=0.75)
@@ -107,7 +106,7 @@ def _write_log(path: Path) -> None:
 
 
 def test_plot_log_command(tmp_path, capsys):
-    from pifhands.commands.plot_log import loss_terms, moving_average, read_log_records
+    from pifhands.cli.plot_log import loss_terms, moving_average, read_log_records
 
     log = tmp_path / "run" / "log.jsonl"
     log.parent.mkdir()

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 import scipy.io as sio
 
-from pifhands.data.checks import proximal_distal_ratio, render_overlay
-from pifhands.data.sources import (DATASET_NAMES, FORMATS, detect_format, hip_ankle_swapped, image_path, load_raw,
-                                   load_source)
+from pifhands.datasets.checks import proximal_distal_ratio, render_overlay
+from pifhands.datasets.registry import (DATASET_NAMES, FORMATS, detect_format, hip_ankle_swapped, image_path, load_raw, load_source)
 from pifhands.errors import UserError
 from pifhands.skeletons import get_model
 
@@ -402,7 +401,7 @@ def test_overlays(tmp_path, name, path, model, file_names, crop):
 @needs_fixtures
 def test_panoptic_layout_overlay(tmp_path):
     """No Panoptic image ships with the fixtures: COCO-WholeBody right hands written as hands_v143 and read back."""
-    from pifhands.data.layouts import LayoutImage, write_panoptic_hands
+    from pifhands.datasets.layouts import LayoutImage, write_panoptic_hands
 
     raw = [im for im in load_raw("coco-wholebody", MMPOSE / "coco" / "test_coco_wholebody.json")
            if im.file_name == "000000000785.jpg"]
@@ -421,7 +420,7 @@ def test_panoptic_layout_overlay(tmp_path):
 
 @needs_fixtures
 def test_samples_serialise_to_coco(tmp_path):
-    from pifhands.data.annotation import samples_from_coco, samples_to_coco
+    from pifhands.annotations.sample import samples_from_coco, samples_to_coco
 
     cases = [("mpii", VAL / "detections.mat", "body-mpii"),
              ("mpii-nzl", MMPOSE / "panoptic" / "test_panoptic.json", "hand-body-nzl"),
@@ -443,9 +442,9 @@ def test_samples_serialise_to_coco(tmp_path):
 def test_coco_wholebody_invalid_hands_get_no_loss_and_no_crowd(tmp_path):
     """An unannotated hand is not background in training (its box, or the box its arm points
     to, gets no loss), and evaluation does not treat it as a crowd region either."""
-    from pifhands.data.annotation import samples_from_coco, samples_to_coco
-    from pifhands.data.augment import AugmentConfig, augment
-    from pifhands.data.geometry import hflip_sample
+    from pifhands.annotations.sample import samples_from_coco, samples_to_coco
+    from pifhands.training.augment import AugmentConfig, augment
+    from pifhands.annotations.geometry import hflip_sample
     from pifhands.fields.encoder import encode_sample
 
     body = np.zeros((17, 3))

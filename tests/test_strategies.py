@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pifhands.data import fusion
-from pifhands.data import strategies as st
-from pifhands.data.annotation import Annotation, Sample
-from pifhands.data.sources import load_raw, load_source
+from pifhands.masking import mixing as fusion
+from pifhands.masking import strategies as st
+from pifhands.annotations.sample import Annotation, Sample
+from pifhands.datasets.registry import load_raw, load_source
 from pifhands.errors import UserError
 
 from .helpers import posed_instance
@@ -180,7 +180,7 @@ def test_inverse_mask_is_true_outside_the_padded_hand_boxes():
 # ---- the synthetic world, written in the real layouts -------------------------------------------------
 @pytest.fixture(scope="module")
 def synthetic_root(tmp_path_factory):
-    from pifhands.data.synthetic_layouts import LAYOUT_DATASETS, write_layout
+    from pifhands.synthetic.layouts import LAYOUT_DATASETS, write_layout
 
     root = tmp_path_factory.mktemp("synroot")
     for layout, name in LAYOUT_DATASETS.items():
@@ -189,7 +189,7 @@ def synthetic_root(tmp_path_factory):
 
 
 def _scene_people(root: Path):
-    from pifhands.data.synthetic_layouts import iter_layout_scenes
+    from pifhands.synthetic.layouts import iter_layout_scenes
 
     info = json.loads((root / "synthetic-mpii-nzl" / "scene_info.json").read_text())
     scenes = {ls.file_name: ls for ls in iter_layout_scenes("default", "train", info["images"])}
@@ -329,7 +329,7 @@ def test_real_cmu_frame_through_the_strategies():
 # ---- show-masks -------------------------------------------------------------------------------------
 @needs_fixtures
 def test_show_masks_on_the_real_frame(tmp_path):
-    from pifhands.cli import main
+    from pifhands.cli.main import main
 
     assert main(["show-masks", "--annotations", str(CMU), "--dataset", "mpii-nzl", "--hold-out", "--crop",
                  "--images", "1", "--panel", "160", "--out", str(tmp_path)]) == 0
@@ -342,7 +342,7 @@ def test_show_masks_on_the_real_frame(tmp_path):
 
 
 def test_show_masks_on_synthetic_layouts(tmp_path):
-    from pifhands.cli import main
+    from pifhands.cli.main import main
 
     assert main(["show-masks", "--synthetic", "--synthetic-images", "3", "--images", "1", "--model", "hand",
                  "--panel", "128", "--out", str(tmp_path)]) == 0

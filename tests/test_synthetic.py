@@ -10,11 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pifhands.data.annotation import samples_from_coco
-from pifhands.data.synthetic import (BENCH, GENERATOR_VERSION, MODELS, PRESETS, SceneConfig, generate_scene,
-                                     iter_samples, overlap_stats, scene_to_sample, write_synthetic)
-from pifhands.data import synthetic_hand as sh
-from pifhands.data.synthetic_render import owner_id
+from pifhands.annotations.sample import samples_from_coco
+from pifhands.synthetic.scene import (BENCH, GENERATOR_VERSION, MODELS, PRESETS, SceneConfig, generate_scene, iter_samples, overlap_stats, scene_to_sample, write_synthetic)
+from pifhands.synthetic import hand as sh
+from pifhands.synthetic.render import owner_id
 from pifhands.skeletons import get_model
 
 BODY = get_model("body-mpii")
@@ -234,7 +233,7 @@ def test_no_limb_leaves_the_frame_and_comes_back(bench_scenes):
 
 
 def test_frame_pieces_counts_a_limb_that_comes_back():
-    from pifhands.data.synthetic_body import frame_pieces
+    from pifhands.synthetic.body import frame_pieces
 
     pts = np.full((58, 2), 50.0)
     body = {n: i for i, n in enumerate(BODY.keypoints)}
@@ -259,7 +258,7 @@ def test_frame_pieces_counts_a_limb_that_comes_back():
 
 def test_wrists_are_solid(bench_scenes):
     """No two wrists of a scene come closer than a quarter hand length (of the smaller person)."""
-    from pifhands.data.synthetic_body import NOMINAL_BOX_RATIO, WRIST_MIN_GAP
+    from pifhands.synthetic.body import NOMINAL_BOX_RATIO, WRIST_MIN_GAP
 
     lw, rw = BODY.index("left_wrist"), BODY.index("right_wrist")
     for scene in bench_scenes:
@@ -318,7 +317,7 @@ def test_config_validation():
 
 
 def test_synth_command(tmp_path, capsys):
-    from pifhands.commands import synth
+    from pifhands.cli import synth
 
     parser = argparse.ArgumentParser()
     synth.register(parser.add_subparsers())
@@ -333,7 +332,7 @@ def test_synth_command(tmp_path, capsys):
 
 
 def test_draw_annotations_any_model():
-    from pifhands.data.annotation import Annotation
+    from pifhands.annotations.sample import Annotation
     from pifhands.viz.draw import draw_annotations
 
     img = np.zeros((100, 120, 3), np.uint8)
@@ -355,7 +354,7 @@ def test_draw_annotations_any_model():
 @pytest.fixture(scope="module")
 def layout_sets(tmp_path_factory):
     """Bench val images 0-3 written in the three real layouts, and the same scenes in memory."""
-    from pifhands.data.synthetic_layouts import iter_layout_scenes, write_layout
+    from pifhands.synthetic.layouts import iter_layout_scenes, write_layout
 
     root = tmp_path_factory.mktemp("layouts")
     infos = {layout: write_layout(root / f"synthetic-{layout}", layout, 4, preset="bench", split="val")
@@ -379,7 +378,7 @@ def _same(read, want, keeps_occlusion):
 
 
 def test_mpii_nzl_layout_reads_back(layout_sets):
-    from pifhands.data.sources import image_path, load_source
+    from pifhands.datasets.registry import image_path, load_source
 
     root, infos, memory = layout_sets
     info = infos["mpii-nzl"]
@@ -417,7 +416,7 @@ def test_mpii_nzl_layout_reads_back(layout_sets):
 
 
 def test_mpii_layout_annotates_every_body(layout_sets):
-    from pifhands.data.sources import image_path, load_source
+    from pifhands.datasets.registry import image_path, load_source
 
     root, infos, memory = layout_sets
     path = root / "synthetic-mpii" / "annot" / "valid.json"
@@ -445,11 +444,11 @@ def test_mpii_layout_annotates_every_body(layout_sets):
 
 
 def test_panoptic_layout_annotates_every_right_hand(layout_sets):
-    from pifhands.data.sources import load_source
+    from pifhands.datasets.registry import load_source
 
     root, infos, memory = layout_sets
     path = root / "synthetic-panoptic" / "hand143_panopticdb" / "hands_v143_14817.json"
-    from pifhands.data.synthetic_layouts import PANOPTIC_VAL_FIRST
+    from pifhands.synthetic.layouts import PANOPTIC_VAL_FIRST
 
     by_name = {f"imgs/{ls.index + PANOPTIC_VAL_FIRST:08d}.jpg": ls for ls in memory}
     for model in ("hand", "hand-body-nzl"):
@@ -473,7 +472,7 @@ def test_panoptic_layout_annotates_every_right_hand(layout_sets):
 
 
 def test_layouts_are_deterministic_and_prefix_stable(tmp_path):
-    from pifhands.data.synthetic_layouts import iter_layout_scenes, write_layout
+    from pifhands.synthetic.layouts import iter_layout_scenes, write_layout
 
     for layout in ("mpii-nzl", "mpii"):
         write_layout(tmp_path / "a" / layout, layout, 2, seed=9, preset="bench")
@@ -492,7 +491,7 @@ def test_layouts_are_deterministic_and_prefix_stable(tmp_path):
 
 
 def test_synth_command_layout(tmp_path, capsys):
-    from pifhands.commands import synth
+    from pifhands.cli import synth
     from pifhands.errors import UserError
 
     parser = argparse.ArgumentParser()
@@ -511,8 +510,8 @@ def test_synth_command_layout(tmp_path, capsys):
 
 
 def test_panoptic_train_and_val_share_one_file_without_colliding(tmp_path):
-    from pifhands.data.sources import load_records
-    from pifhands.data.synthetic_layouts import write_layout
+    from pifhands.datasets.registry import load_records
+    from pifhands.synthetic.layouts import write_layout
 
     folder = tmp_path / "synthetic-panoptic"
     write_layout(folder, "panoptic", 3, preset="bench", split="train")

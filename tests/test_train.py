@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from pifhands.data.annotation import Sample
-from pifhands.data.augment import AugmentConfig, augment
-from pifhands.data.loader import EpochSampler, PoseDataset
+from pifhands.annotations.sample import Sample
+from pifhands.training.augment import AugmentConfig, augment
+from pifhands.training.datasets import EpochSampler, PoseDataset
 from pifhands.skeletons import get_model
-from pifhands.train import config as cfg
-from pifhands.train.schedule import lr_factor
-from pifhands.train.trainer import Trainer, TrainingDiverged
+from pifhands.training import recipe as cfg
+from pifhands.training.schedule import lr_factor
+from pifhands.training.trainer import Trainer, TrainingDiverged
 from tests.helpers import posed_instance
 
 
@@ -147,7 +147,7 @@ def test_nan_loss_stops_and_keeps_last_checkpoint(tmp_path):
 
 def test_missing_dataset_names_path_and_alternative(tmp_path):
     from pifhands.errors import UserError
-    from pifhands.train.data import dataset_records
+    from pifhands.training.records import dataset_records
     c = cfg.default_config()
     c["dataset"] = "mpii-nzl"
     c["data"]["root"] = str(tmp_path)
@@ -196,7 +196,7 @@ def test_resume_after_the_process_is_killed(tmp_path):
     import sys
     import time
 
-    args = [sys.executable, "-m", "pifhands.cli", "train", "--model", "hand", "--dataset", "synthetic",
+    args = [sys.executable, "-m", "pifhands.cli.main", "train", "--model", "hand", "--dataset", "synthetic",
             "--backbone", "compact-tiny", "--train-images", "8", "--val-images", "2", "--crop-size", "65",
             "--batch-size", "2", "--epochs", "4", "--workers", "0", "--threads", "1", "--checkpoint-every", "1",
             "--warmup-steps", "2", "--no-progress", "--set", f"data.cache_dir={tmp_path / 'cache'}"]
@@ -228,9 +228,9 @@ def test_resume_after_the_process_is_killed(tmp_path):
 
 
 def test_a_training_set_smaller_than_one_batch_stops_with_a_message(tmp_path):
-    from pifhands.data import synthetic
+    from pifhands.synthetic import scene as synthetic
     from pifhands.errors import UserError
-    from pifhands.train.trainer import Trainer
+    from pifhands.training.trainer import Trainer
 
     c = cfg.load_recipe("hand")
     c["network"]["backbone"] = "compact-tiny"

@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from pifhands.cli import main
+from pifhands.cli.main import main
 
 
 @pytest.fixture(scope="module")
@@ -35,10 +35,10 @@ def test_training_with_a_strategy(data_root, tmp_path, strategy, dataset):
 def test_trainer_draws_sources_by_their_weights(tmp_path):
     """A FusedRecords training set keeps its weighted sampler in the trainer (weights 1 : 0 -> only
     the first source's records are drawn)."""
-    from pifhands.data import synthetic
-    from pifhands.data.fusion import fuse
-    from pifhands.train import config as cfg
-    from pifhands.train.trainer import Trainer
+    from pifhands.synthetic import scene as synthetic
+    from pifhands.masking.mixing import fuse
+    from pifhands.training import recipe as cfg
+    from pifhands.training.trainer import Trainer
 
     pairs = list(synthetic.iter_samples("bench", "val", 4, "hand-body-nzl"))
     a, b = pairs[:2], pairs[2:]

@@ -1,4 +1,4 @@
 """The greedy composite-field decoder."""
-from .greedy import CompositeFieldDecoder, DecoderConfig, Grown, decode
+from pifhands.decoder.greedy import CompositeFieldDecoder, DecoderConfig, Grown, decode
 
 __all__ = ["CompositeFieldDecoder", "DecoderConfig", "Grown", "decode"]

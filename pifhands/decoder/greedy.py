@@ -45,8 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from ..data.annotation import Annotation
-from ..skeletons import KeypointModel, get_model
+from pifhands.annotations.sample import Annotation
+from pifhands.skeletons import KeypointModel, get_model
 
 
 #: the score of an instance with fewer confident joints is scaled by n / FIT_MIN_JOINTS

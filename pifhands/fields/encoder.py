@@ -21,9 +21,9 @@ from typing import Sequence
 
 import numpy as np
 
-from ..data.annotation import Annotation, Sample
-from ..skeletons import KeypointModel, get_model
-from .meta import FieldConfig, field_shape, keypoint_scales
+from pifhands.annotations.sample import Annotation, Sample
+from pifhands.skeletons import KeypointModel, get_model
+from pifhands.fields.meta import FieldConfig, field_shape, keypoint_scales
 
 
 @dataclass

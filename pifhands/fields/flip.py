@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..skeletons import KeypointModel, get_model
-from .encoder import Targets
+from pifhands.skeletons import KeypointModel, get_model
+from pifhands.fields.encoder import Targets
 
 
 def hflip_targets(targets: Targets, model: KeypointModel | str, width: int) -> Targets:

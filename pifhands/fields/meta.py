@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..skeletons import KeypointModel, get_model
+from pifhands.skeletons import KeypointModel, get_model
 
 CIF_CHANNELS = ("confidence", "x", "y", "b", "scale")
 CAF_CHANNELS = ("confidence", "x1", "y1", "x2", "y2", "b1", "b2", "scale1", "scale2")

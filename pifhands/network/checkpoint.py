@@ -19,12 +19,12 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
-from ..atomic import write_atomic
+from pifhands._util.atomic import write_atomic
 
-from .. import __version__
-from ..errors import UserError
-from ..skeletons import from_dict as model_from_dict
-from .model import NetworkConfig, PoseNetwork
+from pifhands import __version__
+from pifhands.errors import UserError
+from pifhands.skeletons import from_dict as model_from_dict
+from pifhands.network.model import NetworkConfig, PoseNetwork
 
 FORMAT = "pifhands-checkpoint"
 FORMAT_VERSION = 1

@@ -27,7 +27,7 @@ from typing import Any, Mapping
 import torch
 import torch.nn.functional as F
 
-from .heads import HeadConfig, regression_at
+from pifhands.network.heads import HeadConfig, regression_at
 
 FIELD_TARGETS = {
     "cif": ("cif_conf", ("cif_xy",), ("cif_scale",)),

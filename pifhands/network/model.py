@@ -7,10 +7,10 @@ from typing import Any, Mapping
 import torch
 from torch import nn
 
-from ..fields.meta import field_shape
-from ..skeletons import KeypointModel, get_model
-from .backbones import create_backbone
-from .heads import CompositeHead, HeadConfig, decode_fields
+from pifhands.fields.meta import field_shape
+from pifhands.skeletons import KeypointModel, get_model
+from pifhands.network.backbones import create_backbone
+from pifhands.network.heads import CompositeHead, HeadConfig, decode_fields
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)

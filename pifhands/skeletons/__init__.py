@@ -4,8 +4,8 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from .builtin import BUILTIN
-from .model import KeypointModel, KeypointModelError, from_dict, load, validate
+from pifhands.skeletons.builtin import BUILTIN
+from pifhands.skeletons.model import KeypointModel, KeypointModelError, from_dict, load, validate
 
 __all__ = ["KeypointModel", "KeypointModelError", "get_model", "list_models", "from_dict", "load", "validate"]
 

@@ -10,9 +10,9 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from ..data.annotation import Annotation
-from ..skeletons import KeypointModel, get_model
-from ..skeletons.model import hex_to_bgr
+from pifhands.annotations.sample import Annotation
+from pifhands.skeletons import KeypointModel, get_model
+from pifhands.skeletons.model import hex_to_bgr
 
 _SHIFT = 4
 _FIX = float(1 << _SHIFT)

@@ -30,9 +30,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..data.annotation import Sample
-from ..skeletons import KeypointModel, get_model
-from .figure import new_figure, save_figure
+from pifhands.annotations.sample import Sample
+from pifhands.skeletons import KeypointModel, get_model
+from pifhands.viz.figure import new_figure, save_figure
 
 POSITIVE = (1.0, 1.0, 1.0)
 NEGATIVE = (0.08, 0.08, 0.1)
@@ -75,8 +75,8 @@ def training_view(net, image: np.ndarray, sample: Sample, augment_config, field_
                   train: bool = True, description: str = "") -> FieldsView:
     """Augment (image, sample) as training does with `numpy.random.default_rng(seed)`, encode the
     targets and run the network on the augmented image."""
-    from ..data.augment import augment
-    from ..fields.encoder import encode_sample
+    from pifhands.training.augment import augment
+    from pifhands.fields.encoder import encode_sample
 
     rng = np.random.default_rng(seed)
     aug_image, aug = augment(image, sample, augment_config, rng, train=train)

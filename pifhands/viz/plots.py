@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from .figure import new_figure, save_figure
+from pifhands.viz.figure import new_figure, save_figure
 
 
 def _figure(width: float, height: float):

@@ -1,0 +1,233 @@
+"""`pifhands eval`: score the oracle, a checkpoint or saved predictions against ground truth."""
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from pifhands.errors import UserError
+from pifhands.evaluation.oracle import DEFAULT_NOISE
+from pifhands.fields.meta import FieldConfig
+from pifhands.cli.common import (add_decoder_arguments, decoder_config_from_args, print_table, write_json_atomic)
+
+LOG = logging.getLogger(__name__)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="evaluate the oracle, a checkpoint or saved predictions",
+                       description="Keypoint AP/AR (pycocotools COCOeval with the model's OKS sigmas).")
+    p.add_argument("--model", default="hand-body-nzl", help="keypoint model name or JSON file")
+    p.add_argument("--dataset", default="synthetic", help="dataset name (default: the synthetic world)")
+    p.add_argument("--preset", default="bench", help="synthetic preset (default: bench)")
+    p.add_argument("--split", default="val", choices=("train", "val"), help="synthetic split")
+    p.add_argument("--images", type=int, default=200, help="number of synthetic images")
+    p.add_argument("--annotations", help="ground-truth file or folder of a real dataset (see datasets/README.md)")
+    p.add_argument("--format", help="format of --annotations (detected when omitted)")
+    p.add_argument("--oracle", action="store_true", help="encode the ground truth to fields and decode them")
+    p.add_argument("--checkpoint", help="evaluate this trained checkpoint (runs the network on the images)")
+    p.add_argument("--predictions", metavar="FILE_OR_DIR",
+                   help="score saved predictions: a COCO results file, or `pifhands predict` JSON files")
+    p.add_argument("--long-edge", type=int, default=None, help="with --checkpoint: resize images to this long edge")
+    p.add_argument("--device", default="cpu", help="with --checkpoint: torch device")
+    p.add_argument("--oracle-noise", type=float, nargs="?", default=0.0, const=DEFAULT_NOISE, metavar="S",
+                   help=f"add noise of strength S to the oracle fields (S defaults to {DEFAULT_NOISE}): "
+                        "confidence speckle, offset jitter and a low background level")
+    p.add_argument("--stride", type=int, default=8, help="field stride for the oracle")
+    p.add_argument("--output", help="write the statistics as JSON to this file")
+    p.add_argument("--plots", metavar="DIR", help="write PCK curves and per-joint bars (PNG) to this folder")
+    add_decoder_arguments(p)
+    p.set_defaults(func=run)
+
+
+def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
+    """Ground truth: a real dataset's annotations (--annotations) or the synthetic world.
+
+    Returns samples, or (image loader, sample) pairs with `with_images` (images are read lazily).
+    """
+    if args.annotations:
+        from pifhands.datasets.registry import image_path, load_source
+        from pifhands._util.image_io import read_image
+
+        samples = load_source(args.dataset, args.annotations, args.model, fmt=args.format)
+        samples = [s for s in samples if any(a.n_labelled for a in s.annotations)]
+        if not samples:
+            raise UserError(f"{args.annotations} holds no labelled {args.model} instance for dataset {args.dataset}")
+        if with_images:
+            return [((lambda s=s: read_image(image_path(s))), s) for s in samples]
+        return samples
+    if args.dataset.startswith("synthetic"):
+        from pifhands.synthetic import scene as synthetic
+
+        if args.preset not in synthetic.PRESETS:
+            raise UserError(f"unknown synthetic preset {args.preset!r}; choose one of {', '.join(synthetic.PRESETS)}")
+        pairs = [((lambda im=im: im), s) for im, s in
+                 synthetic.iter_samples(args.preset, args.split, args.images, args.model)]
+        return pairs if with_images else [s for _, s in pairs]
+    raise UserError(f"name the ground truth of dataset {args.dataset!r} with --annotations FILE_OR_DIR, "
+                    f"or use --dataset synthetic")
+
+
+def read_predictions(path: str, model: str, ids_by_name: dict[str, int] | None = None) -> dict[int, list]:
+    """Predictions per image id from a COCO results file or a folder/file of `pifhands predict` JSON.
+
+    A `pifhands predict` record names its image (`file_name`); where that name is in
+    `ids_by_name` (the ground truth's image file names, without folders), the record belongs to
+    that image whatever number its file name holds (MPII, say, numbers images by order, not by
+    name). COCO results entries, and records of unknown names, go by their `image_id`.
+    """
+    import json
+
+    from pifhands.annotations.sample import Annotation
+
+    root = Path(path)
+    if not root.exists():
+        raise UserError(f"predictions {path} do not exist")
+    files = sorted(root.rglob("*.json")) if root.is_dir() else [root]
+    out: dict[int, list] = {}
+    for f in files:
+        try:
+            data = json.loads(f.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UserError(f"cannot read predictions {f}: {exc}") from None
+        records = data if isinstance(data, list) else [data]
+        for rec in records:
+            detections = rec.get("annotations") if isinstance(rec, dict) and "annotations" in rec else [rec]
+            named = None
+            if isinstance(rec, dict) and "annotations" in rec and ids_by_name and rec.get("file_name") in ids_by_name:
+                named = ids_by_name[rec["file_name"]]
+            for d in detections:
+                if not isinstance(d, dict) or "keypoints" not in d or (d.get("image_id") is None and named is None):
+                    raise UserError(f"{f}: not a COCO results entry (needs image_id, keypoints, score): {str(d)[:80]}")
+                out.setdefault(named if named is not None else int(d["image_id"]), []).append(
+                    Annotation(model, d["keypoints"], score=float(d.get("score", 1.0))))
+            if named is not None:
+                out.setdefault(named, [])
+            elif isinstance(rec, dict) and "annotations" in rec and rec.get("image_id") is not None:
+                out.setdefault(int(rec["image_id"]), [])
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from pifhands.evaluation.oracle import run_oracle
+    from pifhands.skeletons import get_model
+
+    model = get_model(args.model).name if not args.model.endswith(".json") else args.model
+    modes = [m for m in ("oracle", "checkpoint", "predictions") if getattr(args, m)]
+    if len(modes) != 1:
+        raise UserError("say what to evaluate, one of: --oracle, --checkpoint C, --predictions FILE_OR_DIR")
+    if args.checkpoint:
+        return run_checkpoint(args)
+    if args.predictions:
+        return run_predictions(args, model)
+    samples = load_eval_samples(args)
+    # thresholds: the decoder's defaults, then the command line. The recipes' per-dataset
+    # thresholds describe trained networks' fields, not the oracle's (whose confidences are 1)
+    decoder_config = decoder_config_from_args(args)
+    predictions: dict = {}
+    stats = run_oracle(samples, model, FieldConfig(stride=args.stride), decoder_config, noise=args.oracle_noise,
+                       progress=lambda it: tqdm(it, desc="oracle", unit="img"), predictions_out=predictions)
+    stats.update({"dataset": args.dataset, "preset": args.preset, "split": args.split,
+                  "decoder_config": decoder_config.to_dict()})
+    print_table([(k, stats[k]) for k in SUMMARY_KEYS + ("decoder_ms_median",)],
+                title=f"oracle {model} on {args.dataset}/{args.preset} ({len(samples)} images, noise {args.oracle_noise})")
+    stats["metrics"] = report_metrics(args, samples, predictions, model,
+                                      {"network_ms_per_image": 0.0, "decoder_ms_per_image": stats["decoder_ms_mean"],
+                                       "decoder_ms_median": stats["decoder_ms_median"]})
+    if args.output:
+        write_json_atomic(args.output, stats)
+        print(f"wrote {args.output}")
+    return 0
+
+
+SUMMARY_KEYS = ("AP", "AP50", "AP75", "AR", "AP_small", "AP_large", "n_gt", "n_predictions")
+
+
+def run_checkpoint(args: argparse.Namespace) -> int:
+    """Run a checkpoint's network on the evaluation images, decode, score."""
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from pifhands.evaluation.coco import evaluate_oks
+    from pifhands.inference.predictor import Predictor
+    from pifhands.training.recipe_files import decoder_settings
+
+    if not Path(args.checkpoint).is_file():
+        raise UserError(f"checkpoint {args.checkpoint} does not exist")
+    from pifhands.decoder import DecoderConfig
+    from pifhands.network.checkpoint import read_checkpoint
+
+    meta = read_checkpoint(args.checkpoint)["meta"]
+    model = meta["keypoint_model"]
+    if args.model != model:
+        LOG.info("evaluating the checkpoint's keypoint model %s", model)
+        args.model = model
+    # thresholds: the checkpoint's recipe for this dataset, then the command line
+    base = DecoderConfig().updated(**decoder_settings(meta.get("config") or {}, args.dataset))
+    predictor = Predictor(args.checkpoint, decoder=decoder_config_from_args(args, base), long_edge=args.long_edge,
+                          device=args.device)
+    model = predictor.model.name
+    pairs = load_eval_samples(args, with_images=True)
+    samples, predictions = [], {}
+    t_net = t_dec = 0.0
+    for load, sample in tqdm(pairs, desc="eval", unit="img"):
+        pred = predictor.predict_arrays([load()])[0]
+        samples.append(sample)
+        predictions[sample.image_id] = pred.annotations
+        t_net += pred.network_seconds
+        t_dec += pred.decoder_seconds
+    n = max(1, len(samples))
+    stats = dict(evaluate_oks(samples, predictions, model))
+    stats.update({"checkpoint": str(args.checkpoint), "model": model, "dataset": args.dataset, "images": len(samples),
+                  "network_ms_per_image": 1e3 * t_net / n, "decoder_ms_per_image": 1e3 * t_dec / n,
+                  "decoder_config": predictor.decoder_config.to_dict()})
+    print_table([(k, stats[k]) for k in SUMMARY_KEYS + ("network_ms_per_image", "decoder_ms_per_image")],
+                title=f"{args.checkpoint} on {args.dataset} ({len(samples)} images)")
+    stats["metrics"] = report_metrics(args, samples, predictions, model,
+                                      {"network_ms_per_image": stats["network_ms_per_image"],
+                                       "decoder_ms_per_image": stats["decoder_ms_per_image"]})
+    if args.output:
+        write_json_atomic(args.output, stats)
+        print(f"wrote {args.output}")
+    return 0
+
+
+def run_predictions(args: argparse.Namespace, model: str) -> int:
+    """Re-score saved predictions against the ground truth."""
+    from pifhands.evaluation.coco import evaluate_oks
+
+    samples = load_eval_samples(args)
+    names: dict[str, list[int]] = {}
+    for s in samples:
+        if s.file_name:
+            names.setdefault(Path(s.file_name).name, []).append(int(s.image_id))
+    predictions = read_predictions(args.predictions, model, {k: v[0] for k, v in names.items() if len(v) == 1})
+    ids = {s.image_id for s in samples}
+    unknown = sorted(set(predictions) - ids)
+    if unknown:
+        LOG.warning("%d predicted image ids are not in the ground truth (first: %s); they are ignored",
+                    len(unknown), unknown[0])
+    predictions = {k: v for k, v in predictions.items() if k in ids}
+    stats = dict(evaluate_oks(samples, predictions, model))
+    stats.update({"predictions": str(args.predictions), "model": model, "dataset": args.dataset,
+                  "images": len(samples), "images_with_predictions": len(predictions)})
+    print_table([(k, stats[k]) for k in SUMMARY_KEYS], title=f"{args.predictions} against {args.dataset}")
+    stats["metrics"] = report_metrics(args, samples, predictions, model)
+    if args.output:
+        write_json_atomic(args.output, stats)
+        print(f"wrote {args.output}")
+    return 0
+
+
+def report_metrics(args: argparse.Namespace, samples, predictions, model, timings=None) -> dict:
+    """The per-dataset metric set (pifhands.evaluation.report) of predictions: printed, plotted with --plots."""
+    from pifhands.evaluation.report import format_report, save_plots, score_predictions
+
+    metrics = score_predictions(samples, predictions, model, args.dataset, timings=timings)
+    print(format_report(metrics))
+    if getattr(args, "plots", None):
+        for path in save_plots(metrics, args.plots):
+            print(f"wrote {path}")
+    return metrics

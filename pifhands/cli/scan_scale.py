@@ -1,0 +1,70 @@
+"""`pifhands scan-scale`: AP of a checkpoint against input size and against hand size in pixels."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pifhands.errors import UserError
+from pifhands.cli.common import add_decoder_arguments, decoder_config_from_args
+from pifhands.cli.grid import (add_data_arguments, base_decoder_config, checkpoint_recipe, pair_source, set_threads)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("scan-scale", help="evaluate a checkpoint at several input sizes (rescaling sensitivity)",
+                       description="Evaluate a checkpoint with the images resized to each --long-edge; plot OKS AP "
+                                   "against the input size and against the hand size at the network input.")
+    p.add_argument("--checkpoint", required=True, help="pifhands checkpoint (.pt)")
+    p.add_argument("--long-edge", type=int, nargs="+", required=True, metavar="PX",
+                   help="input long edges to evaluate, e.g. 161 241 321 481 641")
+    p.add_argument("--bins", type=float, nargs="+", default=None, metavar="PX",
+                   help="inner edges of the hand size bins in input pixels (default: 24 32 48 96)")
+    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.add_argument("--threads", type=int, help="torch CPU threads")
+    add_data_arguments(p, images=50)
+    add_decoder_arguments(p)
+    p.add_argument("--out", default=None, help="output folder for scale.json and scale.png (default: scale-<model>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from pifhands.evaluation.report import write_stats
+    from pifhands.evaluation.scale_scan import HAND_SIZE_EDGES, format_scan, plot_scan, scan_scale
+    from pifhands.network.checkpoint import read_checkpoint
+
+    set_threads(args)
+    edges = tuple(sorted(args.bins)) if args.bins else HAND_SIZE_EDGES
+    if any(e <= 0 for e in edges):
+        raise UserError("--bins must be positive sizes in pixels")
+    if any(v < 16 for v in args.long_edge):
+        raise UserError("--long-edge values must be at least 16 px")
+    model = read_checkpoint(args.checkpoint)["meta"]["keypoint_model"]
+    decoder = decoder_config_from_args(args, base_decoder_config(model, args.dataset, checkpoint_recipe(args.checkpoint)))
+    pairs = pair_source(args, model)
+    long_edges = sorted(set(args.long_edge))
+
+    def progress(it, desc):
+        return tqdm(it, desc=desc, unit="img", total=args.images, disable=args.no_progress, leave=False)
+
+    try:
+        result = scan_scale(args.checkpoint, pairs, long_edges, decoder=decoder, device=args.device, edges=edges,
+                            progress=progress)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    first = result["results"][0]
+    train_long_edge = None
+    if result.get("train_scale"):
+        train_long_edge = result["train_scale"] * first["long_edge"] / first["mean_factor"]
+    result.update({"checkpoint": args.checkpoint, "dataset": args.dataset, "data": pairs.description,
+                   "train_long_edge": train_long_edge})
+    print(f"{model} on {pairs.description}, {first['n_images']} images; decoder seed {decoder.seed_threshold:g} "
+          f"instance {decoder.instance_threshold:g} keypoint {decoder.keypoint_threshold:g}")
+    print(format_scan(result))
+    if train_long_edge:
+        print(f"training resolution: long edge about {train_long_edge:.0f} px (recipe base_scale {result['train_scale']:g})")
+    out = Path(args.out or f"scale-{model}")
+    print(f"wrote {write_stats(out / 'scale.json', result)}")
+    print(f"wrote {plot_scan(result, out / 'scale.png', title=f'{model}: {Path(args.checkpoint).name} on {pairs.description}', train_long_edge=train_long_edge)}")
+    return 0

@@ -1,0 +1,158 @@
+"""`pifhands show-fields`: a checkpoint's CIF/CAF fields beside their targets for one training sample."""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pifhands.errors import UserError
+
+LOG = logging.getLogger(__name__)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("show-fields", help="draw predicted fields beside their targets and masks (fields debugger)",
+                       description="Augment one training sample as training does, encode its targets, run the "
+                                   "checkpoint on the augmented image and draw, per keypoint type and bone, the "
+                                   "target with its mask, the predicted confidence, the regression vectors and "
+                                   "the scales (PNG panels).")
+    p.add_argument("--checkpoint", required=True, help="pifhands checkpoint (.pt)")
+    p.add_argument("--dataset", default=None, help="dataset (default: the checkpoint's training dataset)")
+    p.add_argument("--preset", default=None, help="synthetic preset (default: the checkpoint's)")
+    p.add_argument("--split", default="train", choices=("train", "val"), help="split (default: train)")
+    p.add_argument("--index", type=int, default=0, help="sample index in the split (default 0)")
+    p.add_argument("--annotations", help="ground-truth file or folder of a real dataset")
+    p.add_argument("--format", help="format of --annotations")
+    g = p.add_argument_group("augmentation")
+    g.add_argument("--aug-seed", type=int, default=None, help="seed of the augmentation draw (default: the index)")
+    g.add_argument("--epoch", type=int, default=None,
+                   help="use the draw that training made for this sample in this epoch (recipe seed and size)")
+    g.add_argument("--no-augment", action="store_true", help="evaluation-mode rescale only (no random augmentation)")
+    s = p.add_argument_group("panels")
+    s.add_argument("--types", nargs="+", default=None, metavar="K",
+                   help="keypoint types (names or indices) for detail panels; 'none' for none (default: all)")
+    s.add_argument("--bones", nargs="+", default=None, metavar="B",
+                   help="bones (indices or 'a-b' names) for detail panels; 'none' for none (default: all)")
+    s.add_argument("--no-overview", action="store_true", help="skip the overview panels")
+    s.add_argument("--dpi", type=int, default=80)
+    p.add_argument("--no-ema", action="store_true", help="use the raw weights even when the checkpoint has EMA weights")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--out", default=None, help="output folder (default: fields-<model>-<index>)")
+    p.set_defaults(func=run)
+
+
+def _pick(values: list[str] | None, names: list[str], what: str) -> list[int] | None:
+    if values is None:
+        return None
+    if [v.lower() for v in values] == ["none"]:
+        return []
+    out = []
+    for v in values:
+        if v.isdigit() and int(v) < len(names):
+            out.append(int(v))
+        elif v in names:
+            out.append(names.index(v))
+        else:
+            raise UserError(f"unknown {what} {v!r}; choose indices 0..{len(names) - 1} or names such as "
+                            f"{', '.join(names[:4])}")
+    return out
+
+
+def load_training_sample(config: dict[str, Any], args: argparse.Namespace, model: str):
+    """(image, sample, description) of sample `args.index` in the requested split."""
+    index = int(args.index)
+    if index < 0:
+        raise UserError("--index must be >= 0")
+    dataset = args.dataset or config.get("dataset", "synthetic")
+    if args.annotations:
+        from pifhands.datasets.registry import image_path, load_source
+        from pifhands._util.image_io import read_image
+
+        samples = load_source(dataset, args.annotations, model, fmt=args.format)
+        if index >= len(samples):
+            raise UserError(f"--index {index}: {args.annotations} holds {len(samples)} samples")
+        s = samples[index]
+        return read_image(image_path(s)), s, f"{dataset} #{index} ({s.file_name})"
+    if dataset != "synthetic" and not dataset.startswith("synthetic"):
+        raise UserError(f"name the annotations of dataset {dataset!r} with --annotations, or use --dataset synthetic")
+    from pifhands.synthetic import scene as synthetic
+    from pifhands.training.records import synthetic_cache
+
+    preset = args.preset or config["data"].get("synthetic_preset", "bench")
+    if preset not in synthetic.PRESETS:
+        raise UserError(f"unknown synthetic preset {preset!r}; choose one of {', '.join(synthetic.PRESETS)}")
+    n_train = int(config["data"].get("train_images") or 0)
+    cache_cfg = json.loads(json.dumps(config))
+    cache_cfg["data"]["synthetic_preset"] = preset
+    folder = synthetic_cache(cache_cfg, args.split, n_train) if args.split == "train" else None
+    if folder is not None and (folder / "annotations" / f"{model}.json").is_file() and index < n_train:
+        # the very JPEG that training read
+        from pifhands.annotations.sample import samples_from_coco
+        from pifhands._util.image_io import read_image
+
+        samples = samples_from_coco(json.loads((folder / "annotations" / f"{model}.json").read_text()), model=model)
+        if index < len(samples):
+            s = samples[index]
+            return read_image(folder / "images" / s.file_name), s, f"synthetic/{preset}/{args.split} #{index} (training JPEG)"
+    if config["data"].get("synthetic_seed") is not None:
+        LOG.warning("the checkpoint was trained on synthetic seed %s; showing the preset's own images",
+                    config["data"]["synthetic_seed"])
+    image, s = next(synthetic.iter_samples(preset, args.split, 1, model, start=index))
+    return image, s, f"synthetic/{preset}/{args.split} #{index}"
+
+
+def augmentation_seed(config: dict[str, Any], args: argparse.Namespace) -> int:
+    """The seed of the augmentation draw: --aug-seed, the training draw of --epoch, or the index."""
+    if args.epoch is not None:
+        from pifhands.training.datasets import EpochSampler
+
+        n = int(config["data"].get("train_images") or 0)
+        if not 0 <= args.index < n:
+            raise UserError(f"--epoch needs an index below the recipe's training set size ({n})")
+        perm, seeds = EpochSampler(n, int(config["train"].get("seed", 0)), int(args.epoch)).order()
+        return int(seeds[int(np.flatnonzero(perm == args.index)[0])])
+    return int(args.index if args.aug_seed is None else args.aug_seed)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pifhands.network.checkpoint import load_network, read_checkpoint
+    from pifhands.training import recipe as cfg
+    from pifhands.viz.fields import render_all, training_view
+    from pifhands.cli.grid import set_threads
+
+    set_threads(args)
+    data = read_checkpoint(args.checkpoint)
+    config = cfg.deep_merge(cfg.default_config(), data["meta"].get("config") or {})
+    net = load_network(data, use_ema=not args.no_ema).to(args.device).eval()
+    model = net.keypoint_model
+    config["model"] = model.name
+    try:
+        augment_config = cfg.augment_config(config)
+        field_config = cfg.field_config(config)
+    except (TypeError, KeyError) as exc:
+        raise UserError(f"the checkpoint's recipe has an unreadable augment/fields section: {exc}") from None
+    if field_config.stride != net.stride:
+        raise UserError(f"recipe field stride {field_config.stride} differs from the network's {net.stride}")
+    image, sample, where = load_training_sample(config, args, model.name)
+    seed = augmentation_seed(config, args)
+    train = not args.no_augment
+    desc = f"{where}, {'augmented (seed ' + str(seed) + ')' if train else 'evaluation rescale'}"
+    try:
+        view = training_view(net, image, sample, augment_config, field_config, seed=seed, train=train,
+                             description=desc)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    bone_names = [f"{model.keypoints[a]}-{model.keypoints[b]}" for a, b in model.bones]
+    types = _pick(args.types, list(model.keypoints), "keypoint type")
+    bones = _pick(args.bones, bone_names, "bone")
+    out = Path(args.out or f"fields-{model.name}-{args.index}")
+    paths = render_all(view, out, types=types, bones=bones, overview=not args.no_overview, dpi=args.dpi)
+    h, w = view.image.shape[:2]
+    print(f"{desc}: input {w}x{h}, field grid {view.grid[1]}x{view.grid[0]}, "
+          f"{sum(1 for a in view.sample.annotations if a.n_labelled)} labelled instances; {len(paths)} panels in {out}")
+    return 0

@@ -1,0 +1,177 @@
+"""COCO-WholeBody and the COCO-style hand sets (FreiHAND, OneHand10K, RHD as converted by mmpose).
+
+COCO-WholeBody: per person `keypoints` (17 COCO body joints), `lefthand_kpts` / `righthand_kpts`
+(21 each, the person's own left/right), `lefthand_box` / `righthand_box` (x, y, w, h) and
+`lefthand_valid` / `righthand_valid`. A hand that is not valid counts as not labelled, and its
+region (the file's hand box, else the box estimated from the labelled wrist and elbow,
+`pifhands.annotations.handbox`) becomes an unlabelled box (`Sample.unlabelled_boxes`): no loss there in
+training, and no crowd region in evaluation. Hand flags
+may be fractional (0.04 .. 0.4 in some valid hands): any positive flag is labelled, as in the
+official evaluation. Body joints go to MPII's order where MPII has them (ankles, knees, hips,
+wrists, elbows, shoulders); pelvis and thorax are the midpoints of the hips and of the
+shoulders where both are labelled (so that legs and arms stay connected through MPII's
+skeleton); upper neck and head top are not annotated.
+Crowd annotations become ignore boxes.
+
+Hand sets: one hand per annotation (`keypoints` flat or nested 21 x 3), side unknown, so they
+serve the `hand` model only. RHD ships its fingers tip-first (0 wrist, 1 thumb tip .. 4 thumb
+base, ...); `finger_order='tip-first'` (the default for `rhd`) reverses each finger to base-first.
+
+Coordinates are 0-based pixels as in COCO; file_name is as in the JSON, relative to the image
+root: the first of the JSON's folder, `../<train|val>2017`, `../images`, `images/` and `..` that
+holds the first images (or `image_root=`).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pifhands.errors import UserError
+from pifhands.annotations.handbox import ARM_JOINTS, estimate_hand_box
+from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, resolve_image_root)
+
+#: COCO body joint index for each MPII joint (-1: COCO has no such joint)
+COCO_FOR_MPII = np.array([16, 14, 12, 11, 13, 15, -1, -1, -1, -1, 10, 8, 6, 5, 7, 9])
+#: MPII joints derived as the midpoint of two COCO-labelled MPII joints: pelvis of the hips,
+#: thorax of the shoulders (how COCO bodies are commonly put into MPII's order)
+DERIVED_MPII = {6: (2, 3), 7: (12, 13)}
+COCO_BODY_COVERAGE = tuple(bool(v >= 0) or j in DERIVED_MPII for j, v in enumerate(COCO_FOR_MPII))
+WHOLEBODY = Coverage(body=COCO_BODY_COVERAGE, left_hand=True, right_hand=True)
+HAND_SET = Coverage(unsided_hands=True)
+
+
+def _load(path: Path, data: dict[str, Any] | None) -> dict[str, Any]:
+    if data is not None:
+        return data
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserError(f"cannot read {path}: {exc}") from None
+
+
+def _coco_root(path: Path, data: dict[str, Any], image_root: Path | str | None) -> Path:
+    d = path.parent
+    split = "train2017" if "train" in path.name else "val2017"
+    names = [im.get("file_name", "") for im in data.get("images", [])[:8]]
+    return resolve_image_root([d, d.parent / split, d.parent / "images", d / "images", d.parent], names, image_root)
+
+
+def coco_body_to_mpii(kps: np.ndarray) -> np.ndarray:
+    """(17, 3) COCO body -> (16, 3) MPII order: pelvis and thorax derived (`DERIVED_MPII`) where both
+    of their joints are labelled, upper neck and head top zero (COCO has no counterpart)."""
+    out = np.zeros((N_BODY, 3))
+    have = COCO_FOR_MPII >= 0
+    out[have] = kps[COCO_FOR_MPII[have]]
+    for j, (a, b) in DERIVED_MPII.items():
+        if out[a, 2] > 0 and out[b, 2] > 0:
+            out[j, :2] = 0.5 * (out[a, :2] + out[b, :2])
+            out[j, 2] = min(out[a, 2], out[b, 2])
+    return out
+
+
+def _images(data: dict[str, Any]) -> list[dict[str, Any]]:
+    return list(data.get("images", []))
+
+
+def _annotated_images(data: dict[str, Any]):
+    """For every image of a COCO dict: (image entry, its non-crowd annotations, its crowd boxes)."""
+    by_image: dict[int, list[dict[str, Any]]] = {}
+    for a in data.get("annotations", []):
+        by_image.setdefault(int(a["image_id"]), []).append(a)
+    for im in _images(data):
+        anns, crowd = [], []
+        for a in by_image.get(int(im["id"]), []):
+            if a.get("iscrowd", 0):
+                crowd.append(a.get("bbox", [0, 0, 0, 0]))
+            else:
+                anns.append(a)
+        yield im, anns, crowd
+
+
+def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
+    """COCO-WholeBody keypoint file (v1.0)."""
+    path = Path(path)
+    data = _load(path, data)
+    root = _coco_root(path, data, image_root)
+    images = []
+    for im, anns, crowd in _annotated_images(data):
+        persons = []
+        unsure = []  # hands marked invalid: no loss there in training (Sample.unlabelled_boxes)
+        for a in anns:
+            body = coco_body_to_mpii(as_points(a.get("keypoints", []), 17, "coco"))
+            hands = []
+            for side in ("left", "right"):
+                raw = np.asarray(a.get(f"{side}hand_kpts") or np.zeros(3 * N_HAND), dtype=np.float64).reshape(N_HAND, 3)
+                flags = raw[:, 2]
+                v = np.where(flags <= 0, 0.0, np.where(flags >= 2, 2.0, 1.0))
+                if not a.get(f"{side}hand_valid", False):
+                    v[:] = 0.0
+                kps = np.where(v[:, None] > 0, np.column_stack([raw[:, :2], v]), 0.0)
+                box = a.get(f"{side}hand_box")
+                box = np.asarray(box, dtype=np.float64) if box is not None and np.any(box) else None
+                if not a.get(f"{side}hand_valid", False):
+                    region = box if box is not None else _arm_hand_box(body, side, a.get("bbox"))
+                    if region is not None:
+                        unsure.append(region)
+                extra = {"fractional_flags": True} if ((flags > 0) & (flags < 1)).any() else {}
+                hands.append(RawHand(kps, side=side, box=box, extra=extra))
+            persons.append(RawPerson(body=body, hands=hands, bbox=np.asarray(a["bbox"], dtype=np.float64),
+                                     area=a.get("area"), extra={"coco_id": a.get("id")}))
+        check_body_order(persons, fix=False)
+        images.append(RawImage(file_name=im["file_name"], width=int(im.get("width", 0)),
+                               height=int(im.get("height", 0)), persons=persons, coverage=WHOLEBODY,
+                               image_id=int(im["id"]), image_root=str(root),
+                               ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4),
+                               unlabelled_boxes=np.asarray(unsure, dtype=np.float64).reshape(-1, 4)))
+    fill_sizes(images)
+    return images
+
+
+def _arm_hand_box(body: np.ndarray, side: str, person_box) -> np.ndarray | None:
+    """Where an unannotated hand is, from its labelled wrist (and elbow): `pifhands.annotations.handbox`."""
+    wj, ej = ARM_JOINTS[side]
+    if body[wj, 2] <= 0:
+        return None
+    elbow = body[ej, :2] if body[ej, 2] > 0 else None
+    height = float(person_box[3]) if person_box is not None and len(person_box) == 4 else 0.0
+    return estimate_hand_box(body[wj, :2], elbow, person_scale=height / 200.0 if height > 0 else None)
+
+
+def reverse_fingers(kps: np.ndarray) -> np.ndarray:
+    """Reverse the 4 joints of every finger (tip-first <-> base-first); the wrist stays."""
+    order = np.concatenate([[0], *[np.arange(4 * f + 4, 4 * f, -1) for f in range(5)]])
+    return kps[..., order, :]
+
+
+def read_hand_set(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None,
+                  finger_order: str = "base-first") -> list[RawImage]:
+    """A COCO-style 21-keypoint hand file, one hand per annotation."""
+    if finger_order not in ("base-first", "tip-first"):
+        raise UserError(f"finger_order must be base-first or tip-first, not {finger_order!r}")
+    path = Path(path)
+    data = _load(path, data)
+    root = _coco_root(path, data, image_root)
+    images = []
+    for im, anns, crowd in _annotated_images(data):
+        persons = []
+        for a in anns:
+            kps = as_points(a["keypoints"], N_HAND, "coco")
+            kps[kps[:, 2] > 0, 2] = 2.0  # these sets flag 'labelled' only
+            if finger_order == "tip-first":
+                kps = reverse_fingers(kps)
+            extra = {"coco_id": a.get("id")}
+            if "hand_type" in a:
+                extra["hand_type"] = a["hand_type"]
+            hand = RawHand(kps, side=None, box=np.asarray(a["bbox"], dtype=np.float64) if "bbox" in a else None,
+                           area=a.get("area"), extra=extra)
+            persons.append(RawPerson(hands=[hand], extra=dict(extra)))
+        extra_im = {k: im[k] for k in ("cam_param",) if k in im}
+        images.append(RawImage(file_name=im["file_name"], width=int(im.get("width", 0)),
+                               height=int(im.get("height", 0)), persons=persons, coverage=HAND_SET,
+                               image_id=int(im["id"]), image_root=str(root),
+                               ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4), extra=extra_im))
+    fill_sizes(images)
+    return images

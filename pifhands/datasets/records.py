@@ -1,0 +1,343 @@
+"""The source-neutral record every adapter fills, and its mapping onto a keypoint model.
+
+Each adapter reads one on-disk format into `RawImage`s: per person the 16 MPII body joints, the
+hands (21 joints each, with their side when the source knows it) and bookkeeping in `extra`;
+per image what the source annotates at all (`Coverage`). `to_samples` then maps the records onto
+`hand`, `hand-body-nzl` or `body-mpii` in one place, so that every source shares one mapping.
+
+All coordinates here are 0-based pixels (the centre of the top-left pixel is (0, 0)); visibility
+follows COCO: 0 not labelled, 1 labelled but occluded, 2 labelled and visible.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from pifhands.errors import UserError
+from pifhands.skeletons import KeypointModel, get_model
+from pifhands.annotations.sample import Annotation, Sample
+
+#: MPII joint ids (the order of body-mpii)
+R_ANKLE, R_KNEE, R_HIP, L_HIP, L_KNEE, L_ANKLE, PELVIS, THORAX, UPPER_NECK, HEAD_TOP = range(10)
+R_WRIST, R_ELBOW, R_SHOULDER, L_SHOULDER, L_ELBOW, L_WRIST = range(10, 16)
+
+#: hand-body-nzl arm slots (42..45) filled from these MPII joints
+NZL_ARMS_FROM_MPII = np.array([L_ELBOW, R_ELBOW, L_SHOULDER, R_SHOULDER])
+N_BODY, N_HAND = 16, 21
+SUPPORTED_MODELS = ("hand", "hand-body-nzl", "body-mpii")
+
+
+@dataclass
+class RawHand:
+    """One hand: (21, 3) keypoints in dataset hand order, its side if known and an optional box."""
+
+    keypoints: np.ndarray
+    side: str | None = None  # 'left' | 'right' (the person's side) | None: unknown
+    box: np.ndarray | None = None  # x, y, w, h as shipped
+    area: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.keypoints = np.asarray(self.keypoints, dtype=np.float64).reshape(N_HAND, 3)
+        if self.side not in (None, "left", "right"):
+            raise ValueError(f"hand side must be 'left', 'right' or None, got {self.side!r}")
+
+    @property
+    def n_labelled(self) -> int:
+        return int((self.keypoints[:, 2] > 0).sum())
+
+
+@dataclass
+class RawPerson:
+    """One annotated person: MPII body joints (16, 3; zeros where absent) and hands."""
+
+    body: np.ndarray = field(default_factory=lambda: np.zeros((N_BODY, 3)))
+    hands: list[RawHand] = field(default_factory=list)
+    bbox: np.ndarray | None = None  # x, y, w, h of the person as shipped (COCO)
+    area: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.body = np.asarray(self.body, dtype=np.float64).reshape(N_BODY, 3)
+
+    def hand(self, side: str) -> RawHand | None:
+        for h in self.hands:
+            if h.side == side:
+                return h
+        return None
+
+    @property
+    def left_hand(self) -> np.ndarray:
+        """(21, 3) left hand keypoints, zeros if this person has none (the writers' interface)."""
+        h = self.hand("left")
+        return h.keypoints if h is not None else np.zeros((N_HAND, 3))
+
+    @property
+    def right_hand(self) -> np.ndarray:
+        h = self.hand("right")
+        return h.keypoints if h is not None else np.zeros((N_HAND, 3))
+
+
+@dataclass(frozen=True)
+class Coverage:
+    """What a source annotates at all: which body joints, which hands."""
+
+    body: tuple[bool, ...] = (False,) * N_BODY
+    left_hand: bool = False
+    right_hand: bool = False
+    unsided_hands: bool = False  # hands whose side the source does not give (FreiHAND, ...)
+
+    @staticmethod
+    def full_body() -> tuple[bool, ...]:
+        return (True,) * N_BODY
+
+    def body_array(self) -> np.ndarray:
+        return np.asarray(self.body, dtype=bool)
+
+
+@dataclass
+class RawImage:
+    """One image of a source with every annotated person."""
+
+    file_name: str  # relative to image_root (see `image_root`)
+    width: int
+    height: int
+    persons: list[RawPerson]
+    coverage: Coverage
+    image_id: int = 0
+    image_root: str = ""  # absolute directory the file name is relative to
+    ignore_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # x, y, w, h
+    extra: dict[str, Any] = field(default_factory=dict)
+    unlabelled_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # see Sample
+
+    def path(self) -> Path:
+        return Path(self.image_root) / self.file_name
+
+
+# ---- small helpers shared by the adapters --------------------------------------------------------
+def as_points(data: Any, n: int, flag_map: str = "label") -> np.ndarray:
+    """(n, 3) float array from a nested list [[x, y, flag], ...] or a flat list.
+
+    `flag_map='label'`: flag > 0 means labelled, written as v = 2 (sources without occlusion info).
+    `flag_map='coco'`: the flag is already a COCO visibility (0, 1, 2), kept (values > 2 become 2).
+    """
+    arr = np.asarray(data, dtype=np.float64)
+    if arr.size == 0:
+        return np.zeros((n, 3))
+    arr = arr.reshape(n, -1)
+    out = np.zeros((n, 3))
+    out[:, :2] = arr[:, :2]
+    flag = arr[:, 2] if arr.shape[1] > 2 else np.ones(n)
+    if flag_map == "label":
+        out[:, 2] = np.where(flag > 0, 2.0, 0.0)
+    else:
+        out[:, 2] = np.clip(np.round(flag), 0, 2)
+    out[out[:, 2] == 0, :2] = 0.0
+    return out
+
+
+def head_box_flat(box: Any) -> list[float] | None:
+    """A head box as [x1, y1, x2, y2] from [[x1, y1], [x2, y2]] or a flat list; None if absent."""
+    if box is None:
+        return None
+    arr = np.asarray(box, dtype=np.float64).reshape(-1)
+    if arr.size != 4 or not np.isfinite(arr).all():
+        return None
+    return [float(v) for v in arr]
+
+
+def pckh_head_size(box: Sequence[float] | None) -> float | None:
+    """MPII's PCKh normaliser: 0.6 x the head box diagonal."""
+    if box is None:
+        return None
+    x1, y1, x2, y2 = box
+    return float(0.6 * np.hypot(x2 - x1, y2 - y1))
+
+
+@lru_cache(maxsize=65536)
+def _image_size_cached(path: str, mtime: float) -> tuple[int, int]:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return int(im.width), int(im.height)
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) from the image header, (0, 0) if the file is missing or unreadable."""
+    try:
+        return _image_size_cached(str(path), path.stat().st_mtime)
+    except (OSError, ValueError):
+        return 0, 0
+
+
+def resolve_image_root(candidates: Iterable[Path], probe: Sequence[str], explicit: Path | str | None = None) -> Path:
+    """The first candidate directory holding one of the first probe file names (else the first one)."""
+    if explicit is not None:
+        return Path(explicit).resolve()
+    cands = [Path(c).resolve() for c in candidates]
+    probe = [p for p in probe if p][:8]
+    for c in cands:
+        if any((c / p).is_file() for p in probe):
+            return c
+    return cands[0]
+
+
+def fill_sizes(images: list[RawImage]) -> None:
+    """Read width/height from the image header where the annotation does not give them."""
+    for im in images:
+        if im.width <= 0 or im.height <= 0:
+            im.width, im.height = image_size(im.path())
+
+
+# ---- joint-order geometry -----------------------------------------------------------------------
+def hip_ankle_swapped(body: np.ndarray, side: str = "left") -> np.ndarray:
+    """Which persons (N, 16, 3 MPII bodies) look as if hip and ankle of `side` were swapped.
+
+    MPII's pelvis is the midpoint of the hips (within 1.5 % of the torso for 99 % of the
+    validation persons). Test 1, when pelvis and both hips are labelled: the given hip puts that
+    midpoint more than 0.25 torso away from the pelvis while the ankle in its place puts it within
+    half that error. Test 2, when the other hip is missing: the ankle lies within half the
+    hip-pelvis distance of the pelvis, and the hip more than half a torso away.
+    """
+    b = np.asarray(body, dtype=np.float64).reshape(-1, N_BODY, 3)
+    hip, ank, other = (L_HIP, L_ANKLE, R_HIP) if side == "left" else (R_HIP, R_ANKLE, L_HIP)
+    lab = b[:, :, 2] > 0
+    xy = b[:, :, :2]
+    torso = np.linalg.norm(xy[:, THORAX] - xy[:, PELVIS], axis=1)
+    hip_width = 2.0 * np.linalg.norm(xy[:, other] - xy[:, PELVIS], axis=1)
+    scale = np.where(lab[:, THORAX] & (torso > 0), torso, hip_width)
+    scale = np.where(scale > 0, scale, np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e_asis = np.linalg.norm(xy[:, PELVIS] - 0.5 * (xy[:, other] + xy[:, hip]), axis=1) / scale
+        e_swap = np.linalg.norm(xy[:, PELVIS] - 0.5 * (xy[:, other] + xy[:, ank]), axis=1) / scale
+        test1 = lab[:, [PELVIS, other, hip, ank]].all(axis=1) & (e_asis > 0.25) & (e_swap < 0.5 * e_asis)
+        d_hip = np.linalg.norm(xy[:, hip] - xy[:, PELVIS], axis=1)
+        d_ank = np.linalg.norm(xy[:, ank] - xy[:, PELVIS], axis=1)
+        test2 = (lab[:, [PELVIS, hip, ank, THORAX]].all(axis=1) & ~lab[:, other]
+                 & (d_ank < 0.5 * d_hip) & (d_hip > 0.5 * torso))
+    return np.nan_to_num(test1 | test2).astype(bool)
+
+
+def swap_hip_ankle(body: np.ndarray, side: str = "left") -> np.ndarray:
+    """A copy of one (16, 3) body with hip and ankle of `side` exchanged."""
+    hip, ank = (L_HIP, L_ANKLE) if side == "left" else (R_HIP, R_ANKLE)
+    out = np.array(body, dtype=np.float64, copy=True)
+    out[[hip, ank]] = out[[ank, hip]]
+    return out
+
+
+def check_body_order(persons: list[RawPerson], fix: bool) -> int:
+    """Flag (and with `fix` repair) persons whose left hip and left ankle look swapped; the count."""
+    if not persons:
+        return 0
+    bodies = np.stack([p.body for p in persons])
+    n = 0
+    for side in ("left", "right"):
+        for i in np.flatnonzero(hip_ankle_swapped(bodies, side)):
+            p = persons[i]
+            p.extra.setdefault("order_suspect", []).append(f"{side}_hip<->{side}_ankle")
+            if fix and side == "left":
+                p.body = swap_hip_ankle(p.body, side)
+                p.extra["order_fixed"] = True
+            n += 1
+    return n
+
+
+# ---- mapping onto a keypoint model --------------------------------------------------------------
+def _model_name(model: str | KeypointModel) -> str:
+    name = get_model(model).name
+    if name not in SUPPORTED_MODELS:
+        raise UserError(f"the dataset adapters map onto {', '.join(SUPPORTED_MODELS)}; not {name!r}")
+    return name
+
+
+def model_known(coverage: Coverage, model: str) -> np.ndarray:
+    """(K,) bool: the types of `model` that a source with this coverage annotates."""
+    if model == "body-mpii":
+        return coverage.body_array().copy()
+    if model == "hand":
+        any_hand = coverage.left_hand or coverage.right_hand or coverage.unsided_hands
+        return np.full(N_HAND, any_hand)
+    body = coverage.body_array()
+    known = np.zeros(2 * N_HAND + 4, dtype=bool)
+    known[:N_HAND] = coverage.left_hand
+    known[N_HAND:2 * N_HAND] = coverage.right_hand
+    known[0] |= body[L_WRIST]
+    known[N_HAND] |= body[R_WRIST]
+    known[2 * N_HAND:] = body[NZL_ARMS_FROM_MPII]
+    return known
+
+
+def _person_nzl(p: RawPerson, known: np.ndarray) -> np.ndarray:
+    """(46, 3) hand-body-nzl keypoints of one person (hand wrists fall back to the body wrists)."""
+    kps = np.zeros((2 * N_HAND + 4, 3))
+    for h in p.hands:
+        if h.side == "left":
+            kps[:N_HAND] = h.keypoints
+        elif h.side == "right":
+            kps[N_HAND:2 * N_HAND] = h.keypoints
+    for slot, joint in ((0, L_WRIST), (N_HAND, R_WRIST)):
+        if kps[slot, 2] == 0 and p.body[joint, 2] > 0:
+            kps[slot] = p.body[joint]
+    kps[2 * N_HAND:] = p.body[NZL_ARMS_FROM_MPII]
+    kps[~known] = 0.0
+    return kps
+
+
+def _common_extra(p: RawPerson) -> dict[str, Any]:
+    return {k: v for k, v in p.extra.items()}
+
+
+def to_samples(images: Sequence[RawImage], model: str | KeypointModel, source: str) -> list[Sample]:
+    """Map raw records onto `model`: one instance per hand (`hand`) or per person (the others).
+
+    Instances without any labelled keypoint of a known type are dropped; such persons (and MPII's
+    persons without joints) stay listed in `sample.extra['unannotated_people']` when the adapter
+    put them there, for the masking strategies.
+    """
+    name = _model_name(model)
+    if images and not any(model_known(im.coverage, name).any() for im in images):
+        raise UserError(f"{source} annotates no keypoint type of model {name!r}")
+    samples: list[Sample] = []
+    for im in images:
+        known = model_known(im.coverage, name)
+        if name == "hand-body-nzl" and im.coverage.unsided_hands:
+            raise UserError(f"{source}: the hands of this source have no left/right side; "
+                            "it can serve the 'hand' model only")
+        anns: list[Annotation] = []
+        for pi, p in enumerate(im.persons):
+            if name == "hand":
+                for h in p.hands:
+                    if h.n_labelled == 0:
+                        continue
+                    extra = _common_extra(p)
+                    extra.update(h.extra)
+                    extra["person"] = pi
+                    extra["is_left"] = None if h.side is None else h.side == "left"
+                    anns.append(Annotation(name, h.keypoints.copy(), known.copy(), bbox=h.box, area=h.area,
+                                           extra=extra))
+                continue
+            if name == "body-mpii":
+                kps = p.body.copy()
+                kps[~known] = 0.0
+                bbox, area = p.bbox, p.area
+            else:
+                kps = _person_nzl(p, known)
+                bbox, area = None, None
+            if not (kps[:, 2] > 0).any():
+                continue
+            extra = _common_extra(p)
+            extra["person"] = pi
+            extra["hands"] = [h.side for h in p.hands if h.n_labelled and h.side]
+            anns.append(Annotation(name, kps, known.copy(), bbox=bbox, area=area, extra=extra))
+        extra = dict(im.extra)
+        extra["image_root"] = im.image_root
+        samples.append(Sample(image_id=im.image_id, file_name=im.file_name, width=im.width, height=im.height,
+                              model=name, annotations=anns, ignore_boxes=im.ignore_boxes,
+                              known_types=known.copy(), source=source, extra=extra,
+                              unlabelled_boxes=im.unlabelled_boxes))
+    return samples

@@ -1,0 +1,170 @@
+"""The metric set per dataset and keypoint model, its table, its JSON and its plots.
+
+    >>> stats = score_predictions(samples, predictions, "hand-body-nzl", "mpii-nzl")  # doctest: +SKIP
+    >>> print(format_report(stats)); write_stats("stats.json", stats); save_plots(stats, "plots/")  # doctest: +SKIP
+
+Which metrics (`metric_plan`):
+
+- always: OKS AP/AR through pycocotools with the model's sigmas, over all keypoints and per part
+  of the model (COCO-WholeBody style, `pifhands.evaluation.coco.evaluate_oks_parts`);
+- `pckh`: MPII's PCKh table and curve, for models with the MPII body joints (`body-mpii`) on
+  ground truth that carries head sizes (the MPII adapters, and `mpii_body_pts` of MPII+NZL);
+- `hands`: hand PCK, EPE and AUC for models with hands (`hand`, `hand-body-nzl`), normalised by
+  head size on MPII+NZL (`mpii-nzl`, `synthetic-mpii-nzl`) and by the hand box on every other set
+  (Panoptic, COCO-WholeBody, FreiHAND, OneHand10K, RHD, the synthetic world).
+
+Timings (network and decoder time per image) are passed through unchanged under `timing`.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from pifhands._util.atomic import json_ready, write_json_atomic
+from pifhands.annotations.sample import Annotation, Sample
+from pifhands.skeletons import KeypointModel, get_model
+from pifhands.evaluation.coco import evaluate_oks_parts
+from pifhands.evaluation.pck import MPII_TABLE, hand_metrics, hand_parts, mpii_pckh
+
+#: datasets whose hands are normalised by the head size (the others: by the hand box)
+HEAD_NORMALISED = ("mpii-nzl", "synthetic-mpii-nzl")
+
+
+def _base(dataset: str) -> str:
+    from pifhands.datasets.registry import DATASET_NAMES, SYNTHETIC_NAMES
+
+    if dataset in DATASET_NAMES:
+        return dataset
+    return SYNTHETIC_NAMES.get(dataset, dataset)
+
+
+def metric_plan(dataset: str, model: KeypointModel | str, samples: Sequence[Sample] | None = None) -> dict[str, Any]:
+    """Which metrics `score_predictions` computes for this dataset and model (see the module docstring)."""
+    km = get_model(model)
+    has_mpii = all(n in km.keypoints for _, group in MPII_TABLE for n in group)
+    head_sizes = samples is None or any(a.extra.get("head_size") for s in samples for a in s.annotations)
+    hands = hand_parts(km)
+    normaliser = "head" if (dataset in HEAD_NORMALISED or _base(dataset) == "mpii-nzl") else "box"
+    return {"oks": True, "oks_parts": [p for p, idx in km.parts.items() if len(idx) < km.n_keypoints],
+            "pckh": bool(has_mpii and head_sizes), "hands": sorted(hands) if hands else [],
+            "hand_normaliser": normaliser if hands else None}
+
+
+def score_predictions(samples: Iterable[Sample], predictions: Mapping[int, Sequence[Annotation]],
+                      model: KeypointModel | str, dataset: str, timings: Mapping[str, Any] | None = None,
+                      pairing: str = "oks", max_detections: int = 100) -> dict[str, Any]:
+    """The per-dataset metric set of `predictions` (image id -> instances) against `samples`.
+
+    Returns a JSON-ready dict: `oks` (part -> AP/AR/...), `pckh` and/or `hands` where the plan
+    has them, `timing` (the given timings, unchanged), counts and the plan itself.
+    """
+    km = get_model(model)
+    samples = list(samples)
+    predictions = {int(k): list(v) for k, v in predictions.items()}
+    plan = metric_plan(dataset, km, samples)
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {"dataset": dataset, "model": km.name, "n_images": len(samples),
+                           "n_predictions": sum(len(predictions.get(int(s.image_id), ())) for s in samples),
+                           "n_gt_instances": sum(1 for s in samples for a in s.annotations if not a.iscrowd),
+                           "plan": plan, "pairing": pairing}
+    try:
+        out["oks"] = evaluate_oks_parts(samples, predictions, km, max_detections=max_detections)
+    except ValueError as exc:  # no labelled ground truth at all
+        out["oks"] = {"error": str(exc)}
+    if plan["pckh"]:
+        out["pckh"] = mpii_pckh(samples, predictions, km, pairing=pairing)
+    if plan["hands"]:
+        hands = hand_metrics(samples, predictions, km, normaliser=plan["hand_normaliser"], pairing=pairing)
+        if hands:
+            out["hands"] = hands
+    out["timing"] = dict(timings or {})
+    out["metrics_seconds"] = round(time.perf_counter() - t0, 4)
+    return json_ready(out)
+
+
+def write_stats(path: str | Path, stats: Mapping[str, Any]) -> Path:
+    """Write the statistics as JSON (atomically: a temporary file renamed into place)."""
+    return write_json_atomic(path, stats)
+
+
+def _fmt(v: Any, percent: bool = False, digits: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if percent:
+            return f"{100.0 * v:.1f}"
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: str = "  ") -> list[str]:
+    widths = [max(len(str(h)), *(len(str(r[i])) for r in rows)) if rows else len(str(h)) for i, h in enumerate(header)]
+    fmt = lambda cells: indent + "  ".join(f"{c:>{w}}" if i else f"{c:<{w}}" for i, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
+    return [fmt(header)] + [fmt(r) for r in rows]
+
+
+def format_report(stats: Mapping[str, Any]) -> str:
+    """The statistics of `score_predictions` as a printable table."""
+    lines = [f"{stats.get('model')} on {stats.get('dataset')}: {stats.get('n_images')} images, "
+             f"{stats.get('n_gt_instances')} ground-truth instances, {stats.get('n_predictions')} predictions"]
+    oks = stats.get("oks") or {}
+    if "error" in oks:
+        lines.append(f"OKS: {oks['error']}")
+    elif oks:
+        lines.append("OKS keypoint AP/AR (pycocotools COCOeval, model sigmas, up to 100 detections per image)")
+        cols = ("AP", "AP50", "AP75", "AR", "AP_small", "AP_large", "n_gt")
+        lines += _table(("part",) + cols, [[part] + [_fmt(r.get(c)) for c in cols] for part, r in oks.items()])
+    pckh = stats.get("pckh")
+    if pckh:
+        lines.append(f"PCKh (MPII; {pckh['normaliser']}; {pckh['n_persons']} persons, {pckh['n_paired']} paired)")
+        cols = [c for c, _ in MPII_TABLE] + ["Mean"]
+        rows = [[key] + [_fmt(pckh[key].get(c), percent=True) for c in cols] for key in pckh if key.startswith("PCKh@")]
+        lines += _table(["threshold"] + cols, rows)
+    hands = stats.get("hands")
+    if hands:
+        first = next(iter(hands.values()))
+        pck_cols = [k for k in first if k.startswith("PCK@")]
+        lines.append(f"Hands (PCK normalised by {first['normaliser']}; EPE in px over paired keypoints; "
+                     "AUC over 0..30 px)")
+        rows = [[part] + [_fmt(h.get(c), percent=True) for c in pck_cols]
+                + [_fmt(h.get("EPE"), digits=2), _fmt(h.get("AUC")), str(h["n_hands"]), str(h["n_paired"])]
+                for part, h in hands.items()]
+        lines += _table(["part"] + pck_cols + ["EPE", "AUC", "hands", "paired"], rows)
+    timing = stats.get("timing") or {}
+    if timing:
+        lines.append("Timing per image: " + ", ".join(f"{k} {_fmt(v, digits=2)}" for k, v in timing.items()))
+    return "\n".join(lines)
+
+
+def save_plots(stats: Mapping[str, Any], folder: str | Path, prefix: str = "") -> list[Path]:
+    """PCK curves and per-joint bars of these statistics as PNG files in `folder`."""
+    from pifhands.viz.plots import plot_pck_curves, plot_per_joint
+
+    folder = Path(folder)
+    out: list[Path] = []
+    title = f"{stats.get('model')} on {stats.get('dataset')}"
+    pckh = stats.get("pckh")
+    if pckh:
+        curve = pckh["curve"]
+        x = curve["thresholds"]
+        curves = {c: (x, curve[c]) for c in curve if c != "thresholds"}
+        out.append(plot_pck_curves(curves, folder / f"{prefix}pckh_curve.png", xlabel="normalised distance (head size)",
+                                   ylabel="PCKh", title=f"PCKh, {title}"))
+        out.append(plot_per_joint(pckh["per_joint@0.5"], folder / f"{prefix}pckh_per_joint.png", ylabel="PCKh@0.5",
+                                  title=f"PCKh@0.5 per joint, {title}", reference=pckh["PCKh@0.5"]["Mean"]))
+    hands = stats.get("hands")
+    if hands:
+        norm = next(iter(hands.values()))["normaliser"]
+        curves = {part: (h["curve"]["thresholds"], h["curve"]["PCK"]) for part, h in hands.items()}
+        out.append(plot_pck_curves(curves, folder / f"{prefix}hand_pck_curve.png",
+                                   xlabel=f"normalised distance ({norm})", title=f"hand PCK, {title}"))
+        px = {part: (h["pixel_curve"]["thresholds"], h["pixel_curve"]["PCK"]) for part, h in hands.items()}
+        out.append(plot_pck_curves(px, folder / f"{prefix}hand_pck_pixels.png", xlabel="distance (px)",
+                                   title=f"hand PCK in pixels (AUC range), {title}"))
+        for part, h in hands.items():
+            t = h["per_joint_threshold"]
+            out.append(plot_per_joint(h["per_joint"], folder / f"{prefix}hand_per_joint_{part}.png",
+                                      ylabel=f"PCK@{t:g}", title=f"{part} PCK@{t:g} ({norm}) per joint, {title}",
+                                      reference=h.get(f"PCK@{t:g}")))
+    return out

@@ -1,0 +1,328 @@
+"""Input-rescaling sensitivity: one checkpoint evaluated at several input sizes.
+
+    >>> result = scan_scale("runs/hand/last.pt", pairs, long_edges=(161, 241, 321, 481, 641))  # doctest: +SKIP
+    >>> plot_scan(result, "scale.png")                                                          # doctest: +SKIP
+
+For each long edge (images resized so that their longer side has that many pixels, as
+`pifhands predict --long-edge` does) the checkpoint predicts every image once and the result is
+scored with OKS AP/AR over all keypoints and per part, and with AP per *hand size bin*.
+
+Hand size is measured where the network sees it: the square root of the hand's OKS area
+(`pifhands.evaluation.coco.oks_area`: the hand box, else the keypoint box enlarged by 1.25 per side)
+times the image's resize factor, in network-input pixels. AP per bin is COCO's own area-range
+evaluation (pycocotools `areaRng`) after mapping ground truth and predictions to input pixels
+(OKS does not change under a common scaling): a ground truth outside the bin is ignored, and so
+is an unmatched prediction whose box area lies outside it. Models with several hands
+(`hand-body-nzl`) are scored per hand part, with that part's keypoints and sigmas.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from pifhands.annotations.sample import Annotation, Sample
+from pifhands.skeletons import KeypointModel, get_model
+
+#: default hand size bin edges in network-input pixels: <24, 24-32, 32-48, 48-96, >=96
+HAND_SIZE_EDGES = (24.0, 32.0, 48.0, 96.0)
+
+
+def bin_labels(edges: Sequence[float]) -> list[str]:
+    """Labels of the bins that the inner `edges` make: '<a', 'a-b', ..., '>=z'."""
+    e = [float(v) for v in edges]
+    labels = [f"<{e[0]:g}"]
+    labels += [f"{a:g}-{b:g}" for a, b in zip(e[:-1], e[1:])]
+    labels.append(f">={e[-1]:g}")
+    return labels
+
+
+def bin_ranges(edges: Sequence[float]) -> list[tuple[float, float]]:
+    """(low, high) sizes of each bin (0 and inf at the ends)."""
+    e = [0.0] + [float(v) for v in edges] + [math.inf]
+    return list(zip(e[:-1], e[1:]))
+
+
+def _scaled_annotation(a: Annotation, f: float) -> Annotation:
+    b = a.copy()
+    b.keypoints[:, :2] *= f
+    if b.bbox is not None:
+        b.bbox = b.bbox * f
+    if b.area is not None:
+        b.area = b.area * f * f
+    boxes = b.extra.get("hand_boxes")
+    if boxes:
+        b.extra["hand_boxes"] = {k: (None if v is None else (np.asarray(v, dtype=np.float64) * f).tolist())
+                                 for k, v in boxes.items()}
+    return b
+
+
+def _scaled_sample(s: Sample, f: float) -> Sample:
+    return Sample(s.image_id, s.file_name, int(round(s.width * f)), int(round(s.height * f)), s.model,
+                  [_scaled_annotation(a, f) for a in s.annotations], s.ignore_boxes * f, None,
+                  s.known_types, s.source, dict(s.extra))
+
+
+def ap_by_size(samples: Sequence[Sample], predictions: Mapping[int, Sequence[Annotation]],
+               model: KeypointModel | str, factors: Mapping[int, float] | None = None,
+               edges: Sequence[float] = HAND_SIZE_EDGES, keypoints: Sequence[int] | None = None,
+               max_detections: int = 100) -> dict[str, dict[str, Any]]:
+    """AP, AR and the number of ground-truth instances per size bin (see the module docstring).
+
+    `factors` maps image id to the factor from original to network-input pixels (default 1);
+    `keypoints` selects a part (e.g. one hand of `hand-body-nzl`). Returns {label: {"AP", "AR",
+    "n_gt", "range"}}, plus "all" over every size.
+    """
+    from pycocotools.coco import COCO
+
+    from pifhands.evaluation import coco as C
+
+    km = get_model(model)
+    factors = factors or {}
+    sel = None if keypoints is None else np.asarray(keypoints, dtype=np.int64)
+    samples = [s for s in samples if C.part_known(s, sel)]
+    ids = {int(s.image_id) for s in samples}
+    scaled = [_scaled_sample(s, float(factors.get(int(s.image_id), 1.0))) for s in samples]
+    preds = {int(k): [_scaled_annotation(a, float(factors.get(int(k), 1.0))) for a in v]
+             for k, v in predictions.items() if int(k) in ids}
+    gt = COCO()
+    gt.dataset = C._gt_dict(scaled, km, sel)
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt.createIndex()
+    labels = ["all"] + bin_labels(edges)
+    ranges = [(0.0, math.inf)] + bin_ranges(edges)
+    areas = [a["area"] for a in gt.dataset["annotations"] if a["num_keypoints"] > 0 and not a["iscrowd"]]
+    out: dict[str, dict[str, Any]] = {}
+    for label, (lo, hi) in zip(labels, ranges):
+        n = sum(1 for a in areas if lo * lo <= a < hi * hi)
+        out[label] = {"AP": None, "AR": None, "n_gt": n, "range": [lo, None if math.isinf(hi) else hi]}
+    if not areas:
+        raise ValueError("the ground truth has no labelled keypoints to evaluate against")
+    dts = C._dt_list(preds, sel)
+    if not dts:
+        for label in labels:
+            if out[label]["n_gt"]:
+                out[label].update(AP=0.0, AR=0.0)
+        return out
+    with contextlib.redirect_stdout(io.StringIO()):
+        dt = gt.loadRes(dts)
+        C._fix_detection_boxes(dt)
+        ev = C._evaluator_class()(gt, dt, "keypoints")
+        ev.params.kpt_oks_sigmas = km.sigmas_array()
+        ev.params.imgIds = [int(s.image_id) for s in samples]
+        ev.params.maxDets = [max_detections]
+        # pycocotools keeps a ground truth when lo <= area <= hi: make the upper bound exclusive
+        ev.params.areaRng = [[lo * lo, (hi * hi - 1e-6) if math.isfinite(hi) else 1e12] for lo, hi in ranges]
+        ev.params.areaRngLbl = labels
+        ev.evaluate()
+        ev.accumulate()
+    summary = C._summaries(ev)
+    for label in labels:
+        suffix = "" if label == "all" else f"_{label}"
+        if out[label]["n_gt"]:
+            out[label]["AP"] = summary.get(f"AP{suffix}")
+            out[label]["AR"] = summary.get(f"AR{suffix}")
+    return out
+
+
+#: the hand PCK threshold reported beside AP (fraction of the hand box's longer side)
+PCK_THRESHOLD = 0.2
+
+
+def _pck_value(hands: Mapping[str, Any]) -> float | None:
+    key = f"PCK@{PCK_THRESHOLD:g}"
+    pooled = hands.get("hands") or (next(iter(hands.values())) if hands else None)
+    return None if pooled is None else pooled.get(key)
+
+
+def hand_pck(samples: Sequence[Sample], predictions: Mapping[int, Sequence[Annotation]],
+             model: KeypointModel | str) -> float | None:
+    """Hand PCK at PCK_THRESHOLD of the hand box (`pifhands.evaluation.pck.hand_metrics`, pooled over
+    the model's hands); None for a model without hands."""
+    from pifhands.evaluation.pck import hand_metrics, hand_parts
+
+    if not hand_parts(model):
+        return None
+    return _pck_value(hand_metrics(samples, predictions, model, normaliser="box"))
+
+
+def pck_by_size(samples: Sequence[Sample], predictions: Mapping[int, Sequence[Annotation]],
+                model: KeypointModel | str, factors: Mapping[int, float] | None = None,
+                edges: Sequence[float] = HAND_SIZE_EDGES) -> dict[str, float | None] | None:
+    """Hand PCK per size bin for models whose instances are hands (`hand`); None otherwise.
+
+    The ground truth of a bin is its hands only (the others are left out), every prediction
+    stays, and pairing is the metric's own (docs/evaluation.md).
+    """
+    from pifhands.evaluation import coco as C
+
+    km = get_model(model)
+    if not C.is_hand_part(km, None):  # hands are parts of larger instances: no per-hand ground truth subset
+        return None
+    factors = factors or {}
+    out: dict[str, float | None] = {}
+    for label, (lo, hi) in zip(bin_labels(edges), bin_ranges(edges)):
+        subset = []
+        for s in samples:
+            f = float(factors.get(int(s.image_id), 1.0))
+            keep = [a for a in s.annotations if not a.iscrowd and lo <= math.sqrt(C.oks_area(a, km)) * f < hi]
+            if keep:
+                subset.append(Sample(s.image_id, s.file_name, s.width, s.height, s.model, keep, s.ignore_boxes,
+                                     s.ignore_mask, s.known_types, s.source, dict(s.extra)))
+        out[label] = hand_pck(subset, predictions, km) if subset else None
+    return out
+
+
+def hand_selections(model: KeypointModel | str) -> dict[str, Sequence[int] | None]:
+    """The model's hands for size binning: part name -> keypoints (None: the whole instance)."""
+    from pifhands.evaluation.pck import hand_parts
+
+    km = get_model(model)
+    hands = hand_parts(km)
+    if hands:
+        return hands
+    return {"all": None}  # a model without hands: bin whole instances by size
+
+
+def scan_scale(checkpoint: Any, pairs: Iterable[tuple[np.ndarray, Sample]], long_edges: Sequence[int],
+               decoder: Any = None, device: str = "cpu", edges: Sequence[float] = HAND_SIZE_EDGES,
+               progress=None) -> dict[str, Any]:
+    """Evaluate `checkpoint` (path or network) at each long edge; `pairs` may be iterated once per size.
+
+    Returns {"long_edges": [...], "results": [{"long_edge", "AP", "AR", "AP_by_part", "by_size": {hand part:
+    {bin: {...}}}, "network_seconds_per_image", "decoder_seconds_per_image", "n_images"}, ...],
+    "bins": labels, "edges": edges}.
+    """
+    from pifhands.inference.predictor import Predictor
+    from pifhands.evaluation.coco import evaluate_oks_parts
+
+    train_scale = None
+    if isinstance(checkpoint, (str, Path)):  # load once, predict at every size
+        from pifhands.network.checkpoint import load_network, read_checkpoint
+
+        data = read_checkpoint(checkpoint)
+        recipe = dict(data["meta"].get("config") or {})
+        train_scale = float((recipe.get("augment") or {}).get("base_scale", 1.0))
+        if decoder is None:
+            decoder = (recipe.get("decoder") or {}).get("default", {})
+        checkpoint = load_network(data)
+    results = []
+    model = None
+    for L in long_edges:
+        predictor = Predictor(checkpoint, decoder=decoder, long_edge=int(L), device=device)
+        model = predictor.model
+        samples: list[Sample] = []
+        predictions: dict[int, list[Annotation]] = {}
+        factors: dict[int, float] = {}
+        t_net = t_dec = 0.0
+        it = pairs if progress is None else progress(pairs, f"long edge {L}")
+        for image, sample in it:
+            pred = predictor.predict_arrays([image])[0]
+            samples.append(sample)
+            predictions[int(sample.image_id)] = pred.annotations
+            h, w = np.asarray(image).shape[:2]
+            factors[int(sample.image_id)] = float(L) / max(h, w)
+            t_net += pred.network_seconds
+            t_dec += pred.decoder_seconds
+        if not samples:
+            raise ValueError("no images to evaluate")
+        parts = evaluate_oks_parts(samples, predictions, model)
+        by_size = {name: ap_by_size(samples, predictions, model, factors, edges, keypoints=idx)
+                   for name, idx in hand_selections(model).items()}
+        n = len(samples)
+        results.append({"long_edge": int(L), "AP": parts["all"]["AP"], "AR": parts["all"]["AR"],
+                        "AP50": parts["all"].get("AP50"), "hand_PCK": hand_pck(samples, predictions, model),
+                        "hand_PCK_by_size": pck_by_size(samples, predictions, model, factors, edges),
+                        "AP_by_part": {k: v["AP"] for k, v in parts.items() if k != "all"},
+                        "by_size": by_size, "n_images": n, "mean_factor": float(np.mean(list(factors.values()))),
+                        "network_seconds_per_image": t_net / n, "decoder_seconds_per_image": t_dec / n})
+    return {"long_edges": [int(v) for v in long_edges], "results": results, "bins": bin_labels(edges),
+            "pck_threshold": PCK_THRESHOLD,
+            "edges": [float(e) for e in edges], "model": None if model is None else model.name,
+            "train_scale": train_scale, "decoder": None if decoder is None else
+            (decoder.to_dict() if hasattr(decoder, "to_dict") else dict(decoder))}
+
+
+def plot_scan(result: Mapping[str, Any], path: str | Path, title: str = "", train_long_edge: float | None = None) -> Path:
+    """Two panels: AP against the input long edge, and AP against hand size (one line per long edge)."""
+    import matplotlib
+
+    from pifhands.viz.figure import new_figure, save_figure
+
+    rows = result["results"]
+    fig = new_figure(11.0, 4.3)
+    ax1, ax2 = fig.subplots(1, 2)
+    xs = [r["long_edge"] for r in rows]
+    ax1.plot(xs, [r["AP"] for r in rows], "o-", color="black", linewidth=2, label="all keypoints")
+    for part in (rows[0].get("AP_by_part") or {}):
+        ax1.plot(xs, [r["AP_by_part"].get(part) for r in rows], "o--", linewidth=1.2, label=part)
+    pck = [r.get("hand_PCK") for r in rows]
+    if any(v is not None for v in pck):
+        ax1.plot(xs, [np.nan if v is None else v for v in pck], "s:", color="#808080", linewidth=1.5,
+                 label=f"hand PCK@{result.get('pck_threshold', PCK_THRESHOLD):g} (box)")
+    if train_long_edge:
+        ax1.axvline(train_long_edge, color="#c04040", linestyle=":", linewidth=1.2,
+                    label=f"training resolution ({train_long_edge:g})")
+    ax1.set_xlabel("input long edge (px)")
+    ax1.set_ylabel("OKS AP (PCK dotted)")
+    ax1.set_ylim(0, max(0.05, 1.05 * max([r["AP"] or 0.0 for r in rows] + [v or 0.0 for v in pck])))
+    ax1.grid(True, alpha=0.3)
+    ax1.legend(fontsize=7)
+    ax1.set_title("AP and hand PCK against input size", fontsize=9)
+    labels = result["bins"]
+    xb = np.arange(len(labels))
+    cmap = matplotlib.colormaps["viridis"]
+    top = 0.05
+    for n, r in enumerate(rows):
+        parts = r["by_size"]
+        # pool the hands of a model by averaging AP over its hand parts per bin
+        vals = []
+        for label in labels:
+            v = [p[label]["AP"] for p in parts.values() if p[label]["AP"] is not None]
+            vals.append(float(np.mean(v)) if v else np.nan)
+        top = max([top] + [v for v in vals if np.isfinite(v)])
+        color = cmap(n / max(1, len(rows) - 1))
+        ax2.plot(xb, vals, "o-", color=color, label=f"long edge {r['long_edge']}: AP")
+        by = r.get("hand_PCK_by_size")
+        if by:
+            pv = [np.nan if by.get(label) is None else by[label] for label in labels]
+            top = max([top] + [v for v in pv if np.isfinite(v)])
+            ax2.plot(xb, pv, "s:", color=color, linewidth=1.0, alpha=0.8,
+                     label=f"long edge {r['long_edge']}: PCK@{result.get('pck_threshold', PCK_THRESHOLD):g}")
+        counts = [sum(p[label]["n_gt"] for p in parts.values()) for label in labels]
+        if n == len(rows) - 1:
+            for x, c in zip(xb, counts):
+                ax2.annotate(f"n={c}", (x, 0), textcoords="offset points", xytext=(0, 3), ha="center",
+                             fontsize=7, color="#333333")
+    ax2.set_xticks(xb)
+    ax2.set_xticklabels([f"{lab} px" for lab in labels], fontsize=8)
+    ax2.set_xlabel("hand size at the network input (sqrt of the OKS area, px)")
+    ax2.set_ylabel("OKS AP (solid), hand PCK (dotted)")
+    ax2.set_ylim(0, 1.05 * top)
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(fontsize=6, ncol=2)
+    ax2.set_title("AP against hand size (n = hands in the bin at the largest input)", fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path, tight_layout=True)
+
+
+def format_scan(result: Mapping[str, Any]) -> str:
+    """A printable table: AP per long edge, then AP per hand size bin (averaged over hand parts)."""
+    labels = result["bins"]
+    head = ["long edge", "AP", "AR", "PCK"] + [f"AP {lab}" for lab in labels] + ["net ms", "dec ms"]
+    lines = ["  ".join(f"{h:>9}" for h in head)]
+    for r in result["results"]:
+        cells = [str(r["long_edge"]), f"{r['AP']:.3f}", f"{r['AR']:.3f}",
+                 "-" if r.get("hand_PCK") is None else f"{r['hand_PCK']:.3f}"]
+        for label in labels:
+            v = [p[label]["AP"] for p in r["by_size"].values() if p[label]["AP"] is not None]
+            cells.append(f"{np.mean(v):.3f}" if v else "-")
+        cells += [f"{1e3 * r['network_seconds_per_image']:.0f}", f"{1e3 * r['decoder_seconds_per_image']:.0f}"]
+        lines.append("  ".join(f"{c:>9}" for c in cells))
+    return "\n".join(lines)
+

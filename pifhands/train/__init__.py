@@ -1,1 +1,0 @@
-"""Training: recipes, the trainer loop, schedules, EMA and data records."""

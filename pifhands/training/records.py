@@ -1,0 +1,65 @@
+"""Where training and validation records (image reference, Sample) come from."""
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any, Mapping
+
+from pifhands.annotations.sample import Sample, samples_from_coco
+from pifhands.errors import UserError
+
+LOG = logging.getLogger(__name__)
+Record = tuple[Any, Sample]
+
+
+def synthetic_cache(config: Mapping[str, Any], split: str, n: int) -> Path:
+    data = config["data"]
+    root = Path(data.get("cache_dir") or Path.home() / ".cache" / "pifhands" / "synthetic")
+    return root / f"{data.get('synthetic_preset', 'bench')}-{split}-{n}-seed{data.get('synthetic_seed') or 'preset'}"
+
+
+def synthetic_records(config: Mapping[str, Any], split: str, n: int) -> list[Record]:
+    """Write (once, cached) and read back n synthetic images of the recipe's preset."""
+    try:
+        from pifhands.synthetic import scene as synthetic
+    except ImportError as exc:
+        raise UserError(f"the synthetic world is not available: {exc}") from None
+    model = config["model"]
+    out = synthetic_cache(config, split, n)
+    ann_file = out / "annotations" / f"{model}.json"
+    if not ann_file.is_file():
+        LOG.info("writing %d synthetic %s images (%s) to %s", n, split, config["data"].get("synthetic_preset"), out)
+        seed = config["data"].get("synthetic_seed")
+        synthetic.write_synthetic(out, n_images=n, seed=None if seed is None else int(seed),
+                                  preset=config["data"].get("synthetic_preset", "bench"), split=split)
+    samples = samples_from_coco(json.loads(ann_file.read_text()), model=model)
+    return [(str(out / "images" / s.file_name), s) for s in samples]
+
+
+def dataset_records(config: Mapping[str, Any], split: str, n: int | None = None) -> list[Record]:
+    dataset = config["dataset"]
+    if dataset == "synthetic":
+        return synthetic_records(config, split, int(n or config["data"]["train_images"]))
+    data = config["data"]
+    strategy = data.get("strategy", "default")
+    if "+" in dataset or strategy != "default":
+        from pifhands.masking.mixing import load_training_records
+        from pifhands.masking.strategies import MaskConfig
+
+        return load_training_records(dataset, data.get("root", "datasets"), config["model"], split,
+                                     strategy=strategy, weights=data.get("dataset_weights"),
+                                     mask_config=MaskConfig.from_dict(config.get("masking")),
+                                     n=n, mpii_folder=data.get("mpii_folder"))
+    root = Path(config["data"].get("root", "datasets"))
+    path = root / dataset
+    if not path.exists():
+        raise UserError(f"dataset {dataset!r} not found: {path} does not exist. Put the data there "
+                        f"(see datasets/README.md), point --data-root at it, or train on the generated "
+                        f"world with --dataset synthetic")
+    try:
+        from pifhands.datasets import registry as sources  # noqa: F401  (the adapters of the real datasets)
+        load = getattr(sources, "load_records")
+    except (ImportError, AttributeError):
+        raise UserError(f"no adapter can read dataset {dataset!r} yet; use --dataset synthetic") from None
+    return list(load(dataset, path, config["model"], split))[: n or None]
