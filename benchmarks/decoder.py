@@ -32,7 +32,8 @@ from pifhands.synthetic import scene as synthetic  # noqa: E402
 from pifhands.annotations.sample import Annotation  # noqa: E402
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig  # noqa: E402
 from pifhands.evaluation.coco import evaluate_oks  # noqa: E402
-from pifhands.fields.encoder import encode_sample, targets_to_fields  # noqa: E402
+from pifhands.fields.encoder import encode_sample
+from pifhands.fields.oracle import targets_to_fields  # noqa: E402
 from pifhands.training.recipe_files import decoder_config_for  # noqa: E402
 from pifhands.skeletons import get_model  # noqa: E402
 

@@ -3,7 +3,8 @@ import pytest
 
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
-from pifhands.fields.encoder import encode_sample, targets_to_fields
+from pifhands.fields.encoder import encode_sample
+from pifhands.fields.oracle import targets_to_fields
 from pifhands.fields.flip import hflip_fields
 from pifhands.evaluation.coco import evaluate_oks
 

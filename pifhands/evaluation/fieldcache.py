@@ -352,16 +352,16 @@ def fill_from_oracle(cache: FieldCache, samples: Iterable[Sample], noise: float 
     confidences are scaled by one factor drawn log-uniformly from [dim, 1]. The draws come from
     numpy.random.default_rng([seed, image id, 1]), after and apart from the oracle's noise.
     """
-    from pifhands.fields.encoder import encode_sample, targets_to_fields
+    from pifhands.fields.encoder import encode_sample
+    from pifhands.fields.oracle import canvas_size, targets_to_fields
     from pifhands.fields.meta import FieldConfig
-    from pifhands.evaluation.oracle import _canvas
 
     if not 0.0 < dim <= 1.0:
         raise ValueError(f"dim must lie in (0, 1], got {dim}")
     field_config = field_config or FieldConfig(stride=cache.stride)
     out = []
     for s in samples:
-        width, height = _canvas(s, field_config.stride)
+        width, height = canvas_size(s, field_config.stride)
         targets = encode_sample(s, width, height, config=field_config)
         rng = np.random.default_rng([seed, int(s.image_id)])
         cif, caf = targets_to_fields(targets, field_config.stride, rng=rng, noise=noise)

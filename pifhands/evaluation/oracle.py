@@ -13,25 +13,13 @@ import numpy as np
 
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
-from pifhands.fields.encoder import encode_sample, targets_to_fields
+from pifhands.fields.encoder import encode_sample
+from pifhands.fields.oracle import canvas_size, targets_to_fields
 from pifhands.fields.meta import FieldConfig
 from pifhands.evaluation.coco import evaluate_oks
 
 #: the documented default strength of --oracle-noise
 DEFAULT_NOISE = 1.0
-
-
-def _canvas(sample: Sample, stride: int) -> tuple[int, int]:
-    """Image size to encode on: the sample's, grown to hold all its labelled keypoints when the
-    source does not state a size (e.g. MPII's per-person validation file)."""
-    width, height = sample.width, sample.height
-    for a in sample.annotations:
-        xy = a.keypoints[a.visible, :2]
-        if len(xy):
-            width = max(width, int(np.ceil(xy[:, 0].max())) + 2)
-            height = max(height, int(np.ceil(xy[:, 1].max())) + 2)
-    # k * stride + 1 keeps the field grid aligned with both borders
-    return (-(-(width - 1) // stride) * stride + 1, -(-(height - 1) // stride) * stride + 1)
 
 
 def oracle_predictions(samples: Sequence[Sample], model: str, field_config: FieldConfig = FieldConfig(),
@@ -42,7 +30,7 @@ def oracle_predictions(samples: Sequence[Sample], model: str, field_config: Fiel
     predictions: dict[int, list[Annotation]] = {}
     times = []
     for s in (samples if progress is None else progress(samples)):
-        width, height = _canvas(s, field_config.stride)
+        width, height = canvas_size(s, field_config.stride)
         targets = encode_sample(s, width, height, config=field_config)
         rng = np.random.default_rng([seed, int(s.image_id)])
         cif, caf = targets_to_fields(targets, field_config.stride, rng=rng, noise=noise)
