@@ -1,0 +1,57 @@
+"""The wheel is complete: built, installed into a fresh virtual environment (not editable) and run
+from another folder, it finds its recipes and trains."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+import venv
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_pyproject_lists_every_sub_package():
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    tree = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "pifhands").rglob("__init__.py")}
+    assert listed == tree | {"pifhands.configs"}, (sorted(tree - listed), sorted(listed - tree))
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
+                    "-q", "-w", str(out)], check=True, capture_output=True, timeout=300)
+    (path,) = out.glob("pifhands-*.whl")
+    return path
+
+
+def test_wheel_ships_the_recipes(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    recipes = {p.name for p in (ROOT / "configs").glob("*.json")}
+    assert recipes and {f"pifhands/configs/{r}" for r in recipes} <= names
+    assert not any(n.startswith(("tests/", "benchmarks/")) for n in names)
+
+
+def test_installed_wheel_trains_from_another_folder(wheel, tmp_path):
+    env_dir = tmp_path / "venv"
+    # the machine's site-packages give torch and the other dependencies; pifhands comes from the wheel
+    venv.EnvBuilder(system_site_packages=True, with_pip=False).create(env_dir)
+    python = env_dir / "bin" / "python"
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)],
+                   check=True, capture_output=True, timeout=300)
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    where = subprocess.run([str(python), "-c", "import pifhands; print(pifhands.__file__)"], cwd=work,
+                           check=True, capture_output=True, text=True).stdout.strip()
+    assert str(env_dir) in where and str(ROOT) not in where, where
+    run = subprocess.run([str(env_dir / "bin" / "pifhands"), "train", "--model", "hand", "--dataset", "synthetic",
+                          "--backbone", "compact-tiny", "--train-images", "8", "--val-images", "2",
+                          "--crop-size", "65", "--batch-size", "2", "--epochs", "1", "--workers", "0",
+                          "--threads", "1", "--no-progress", "--out", "run", "--set", "data.cache_dir=cache"],
+                         cwd=work, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert (work / "run" / "last.pt").is_file()
