@@ -1,0 +1,27 @@
+"""The small public face of `pifhands`: every name resolves lazily, and is documented."""
+from __future__ import annotations
+
+import doctest
+import subprocess
+import sys
+
+import pifhands
+
+
+def test_every_public_name_resolves_and_has_a_docstring():
+    for name in pifhands.__all__:
+        value = getattr(pifhands, name)
+        if name != "__version__":
+            assert (value.__doc__ or "").strip(), f"pifhands.{name} has no docstring"
+
+
+def test_import_is_light():
+    """`import pifhands` loads neither torch nor the sub-packages."""
+    code = "import sys, pifhands; print(sorted(m for m in sys.modules if m.startswith(('torch', 'pifhands.'))))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out
+
+
+def test_the_module_examples_run():
+    result = doctest.testmod(pifhands, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0
