@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from pifhands.annotations.sample import Sample
+from pifhands.annotations.sample import Annotation, Sample
 from pifhands.training.augment import AugmentConfig, augment
 from pifhands.training.datasets import EpochSampler, PoseDataset
 from pifhands.skeletons import get_model
@@ -69,6 +69,59 @@ def test_flip_swaps_left_and_right():
     # the new left wrist is the mirror image of the old right wrist
     assert k[li, 1] == pytest.approx(ann.keypoints[ri, 1], abs=1e-6)
     assert abs((k[li, 0] - 60) + (ann.keypoints[ri, 0] - 60)) < 1.01
+
+
+def _forearm_leaving_the_frame(size: int = 193) -> Sample:
+    """A hand-body-nzl person whose left hand is in the frame and whose left elbow is below it:
+    joints past the border are unlabelled and marked `outside`, as the synthetic world has them."""
+    model = "hand-body-nzl"
+    km = get_model(model)
+    pose = np.asarray(km.pose, dtype=np.float64)
+    xy = (pose - pose[km.index("left_wrist")]) * 60.0 + np.array([size * 0.5, size - 40.0])
+    off = ~((xy >= 0) & (xy <= size - 1)).all(axis=1)
+    assert off[km.index("left_elbow")] and not off[km.index("left_wrist")]
+    kps = np.c_[xy, np.where(off, 0.0, 2.0)]
+    return Sample(1, "x", size, size, model, [Annotation(model, kps, outside=off, extra={"tag": 7})],
+                  source="test", extra={"scene": 3})
+
+
+def test_training_augmentation_keeps_off_frame_joints_and_their_bone_targets():
+    """The path training takes (PoseDataset -> augment -> encoder) keeps `Annotation.outside`: the
+    bones to an out-of-frame joint have as many CAF positives as when the sample is encoded as it is."""
+    from pifhands.fields.encoder import encode_sample
+
+    sample = _forearm_leaving_the_frame()
+    km = get_model(sample.model)
+    identity = AugmentConfig(crop_size=sample.width, scale_range=(1, 1), rotate_degrees=0, flip_probability=0,
+                             crop_bias=0, jitter=0)
+    fields = cfg.field_config(cfg.default_config())
+    img = np.zeros((sample.height, sample.width, 3), np.uint8)
+    _, out = augment(img, sample, identity, np.random.default_rng(0))
+    ann = out.annotations[0]
+    np.testing.assert_array_equal(ann.outside, sample.annotations[0].outside)
+    np.testing.assert_allclose(ann.keypoints, sample.annotations[0].keypoints, atol=1e-9)
+    assert ann.extra == {"tag": 7} and out.source == "test" and out.extra == {"scene": 3}
+    off = sample.annotations[0].outside
+    bones = np.asarray(km.bones)
+    to_off = off[bones[:, 0]] | off[bones[:, 1]]  # bones with an end out of frame
+    forearm = km.bones.index((km.index("left_wrist"), km.index("left_elbow")))
+    expected = encode_sample(sample, sample.width, sample.height, fields).to_dict()["caf_conf"]
+    _, targets, _ = PoseDataset([(img, sample)], identity, fields)[(0, 0)]
+    got = targets["caf_conf"].numpy()
+    assert (expected[forearm] == 1).sum() >= 5  # the forearm that leaves the frame is a target
+    assert (got[to_off] == 1).sum() == (expected[to_off] == 1).sum()
+    np.testing.assert_array_equal(got[to_off], expected[to_off])
+
+
+def test_a_flip_permutes_the_off_frame_flags_with_the_keypoints():
+    sample = _forearm_leaving_the_frame()
+    km = get_model(sample.model)
+    flip = AugmentConfig(crop_size=sample.width, scale_range=(1, 1), rotate_degrees=0, flip_probability=1.0,
+                         crop_bias=0, jitter=0)
+    img = np.zeros((sample.height, sample.width, 3), np.uint8)
+    _, out = augment(img, sample, flip, np.random.default_rng(0))
+    np.testing.assert_array_equal(out.annotations[0].outside, sample.annotations[0].outside[list(km.flip)])
+    assert out.annotations[0].outside[km.index("right_elbow")]
 
 
 def test_augment_keeps_keypoints_on_the_image_content():

@@ -10,7 +10,7 @@ triple reproduces a training sample exactly.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass, replace
 from typing import Any, Mapping
 
 import cv2
@@ -19,7 +19,6 @@ import numpy as np
 from pifhands._util.image_io import PAD_VALUE
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.skeletons import get_model
-
 
 
 @dataclass(frozen=True)
@@ -49,23 +48,14 @@ def _affine(points: np.ndarray, m: np.ndarray) -> np.ndarray:
 
 
 def transform_sample(sample: Sample, m: np.ndarray, scale: float, flip: bool, width: int, height: int) -> Sample:
-    """Apply the 2x3 affine `m` (source px -> output px) to every geometric part of a sample."""
+    """Apply the 2x3 affine `m` (source px -> output px) to every geometric part of a sample.
+
+    The copies keep every other field of the annotations and the sample (`outside`, `extra`, ...):
+    they are made with `dataclasses.replace`, so a field added later is carried over as well.
+    """
     km = get_model(sample.model)
     perm = np.asarray(km.flip, dtype=np.int64) if flip else None
-    anns = []
-    for a in sample.annotations:
-        kps = a.keypoints.copy()
-        area = a.instance_area() * scale * scale
-        kps[:, :2] = _affine(kps[:, :2], m)
-        known = a.known.copy()
-        if perm is not None:
-            kps, known = kps[perm], known[perm]
-        bbox = None
-        if a.iscrowd or a.bbox is not None:
-            bbox = _box_through(a.box()[None], m)[0]
-        anns.append(Annotation(a.model, kps, known, a.score, bbox, area, a.iscrowd, dict(a.extra)))
-    boxes = _box_through(sample.ignore_boxes, m)
-    unlabelled = _box_through(sample.unlabelled_boxes, m)
+    anns = [_transform_annotation(a, m, scale, perm) for a in sample.annotations]
     mask = None
     if sample.ignore_mask is not None:
         mask = cv2.warpAffine(np.asarray(sample.ignore_mask, dtype=np.uint8), m, (width, height),
@@ -73,8 +63,25 @@ def transform_sample(sample: Sample, m: np.ndarray, scale: float, flip: bool, wi
     known_types = sample.known_types
     if known_types is not None and perm is not None:
         known_types = np.asarray(known_types, dtype=bool)[perm]
-    return Sample(sample.image_id, sample.file_name, width, height, sample.model, anns, boxes, mask,
-                  known_types, sample.source, dict(sample.extra), unlabelled)
+    return replace(sample, width=width, height=height, annotations=anns,
+                   ignore_boxes=_box_through(sample.ignore_boxes, m), ignore_mask=mask, known_types=known_types,
+                   extra=dict(sample.extra), unlabelled_boxes=_box_through(sample.unlabelled_boxes, m))
+
+
+def _transform_annotation(a: Annotation, m: np.ndarray, scale: float, perm: np.ndarray | None) -> Annotation:
+    """One instance through the affine `m`; `perm` (a flip) permutes the per-keypoint arrays."""
+    kps = a.keypoints.copy()
+    kps[:, :2] = _affine(kps[:, :2], m)
+    known = a.known.copy()
+    outside = None if a.outside is None else a.outside.copy()
+    if perm is not None:
+        kps, known = kps[perm], known[perm]
+        outside = None if outside is None else outside[perm]
+    bbox = None
+    if a.iscrowd or a.bbox is not None:
+        bbox = _box_through(a.box()[None], m)[0]
+    return replace(a, keypoints=kps, known=known, bbox=bbox, area=a.instance_area() * scale * scale,
+                   extra=dict(a.extra), outside=outside)
 
 
 def _box_through(boxes: np.ndarray, m: np.ndarray) -> np.ndarray:
@@ -102,47 +109,15 @@ def augment(image: np.ndarray, sample: Sample, config: AugmentConfig, rng: np.ra
             train: bool = True) -> tuple[np.ndarray, Sample]:
     """Random geometric + colour augmentation to a `crop_size` square (train) or a plain rescale (eval)."""
     h0, w0 = image.shape[:2]
-    if train:
-        lo, hi = config.scale_range
-        scale = config.base_scale * float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
-        angle = float(rng.uniform(-config.rotate_degrees, config.rotate_degrees)) if config.rotate_degrees else 0.0
-        flip = bool(rng.random() < config.flip_probability)
-    else:
-        scale, angle, flip = config.base_scale, 0.0, False
-    # pre-shrink with area interpolation (no aliasing), then one warp for the rest
-    if scale < 0.8:
-        sw, sh = max(1, round(w0 * scale)), max(1, round(h0 * scale))
-        image = cv2.resize(image, (sw, sh), interpolation=cv2.INTER_AREA)
-        fx, fy = sw / w0, sh / h0  # area resize maps pixel centres as x' = (x + 0.5) f - 0.5
-        pre = np.array([[fx, 0, 0.5 * fx - 0.5], [0, fy, 0.5 * fy - 0.5]], dtype=np.float64)
-        rest = scale / ((sw / w0 + sh / h0) / 2)
-    else:
-        pre = np.array([[1.0, 0, 0], [0, 1.0, 0]])
-        rest = scale
+    scale, angle, flip = _draw_geometry(config, rng) if train else (config.base_scale, 0.0, False)
+    image, pre, rest = _pre_shrink(image, scale)
     h1, w1 = image.shape[:2]
-    c = np.array([(w1 - 1) / 2, (h1 - 1) / 2])
-    a = np.deg2rad(angle)
-    rot = rest * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    if flip:
-        rot = rot @ np.array([[-1.0, 0], [0, 1.0]])
+    rot = _rotation(rest, angle, flip)
     # centre of the transformed image at the origin for now
-    m = np.concatenate([rot, (-rot @ c)[:, None]], axis=1)
+    m = np.concatenate([rot, (-rot @ np.array([(w1 - 1) / 2, (h1 - 1) / 2]))[:, None]], axis=1)
     if train:
         out_w = out_h = config.crop_size
-        half = np.array([out_w - 1, out_h - 1]) / 2
-        centres = _instance_centres(sample)
-        extent = np.abs(rot) @ np.array([w1 - 1, h1 - 1]) / 2  # half-size of the warped image
-        if len(centres) and rng.random() < config.crop_bias:
-            src = centres[rng.integers(len(centres))]
-            target = _affine((np.r_[src, 1.0] @ np.vstack([pre, [0, 0, 1]]).T)[None, :2], m)[0]
-            target = target + rng.uniform(-0.25, 0.25, size=2) * half * 2
-        else:
-            slack = np.maximum(extent - half, 0)
-            target = rng.uniform(-slack, slack) if slack.any() else np.zeros(2)
-        # keep the crop inside the warped image where the image is large enough; centre otherwise
-        lim = np.maximum(extent - half, 0)
-        target = np.clip(target, -lim, lim)
-        m[:, 2] += half - target
+        m[:, 2] += _crop_offset(sample, config, rng, pre, m, np.abs(rot) @ np.array([w1 - 1, h1 - 1]) / 2)
     else:
         out_w, out_h = max(1, round(w0 * scale)), max(1, round(h0 * scale))
         m[:, 2] += np.array([(out_w - 1) / 2, (out_h - 1) / 2])
@@ -150,11 +125,68 @@ def augment(image: np.ndarray, sample: Sample, config: AugmentConfig, rng: np.ra
     out = cv2.warpAffine(image, m, (out_w, out_h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                          borderValue=PAD_VALUE)
     new_sample = transform_sample(sample, full, scale, flip, out_w, out_h)
-    if train and config.jitter > 0:
-        out = colour_jitter(out, config.jitter, rng)
-    if train and config.blur_probability > 0 and rng.random() < config.blur_probability:
-        out = cv2.GaussianBlur(out, (0, 0), float(rng.uniform(0.3, 1.2)))
+    if train:
+        out = _photometric(out, config, rng)
     return out, new_sample
+
+
+def _draw_geometry(config: AugmentConfig, rng: np.random.Generator) -> tuple[float, float, bool]:
+    """The random scale (log-uniform, times `base_scale`), rotation in degrees and flip of one sample."""
+    lo, hi = config.scale_range
+    scale = config.base_scale * float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    angle = float(rng.uniform(-config.rotate_degrees, config.rotate_degrees)) if config.rotate_degrees else 0.0
+    flip = bool(rng.random() < config.flip_probability)
+    return scale, angle, flip
+
+
+def _pre_shrink(image: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Below 0.8, shrink with area interpolation first (no aliasing): the image, its 2x3 map and the scale left."""
+    if scale >= 0.8:
+        return image, np.array([[1.0, 0, 0], [0, 1.0, 0]]), scale
+    h0, w0 = image.shape[:2]
+    sw, sh = max(1, round(w0 * scale)), max(1, round(h0 * scale))
+    image = cv2.resize(image, (sw, sh), interpolation=cv2.INTER_AREA)
+    fx, fy = sw / w0, sh / h0  # area resize maps pixel centres as x' = (x + 0.5) f - 0.5
+    pre = np.array([[fx, 0, 0.5 * fx - 0.5], [0, fy, 0.5 * fy - 0.5]], dtype=np.float64)
+    return image, pre, scale / ((sw / w0 + sh / h0) / 2)
+
+
+def _rotation(scale: float, angle: float, flip: bool) -> np.ndarray:
+    """The 2x2 linear part: scale times rotation by `angle` degrees, after a horizontal mirror if `flip`."""
+    a = np.deg2rad(angle)
+    rot = scale * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    if flip:
+        rot = rot @ np.array([[-1.0, 0], [0, 1.0]])
+    return rot
+
+
+def _crop_offset(sample: Sample, config: AugmentConfig, rng: np.random.Generator, pre: np.ndarray,
+                 m: np.ndarray, extent: np.ndarray) -> np.ndarray:
+    """Translation that places the crop: on a random instance (`crop_bias`) or anywhere in the image.
+
+    `m` maps the pre-shrunk image with its centre at the origin; `extent` is the half-size of the
+    warped image. The crop stays inside the warped image where the image is large enough.
+    """
+    half = np.array([config.crop_size - 1, config.crop_size - 1]) / 2
+    centres = _instance_centres(sample)
+    if len(centres) and rng.random() < config.crop_bias:
+        src = centres[rng.integers(len(centres))]
+        target = _affine((np.r_[src, 1.0] @ np.vstack([pre, [0, 0, 1]]).T)[None, :2], m)[0]
+        target = target + rng.uniform(-0.25, 0.25, size=2) * half * 2
+    else:
+        slack = np.maximum(extent - half, 0)
+        target = rng.uniform(-slack, slack) if slack.any() else np.zeros(2)
+    lim = np.maximum(extent - half, 0)
+    return half - np.clip(target, -lim, lim)
+
+
+def _photometric(image: np.ndarray, config: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """Colour jitter, then an occasional Gaussian blur (training only)."""
+    if config.jitter > 0:
+        image = colour_jitter(image, config.jitter, rng)
+    if config.blur_probability > 0 and rng.random() < config.blur_probability:
+        image = cv2.GaussianBlur(image, (0, 0), float(rng.uniform(0.3, 1.2)))
+    return image
 
 
 def colour_jitter(image: np.ndarray, strength: float, rng: np.random.Generator) -> np.ndarray:
