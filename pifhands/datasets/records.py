@@ -1,9 +1,9 @@
-"""The source-neutral record every adapter fills, and its mapping onto a keypoint model.
+"""The source-neutral record every adapter fills, and the small helpers the adapters share.
 
 Each adapter reads one on-disk format into `RawImage`s: per person the 16 MPII body joints, the
 hands (21 joints each, with their side when the source knows it) and bookkeeping in `extra`;
-per image what the source annotates at all (`Coverage`). `to_samples` then maps the records onto
-`hand`, `hand-body-nzl` or `body-mpii` in one place, so that every source shares one mapping.
+per image what the source annotates at all (`Coverage`). `pifhands.datasets.mapping.to_samples`
+then maps the records onto a keypoint model by keypoint names, in one place for every source.
 
 All coordinates here are 0-based pixels (the centre of the top-left pixel is (0, 0)); visibility
 follows COCO: 0 not labelled, 1 labelled but occluded, 2 labelled and visible.
@@ -11,24 +11,17 @@ follows COCO: 0 not labelled, 1 labelled but occluded, 2 labelled and visible.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from pifhands.errors import UserError
-from pifhands.skeletons import KeypointModel, get_model
-from pifhands.annotations.sample import Annotation, Sample
 
 #: MPII joint ids (the order of body-mpii)
 R_ANKLE, R_KNEE, R_HIP, L_HIP, L_KNEE, L_ANKLE, PELVIS, THORAX, UPPER_NECK, HEAD_TOP = range(10)
 R_WRIST, R_ELBOW, R_SHOULDER, L_SHOULDER, L_ELBOW, L_WRIST = range(10, 16)
 
-#: hand-body-nzl arm slots (42..45) filled from these MPII joints
-NZL_ARMS_FROM_MPII = np.array([L_ELBOW, R_ELBOW, L_SHOULDER, R_SHOULDER])
 N_BODY, N_HAND = 16, 21
-SUPPORTED_MODELS = ("hand", "hand-body-nzl", "body-mpii")
 
 
 @dataclass
@@ -158,18 +151,13 @@ def pckh_head_size(box: Sequence[float] | None) -> float | None:
     return float(0.6 * np.hypot(x2 - x1, y2 - y1))
 
 
-@lru_cache(maxsize=65536)
-def _image_size_cached(path: str, mtime: float) -> tuple[int, int]:
-    from PIL import Image
-
-    with Image.open(path) as im:
-        return int(im.width), int(im.height)
-
-
 def image_size(path: Path) -> tuple[int, int]:
     """(width, height) from the image header, (0, 0) if the file is missing or unreadable."""
+    from PIL import Image
+
     try:
-        return _image_size_cached(str(path), path.stat().st_mtime)
+        with Image.open(path) as im:
+            return int(im.width), int(im.height)
     except (OSError, ValueError):
         return 0, 0
 
@@ -187,10 +175,17 @@ def resolve_image_root(candidates: Iterable[Path], probe: Sequence[str], explici
 
 
 def fill_sizes(images: list[RawImage]) -> None:
-    """Read width/height from the image header where the annotation does not give them."""
+    """Read width/height from the image header where the annotation does not give them.
+
+    Each file is read once per call (records of one image share it); nothing is kept between calls.
+    """
+    sizes: dict[Path, tuple[int, int]] = {}
     for im in images:
         if im.width <= 0 or im.height <= 0:
-            im.width, im.height = image_size(im.path())
+            path = im.path()
+            if path not in sizes:
+                sizes[path] = image_size(path)
+            im.width, im.height = sizes[path]
 
 
 # ---- joint-order geometry -----------------------------------------------------------------------
@@ -245,99 +240,3 @@ def check_body_order(persons: list[RawPerson], fix: bool) -> int:
                 p.extra["order_fixed"] = True
             n += 1
     return n
-
-
-# ---- mapping onto a keypoint model --------------------------------------------------------------
-def _model_name(model: str | KeypointModel) -> str:
-    name = get_model(model).name
-    if name not in SUPPORTED_MODELS:
-        raise UserError(f"the dataset adapters map onto {', '.join(SUPPORTED_MODELS)}; not {name!r}")
-    return name
-
-
-def model_known(coverage: Coverage, model: str) -> np.ndarray:
-    """(K,) bool: the types of `model` that a source with this coverage annotates."""
-    if model == "body-mpii":
-        return coverage.body_array().copy()
-    if model == "hand":
-        any_hand = coverage.left_hand or coverage.right_hand or coverage.unsided_hands
-        return np.full(N_HAND, any_hand)
-    body = coverage.body_array()
-    known = np.zeros(2 * N_HAND + 4, dtype=bool)
-    known[:N_HAND] = coverage.left_hand
-    known[N_HAND:2 * N_HAND] = coverage.right_hand
-    known[0] |= body[L_WRIST]
-    known[N_HAND] |= body[R_WRIST]
-    known[2 * N_HAND:] = body[NZL_ARMS_FROM_MPII]
-    return known
-
-
-def _person_nzl(p: RawPerson, known: np.ndarray) -> np.ndarray:
-    """(46, 3) hand-body-nzl keypoints of one person (hand wrists fall back to the body wrists)."""
-    kps = np.zeros((2 * N_HAND + 4, 3))
-    for h in p.hands:
-        if h.side == "left":
-            kps[:N_HAND] = h.keypoints
-        elif h.side == "right":
-            kps[N_HAND:2 * N_HAND] = h.keypoints
-    for slot, joint in ((0, L_WRIST), (N_HAND, R_WRIST)):
-        if kps[slot, 2] == 0 and p.body[joint, 2] > 0:
-            kps[slot] = p.body[joint]
-    kps[2 * N_HAND:] = p.body[NZL_ARMS_FROM_MPII]
-    kps[~known] = 0.0
-    return kps
-
-
-def _common_extra(p: RawPerson) -> dict[str, Any]:
-    return {k: v for k, v in p.extra.items()}
-
-
-def to_samples(images: Sequence[RawImage], model: str | KeypointModel, source: str) -> list[Sample]:
-    """Map raw records onto `model`: one instance per hand (`hand`) or per person (the others).
-
-    Instances without any labelled keypoint of a known type are dropped; such persons (and MPII's
-    persons without joints) stay listed in `sample.extra['unannotated_people']` when the adapter
-    put them there, for the masking strategies.
-    """
-    name = _model_name(model)
-    if images and not any(model_known(im.coverage, name).any() for im in images):
-        raise UserError(f"{source} annotates no keypoint type of model {name!r}")
-    samples: list[Sample] = []
-    for im in images:
-        known = model_known(im.coverage, name)
-        if name == "hand-body-nzl" and im.coverage.unsided_hands:
-            raise UserError(f"{source}: the hands of this source have no left/right side; "
-                            "it can serve the 'hand' model only")
-        anns: list[Annotation] = []
-        for pi, p in enumerate(im.persons):
-            if name == "hand":
-                for h in p.hands:
-                    if h.n_labelled == 0:
-                        continue
-                    extra = _common_extra(p)
-                    extra.update(h.extra)
-                    extra["person"] = pi
-                    extra["is_left"] = None if h.side is None else h.side == "left"
-                    anns.append(Annotation(name, h.keypoints.copy(), known.copy(), bbox=h.box, area=h.area,
-                                           extra=extra))
-                continue
-            if name == "body-mpii":
-                kps = p.body.copy()
-                kps[~known] = 0.0
-                bbox, area = p.bbox, p.area
-            else:
-                kps = _person_nzl(p, known)
-                bbox, area = None, None
-            if not (kps[:, 2] > 0).any():
-                continue
-            extra = _common_extra(p)
-            extra["person"] = pi
-            extra["hands"] = [h.side for h in p.hands if h.n_labelled and h.side]
-            anns.append(Annotation(name, kps, known.copy(), bbox=bbox, area=area, extra=extra))
-        extra = dict(im.extra)
-        extra["image_root"] = im.image_root
-        samples.append(Sample(image_id=im.image_id, file_name=im.file_name, width=im.width, height=im.height,
-                              model=name, annotations=anns, ignore_boxes=im.ignore_boxes,
-                              known_types=known.copy(), source=source, extra=extra,
-                              unlabelled_boxes=im.unlabelled_boxes))
-    return samples

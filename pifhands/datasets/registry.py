@@ -26,7 +26,8 @@ from pifhands.errors import UserError
 from pifhands.skeletons import KeypointModel
 from pifhands.annotations.sample import Sample
 from pifhands.datasets.readers import cmu_hands, coco, mpii, panoptic
-from pifhands.datasets.records import Coverage, RawHand, RawImage, RawPerson, hip_ankle_swapped, to_samples
+from pifhands.datasets.mapping import to_samples
+from pifhands.datasets.records import Coverage, RawHand, RawImage, RawPerson, hip_ankle_swapped
 
 __all__ = ["DATASET_NAMES", "SYNTHETIC_NAMES", "FORMATS", "DATA_ROOT_DIRS", "FormatSpec", "detect_format",
            "load_raw", "load_source", "load_records", "split_annotations", "image_path", "find_annotations", "register_format", "base_dataset",
@@ -104,23 +105,30 @@ def base_dataset(name: str) -> str:
 
 
 # ---- format detection ---------------------------------------------------------------------------
-_JSON_CACHE: dict[tuple[str, float], Any] = {}
+class JsonDocument:
+    """One JSON file, parsed at most once and only when asked: detection and loading share it.
+
+    A load call makes its own and drops it when done; nothing is kept between calls.
+    """
+
+    _UNREAD = object()
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._data: Any = self._UNREAD
+
+    def data(self) -> Any:
+        if self._data is self._UNREAD:
+            try:
+                self._data = json.loads(self.path.read_text())
+            except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+                raise UserError(f"cannot read {self.path} as JSON: {exc}") from None
+        return self._data
 
 
-def _read_json(path: Path) -> Any:
-    """Parse a JSON file, keeping the last one parsed (detection and loading read the same file)."""
-    key = (str(path.resolve()), path.stat().st_mtime)
-    if key not in _JSON_CACHE:
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise UserError(f"cannot read {path} as JSON: {exc}") from None
-        _JSON_CACHE.clear()
-        _JSON_CACHE[key] = data
-    return _JSON_CACHE[key]
-
-
-def _json_format(path: Path) -> str:
+def _json_format(doc: JsonDocument) -> str:
+    """The format of a JSON file: from its first 64 KiB where they tell, else from its parsed content."""
+    path = doc.path
     with open(path, "rb") as fh:
         head = fh.read(1 << 16).decode("utf-8", errors="ignore").lstrip()
     if head.startswith("["):
@@ -130,7 +138,7 @@ def _json_format(path: Path) -> str:
         return "cmu-hands"
     elif head.startswith("{") and '"root"' in head and ('"joint_self"' in head or '"img_paths"' in head):
         return "panoptic-v143"
-    data = _read_json(path)
+    data = doc.data()
     if isinstance(data, list) and data and isinstance(data[0], dict) and "joints" in data[0]:
         return "mpii-json"
     if isinstance(data, dict):
@@ -154,14 +162,18 @@ def _json_format(path: Path) -> str:
 
 def detect_format(path: str | Path) -> str:
     """The format name of an annotation file or folder (see `FORMATS`)."""
-    path = Path(path)
+    return _detect(Path(path), None)
+
+
+def _detect(path: Path, doc: JsonDocument | None) -> str:
+    """`detect_format`, reading a JSON file through `doc` when given (so that loading parses it once)."""
     if not path.exists():
         raise UserError(f"{path} does not exist")
     if path.is_dir():
         if any((path / s).is_dir() for s in cmu_hands.SPLITS):
             return "cmu-hands"
         jsons = sorted(path.glob("*.json"))
-        if jsons and _json_format(jsons[0]) == "cmu-hands":
+        if jsons and _json_format(JsonDocument(jsons[0])) == "cmu-hands":
             return "cmu-hands"
         raise UserError(f"{path} is a folder but not a CMU hand_labels tree; give the annotation file")
     if path.suffix.lower() == ".mat":
@@ -177,7 +189,7 @@ def detect_format(path: str | Path) -> str:
             return "mpii-mat-val"
         raise UserError(f"{path}: a .mat file without RELEASE, annolist or pos_gt_src")
     if path.suffix.lower() == ".json":
-        return _json_format(path)
+        return _json_format(doc if doc is not None else JsonDocument(path))
     raise UserError(f"cannot tell the format of {path} (expected .mat, .json or a hand_labels folder)")
 
 
@@ -186,7 +198,8 @@ def load_raw(name: str, path: str | Path, fmt: str | None = None, **options: Any
     """Read dataset `name` at `path` into source-neutral records (see `records.RawImage`)."""
     base = base_dataset(name)
     path = Path(path)
-    fmt = fmt or detect_format(path)
+    doc = JsonDocument(path)  # parsed at most once, for this call only (COCO-WholeBody train: gigabytes)
+    fmt = fmt or _detect(path, doc)
     if fmt not in FORMATS:
         raise UserError(f"unknown format {fmt!r}: choose one of {', '.join(FORMATS)}")
     spec = FORMATS[fmt]
@@ -203,11 +216,8 @@ def load_raw(name: str, path: str | Path, fmt: str | None = None, **options: Any
     if unknown:
         raise UserError(f"format {fmt} takes no option {', '.join(unknown)}")
     if "data" in accepted and path.suffix == ".json":
-        opts["data"] = _read_json(path)
-    try:
-        images = spec.reader(path, **opts)
-    finally:
-        _JSON_CACHE.clear()  # a parsed COCO-WholeBody train file is gigabytes: do not keep it
+        opts["data"] = doc.data()
+    images = spec.reader(path, **opts)
     for im in images:
         im.extra.setdefault("format", fmt)
     return images

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from pifhands.skeletons import KeypointModel, get_model
+from pifhands.skeletons import KeypointModel
 
 CIF_CHANNELS = ("confidence", "x", "y", "b", "scale")
 CAF_CHANNELS = ("confidence", "x1", "y1", "x2", "y2", "b1", "b2", "scale1", "scale2")
@@ -60,7 +60,3 @@ def field_shape(width: int, height: int, stride: int) -> tuple[int, int]:
 def keypoint_scales(model: KeypointModel, instance_scale: float, min_scale: float = 1.0) -> np.ndarray:
     """Per-keypoint scale (pixels) of an instance of the given size (sqrt of its area)."""
     return np.maximum(instance_scale * model.sigmas_array(), min_scale)
-
-
-def resolve(model: str | KeypointModel) -> KeypointModel:
-    return get_model(model)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -214,7 +214,3 @@ def _hsv_to_rgb(h: float, s: float, v: float) -> tuple[float, float, float]:
 def hex_to_bgr(color: str) -> tuple[int, int, int]:
     """'#rrggbb' to an OpenCV BGR tuple."""
     return int(color[5:7], 16), int(color[3:5], 16), int(color[1:3], 16)
-
-
-def subset_indices(model: KeypointModel, names: Sequence[str]) -> np.ndarray:
-    return np.array([model.index(n) for n in names], dtype=np.int64)

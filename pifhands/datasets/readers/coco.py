@@ -91,6 +91,14 @@ def _annotated_images(data: dict[str, Any]):
         yield im, anns, crowd
 
 
+def _raw_image(im: dict[str, Any], persons: list[RawPerson], coverage: Coverage, root: Path,
+               crowd: list[Any], **fields: Any) -> RawImage:
+    """The record of one COCO image entry: its persons, crowd boxes as ignore boxes."""
+    return RawImage(file_name=im["file_name"], width=int(im.get("width", 0)), height=int(im.get("height", 0)),
+                    persons=persons, coverage=coverage, image_id=int(im["id"]), image_root=str(root),
+                    ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4), **fields)
+
+
 def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
     """COCO-WholeBody keypoint file (v1.0)."""
     path = Path(path)
@@ -121,11 +129,8 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
             persons.append(RawPerson(body=body, hands=hands, bbox=np.asarray(a["bbox"], dtype=np.float64),
                                      area=a.get("area"), extra={"coco_id": a.get("id")}))
         check_body_order(persons, fix=False)
-        images.append(RawImage(file_name=im["file_name"], width=int(im.get("width", 0)),
-                               height=int(im.get("height", 0)), persons=persons, coverage=WHOLEBODY,
-                               image_id=int(im["id"]), image_root=str(root),
-                               ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4),
-                               unlabelled_boxes=np.asarray(unsure, dtype=np.float64).reshape(-1, 4)))
+        images.append(_raw_image(im, persons, WHOLEBODY, root, crowd,
+                                 unlabelled_boxes=np.asarray(unsure, dtype=np.float64).reshape(-1, 4)))
     fill_sizes(images)
     return images
 
@@ -169,9 +174,6 @@ def read_hand_set(path: Path, image_root: Path | str | None = None, data: dict[s
                            area=a.get("area"), extra=extra)
             persons.append(RawPerson(hands=[hand], extra=dict(extra)))
         extra_im = {k: im[k] for k in ("cam_param",) if k in im}
-        images.append(RawImage(file_name=im["file_name"], width=int(im.get("width", 0)),
-                               height=int(im.get("height", 0)), persons=persons, coverage=HAND_SET,
-                               image_id=int(im["id"]), image_root=str(root),
-                               ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4), extra=extra_im))
+        images.append(_raw_image(im, persons, HAND_SET, root, crowd, extra=extra_im))
     fill_sizes(images)
     return images
