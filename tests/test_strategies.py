@@ -11,6 +11,13 @@ import pytest
 
 from pifhands.masking import mixing as fusion
 from pifhands.masking import strategies as st
+from pifhands.masking.boxes import body_box, hand_box, jointless_box
+from pifhands.masking.inspection import hand_box_check, ignored_pixels, stand_in_people
+from pifhands.masking.inverse import inverse_mask_sample
+from pifhands.masking.matching import annotated_people, match_people
+from pifhands.masking.mpii_index import MpiiPerson, image_key, load_mpii_index
+from pifhands.masking.privileged import privileged_sample
+from pifhands.masking.loading import load_training_records
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.datasets.registry import load_raw, load_source
 from pifhands.errors import UserError
@@ -34,27 +41,27 @@ def _body(**joints) -> np.ndarray:
 # ---- geometry --------------------------------------------------------------------------------------
 def test_hand_box_follows_the_forearm_and_falls_back_to_head_size():
     c = st.MaskConfig()
-    p = st.MpiiPerson(_body(l_elbow=(0, 0), l_wrist=(100, 0)), head_box=[0, -200, 30, -160])
-    box = st.hand_box(p, "left", c)  # centre wrist + 0.5 * forearm = (150, 0), side 1.6 * 100
+    p = MpiiPerson(_body(l_elbow=(0, 0), l_wrist=(100, 0)), head_box=[0, -200, 30, -160])
+    box = hand_box(p, "left", c)  # centre wrist + 0.5 * forearm = (150, 0), side 1.6 * 100
     assert np.allclose(box, [150 - 80, -80, 160, 160])
-    p2 = st.MpiiPerson(_body(r_wrist=(50, 60)), head_size=40.0)
-    assert np.allclose(st.hand_box(p2, "right", c), [50 - 44, 60 - 44, 88, 88])
-    assert st.hand_box(p2, "left", c) is None  # no wrist, no box
-    p3 = st.MpiiPerson(_body(r_wrist=(50, 60)), scale=2.0)
-    assert np.allclose(st.hand_box(p3, "right", c)[2], 0.4 * 400)
+    p2 = MpiiPerson(_body(r_wrist=(50, 60)), head_size=40.0)
+    assert np.allclose(hand_box(p2, "right", c), [50 - 44, 60 - 44, 88, 88])
+    assert hand_box(p2, "left", c) is None  # no wrist, no box
+    p3 = MpiiPerson(_body(r_wrist=(50, 60)), scale=2.0)
+    assert np.allclose(hand_box(p3, "right", c)[2], 0.4 * 400)
 
 
 def test_body_box_covers_joints_head_and_a_head_size_of_margin():
-    p = st.MpiiPerson(_body(l_wrist=(10, 50), pelvis=(40, 90)), head_box=[20, 0, 40, 20])
+    p = MpiiPerson(_body(l_wrist=(10, 50), pelvis=(40, 90)), head_box=[20, 0, 40, 20])
     hs = p.head_size
     assert np.isclose(hs, 0.6 * np.hypot(20, 20))
-    assert np.allclose(st.body_box(p), [10 - hs, 0 - hs, 30 + 2 * hs, 90 + 2 * hs])
-    assert st.body_box(st.MpiiPerson(np.zeros((16, 3)))) is None
+    assert np.allclose(body_box(p), [10 - hs, 0 - hs, 30 + 2 * hs, 90 + 2 * hs])
+    assert body_box(MpiiPerson(np.zeros((16, 3)))) is None
 
 
 def test_jointless_person_box_from_objpos_and_scale():
-    p = st.MpiiPerson(np.zeros((16, 3)), objpos=[100, 200], scale=1.0)
-    assert np.allclose(st.jointless_box(p), [100 - 80, 200 - 110, 160, 220])
+    p = MpiiPerson(np.zeros((16, 3)), objpos=[100, 200], scale=1.0)
+    assert np.allclose(jointless_box(p), [100 - 80, 200 - 110, 160, 220])
 
 
 # ---- matching ----------------------------------------------------------------------------------------
@@ -66,22 +73,22 @@ def _nzl_hand(wrist, left=True, **extra) -> Annotation:
 
 
 def test_matching_by_index_then_head_box_then_wrist():
-    people = [st.MpiiPerson(_body(l_wrist=(100, 100)), annorect_idx=0, head_box=[90, 0, 110, 20]),
-              st.MpiiPerson(_body(l_wrist=(300, 100)), annorect_idx=1, head_box=[290, 0, 310, 20]),
-              st.MpiiPerson(_body(r_wrist=(500, 100)), annorect_idx=2, head_box=[490, 0, 510, 20])]
+    people = [MpiiPerson(_body(l_wrist=(100, 100)), annorect_idx=0, head_box=[90, 0, 110, 20]),
+              MpiiPerson(_body(l_wrist=(300, 100)), annorect_idx=1, head_box=[290, 0, 310, 20]),
+              MpiiPerson(_body(r_wrist=(500, 100)), annorect_idx=2, head_box=[490, 0, 510, 20])]
     # (1) index, confirmed by the head box
-    a = st.annotated_people(Sample(1, "x", 600, 300, "hand", [_nzl_hand((100, 100), person=0, mpii_annorect_idx=0,
+    a = annotated_people(Sample(1, "x", 600, 300, "hand", [_nzl_hand((100, 100), person=0, mpii_annorect_idx=0,
                                                                         head_box=[91, 1, 111, 21])]))
-    assert st.match_people(a, people) == ([0], ["annorect_idx"])
+    assert match_people(a, people) == ([0], ["annorect_idx"])
     # (2) an index of another convention (1-based): the head boxes disagree, the head box decides
-    a = st.annotated_people(Sample(1, "x", 600, 300, "hand", [_nzl_hand((100, 100), person=0, mpii_annorect_idx=1,
+    a = annotated_people(Sample(1, "x", 600, 300, "hand", [_nzl_hand((100, 100), person=0, mpii_annorect_idx=1,
                                                                         head_box=[90, 0, 110, 20])]))
-    assert st.match_people(a, people) == ([0], ["head_box"])
+    assert match_people(a, people) == ([0], ["head_box"])
     # (3) neither index nor head box: the nearest wrist of the same side within half a head size
-    a = st.annotated_people(Sample(1, "x", 600, 300, "hand", [_nzl_hand((305, 102), person=0)]))
-    assert st.match_people(a, people) == ([1], ["wrist"])
-    a = st.annotated_people(Sample(1, "x", 600, 300, "hand", [_nzl_hand((505, 102), left=True, person=0)]))
-    assert st.match_people(a, people) == ([None], ["none"])  # person 2 has only a right wrist there
+    a = annotated_people(Sample(1, "x", 600, 300, "hand", [_nzl_hand((305, 102), person=0)]))
+    assert match_people(a, people) == ([1], ["wrist"])
+    a = annotated_people(Sample(1, "x", 600, 300, "hand", [_nzl_hand((505, 102), left=True, person=0)]))
+    assert match_people(a, people) == ([None], ["none"])  # person 2 has only a right wrist there
 
 
 def _frame(model="hand"):
@@ -90,10 +97,10 @@ def _frame(model="hand"):
              _nzl_hand((60, 100), False, person=0, mpii_annorect_idx=0, is_mpii=True)]
     sample = Sample(1, "img_00_l.jpg", 640, 480, "hand", hands, source="mpii-nzl",
                     extra={"is_mpii": True, "mpii_image": "img.jpg"})
-    people = [st.MpiiPerson(_body(l_wrist=(100, 100), r_wrist=(60, 100)), annorect_idx=0, head_box=[70, 10, 90, 40]),
-              st.MpiiPerson(_body(l_wrist=(400, 200), l_elbow=(400, 150), r_wrist=(350, 200), head_top=(380, 60)),
+    people = [MpiiPerson(_body(l_wrist=(100, 100), r_wrist=(60, 100)), annorect_idx=0, head_box=[70, 10, 90, 40]),
+              MpiiPerson(_body(l_wrist=(400, 200), l_elbow=(400, 150), r_wrist=(350, 200), head_top=(380, 60)),
                             annorect_idx=1, head_box=[370, 60, 390, 90]),
-              st.MpiiPerson(np.zeros((16, 3)), annorect_idx=2, objpos=[560, 300], scale=0.5)]
+              MpiiPerson(np.zeros((16, 3)), annorect_idx=2, objpos=[560, 300], scale=0.5)]
     return sample, {"img.jpg": people}
 
 
@@ -173,7 +180,7 @@ def test_inverse_mask_is_true_outside_the_padded_hand_boxes():
     assert np.array_equal(np.asarray(mask, dtype=np.uint8), arr.astype(np.uint8))
     assert out.known_types is not None and sample.ignore_mask is None
     # an image without instances is ignored everywhere
-    empty = st.inverse_mask_sample(replace(sample, annotations=[]))
+    empty = inverse_mask_sample(replace(sample, annotations=[]))
     assert np.asarray(empty.ignore_mask).all()
 
 
@@ -198,24 +205,24 @@ def _scene_people(root: Path):
 
 def test_privileged_on_synthetic_layouts_masks_the_left_out_people(synthetic_root):
     info, scenes = _scene_people(synthetic_root)
-    index = fusion.load_mpii_index(synthetic_root / "synthetic-mpii", "synthetic-mpii", "train")
+    index = load_mpii_index(synthetic_root / "synthetic-mpii", "synthetic-mpii", "train")
     n_hands = n_contained = n_left_out = 0
     for model in ("hand", "hand-body-nzl"):
         samples = load_source("synthetic-mpii-nzl", synthetic_root / "synthetic-mpii-nzl" / "hand_labels", model)
         for s in st.privileged(samples, index):
             assert s.extra["masking"]["status"] == "masked"
-            key = st.image_key(s.extra["mpii_image"])
+            key = image_key(s.extra["mpii_image"])
             ls, people = scenes[key], index[key]
             # who is who: MPII people to scene people by their (identical) head boxes
             scene_id = [next(k for k, q in enumerate(ls.scene.people) if np.allclose(q.head_box, p.head_box))
                         for p in people]
-            match, _ = st.match_people(st.annotated_people(s), people)
+            match, _ = match_people(annotated_people(s), people)
             unmatched = {scene_id[j] for j in range(len(people)) if j not in match}
             annotated = set(ls.eligible) - set(ls.unannotated)
             assert not unmatched & annotated
             assert set(ls.unannotated) & set(scene_id) <= unmatched
             n_left_out += len(set(ls.unannotated) & set(scene_id)) * (model == "hand")
-            ign = st.ignored_pixels(s)
+            ign = ignored_pixels(s)
             for p in ls.unannotated:
                 person = ls.scene.people[p]
                 parts = [person.left_hand, person.right_hand] + ([person.body] if model != "hand" else [])
@@ -234,7 +241,7 @@ def test_privileged_on_synthetic_layouts_masks_the_left_out_people(synthetic_roo
 
 
 def test_fusion_records_from_a_data_root(synthetic_root):
-    fused = fusion.load_training_records("synthetic-mpii-nzl+synthetic-panoptic", synthetic_root, "hand-body-nzl",
+    fused = load_training_records("synthetic-mpii-nzl+synthetic-panoptic", synthetic_root, "hand-body-nzl",
                                          "train", strategy="fusion", weights="synthetic-mpii-nzl=3,synthetic-panoptic=1")
     assert fused.names == ["synthetic-mpii-nzl", "synthetic-panoptic"] and len(fused) == sum(fused.sizes)
     assert list(fused) == fused.records and fused[0] is fused.records[0]
@@ -246,10 +253,10 @@ def test_fusion_records_from_a_data_root(synthetic_root):
     last = fused.records[-1][1]
     assert fused.source_of(len(fused) - 1) == "synthetic-panoptic"
     assert not last.types_known()[:21].any() and last.types_known()[21:42].all()
-    default = fusion.load_training_records("synthetic-mpii-nzl", synthetic_root, "hand", "train")
+    default = load_training_records("synthetic-mpii-nzl", synthetic_root, "hand", "train")
     assert all("masking" not in s.extra for _, s in default.records)
     with pytest.raises(UserError, match="does not exist"):
-        fusion.load_training_records("synthetic-mpii-nzl", synthetic_root, "hand", "train", strategy="privileged",
+        load_training_records("synthetic-mpii-nzl", synthetic_root, "hand", "train", strategy="privileged",
                                      mpii_folder=synthetic_root / "nowhere")
 
 
@@ -295,15 +302,15 @@ def test_hand_boxes_contain_real_hands():
             body = np.zeros((16, 3))
             for h in p.hands:
                 body[15 if h.side == "left" else 10] = h.keypoints[0]
-            person = st.MpiiPerson(body, head_size=p.extra["head_size"])
+            person = MpiiPerson(body, head_size=p.extra["head_size"])
             triples.extend((person, h.side, h.keypoints) for h in p.hands)
-    check = st.hand_box_check(triples)
+    check = hand_box_check(triples)
     assert check["head"]["hands"] == 4 and check["head"]["share"] == 1.0
     # COCO-WholeBody: real body wrists and elbows with real hands, the forearm rule
-    triples = [(st.MpiiPerson(p.body), h.side, h.keypoints)
+    triples = [(MpiiPerson(p.body), h.side, h.keypoints)
                for im in load_raw("coco-wholebody", MMPOSE / "coco" / "test_coco_wholebody.json")
                for p in im.persons for h in p.hands if h.side]
-    check = st.hand_box_check(triples)
+    check = hand_box_check(triples)
     assert check["elbow"]["hands"] == 9 and check["elbow"]["share"] == 1.0
 
 
@@ -318,9 +325,9 @@ def test_real_cmu_frame_through_the_strategies():
         assert nzsl[0].extra["masking"]["status"] == "not an MPII frame"
         # held out: the stand-ins' boxes cover the frame's real hands
         s = mpii[0]
-        key = st.image_key(s.extra["mpii_image"])
-        held = st.privileged_sample(replace(s, annotations=[]), {key: st.stand_in_people(s)})
-        ign = st.ignored_pixels(held)
+        key = image_key(s.extra["mpii_image"])
+        held = privileged_sample(replace(s, annotations=[]), {key: stand_in_people(s)})
+        ign = ignored_pixels(held)
         for a in s.annotations:
             xy = np.round(a.keypoints[a.visible, :2]).astype(int)
             assert ign[xy[:, 1], xy[:, 0]].all()

@@ -81,57 +81,37 @@ def _synthetic_root(tmp: Path, preset: str, split: str, n: int) -> Path:
 
 def _load(args: argparse.Namespace, model: str, root: Path | None) -> list[tuple[str, list[tuple[Any, Any]], dict]]:
     """Per source: (name, records, MPII index); `root` is the data root (None with --annotations)."""
-    from pifhands.masking import mixing as fusion
     from pifhands.datasets.registry import base_dataset, image_path, load_records, load_source
+    from pifhands.masking.mixing import split_dataset_name
+    from pifhands.masking.mpii_index import companion_index
 
     if root is None:
         name = args.dataset or "mpii-nzl"
         if "+" in name:
             raise UserError("--annotations reads one dataset; name it with --dataset")
-        samples = load_source(name, args.annotations, model)
-        records = [(str(image_path(s)), s) for s in samples]
-        index: dict = {}
-        if args.mpii is not None:
-            index = _index_from(args.mpii, base_dataset(name), args.split)
+        records = [(str(image_path(s)), s) for s in load_source(name, args.annotations, model)]
+        index = {} if args.mpii is None else companion_index([base_dataset(name)], ".", args.split, args.mpii)
         return [(name, records, index)]
     dataset = args.dataset or ("synthetic-mpii-nzl+synthetic-panoptic" if args.synthetic else "mpii-nzl+panoptic")
     out = []
-    for name in fusion.split_dataset_name(dataset):
+    for name in split_dataset_name(dataset):
         records = list(load_records(name, root / name, model, args.split))
-        index = {}
-        comp = fusion.companion_mpii(name)
-        if comp is not None and not args.hold_out:
-            folder = args.mpii if args.mpii is not None else root / comp
-            if folder.exists():
-                index = _index_from(folder, comp, args.split)
-            else:
-                LOG.warning("no MPII annotation at %s: privileged masking has nothing to match against", folder)
+        index = {} if args.hold_out else companion_index([name], root, args.split, args.mpii, missing_ok=True)
         out.append((name, records, index))
     return out
-
-
-def _index_from(path: Path, dataset: str, split: str) -> dict:
-    from pifhands.masking import mixing as fusion, strategies
-    from pifhands.datasets.registry import load_source
-
-    comp = fusion.companion_mpii(dataset) or "mpii"
-    if path.is_dir():
-        return fusion.load_mpii_index(path, comp, split)
-    return strategies.mpii_index(load_source(comp, path, "body-mpii"))
 
 
 # ---- views --------------------------------------------------------------------------------------
 def _as_panoptic(sample: Any) -> Any:
     """The sample as Panoptic would annotate it: right hands only."""
-    from pifhands.skeletons import get_model
+    from pifhands.masking.joints import joints_of
 
-    km = get_model(sample.model)
-    if sample.model == "hand":
+    joints = joints_of(sample.model)
+    if not joints.sided:  # one hand per instance: keep the right ones
         anns = [a for a in sample.annotations if a.extra.get("is_left") is False]
-        known = np.ones(km.n_keypoints, dtype=bool)
+        known = np.ones(joints.n_keypoints, dtype=bool)
     else:
-        known = np.zeros(km.n_keypoints, dtype=bool)
-        known[21:42] = True
+        known = joints.group_mask("right hand")
         anns = []
         for a in sample.annotations:
             b = a.copy()
@@ -140,31 +120,45 @@ def _as_panoptic(sample: Any) -> Any:
     return replace(sample, annotations=anns, known_types=known, source="panoptic")
 
 
+def _held_out_views(sample: Any) -> tuple[dict[str, Any], Any]:
+    """--hold-out: the sample's own people as MPII stand-ins, and its right hands as Panoptic's."""
+    from pifhands.masking.inspection import stand_in_people
+    from pifhands.masking.inverse import inverse_mask_sample
+    from pifhands.masking.mpii_index import image_key
+    from pifhands.masking.privileged import privileged_sample
+
+    key = image_key(sample.extra.get("mpii_image") or sample.file_name)
+    stand_ins = stand_in_people(sample)
+    hidden = privileged_sample(
+        replace(sample, annotations=[], extra={**sample.extra, "is_mpii": True, "mpii_image": key}),
+        {key: stand_ins})
+    views = {"privileged": replace(hidden, annotations=list(sample.annotations)),
+             "fusion": inverse_mask_sample(_as_panoptic(sample)),
+             "_titles": {"privileged": "privileged (held out)", "fusion": "inverse (as Panoptic)",
+                         "MPII (complete)": "stand-ins"}}
+    return views, (stand_ins, [None] * len(stand_ins))
+
+
 def strategy_views(sample: Any, index: dict, hold_out: bool = False) -> dict[str, Any]:
     """{column: sample or None} for one sample; the 'MPII (complete)' entry is (people, match) or None."""
     from pifhands.masking import strategies as st
+    from pifhands.masking.matching import annotated_people, match_people
+    from pifhands.masking.mpii_index import image_key
+    from pifhands.masking.privileged import is_mpii_frame, masking_source
 
     views: dict[str, Any] = {"default": st.default([sample])[0]}
-    source = st.masking_source(sample)
+    source = masking_source(sample)
     people = None
     if hold_out and source == "mpii-nzl":
-        key = st.image_key(sample.extra.get("mpii_image") or sample.file_name)
-        stand_ins = st.stand_in_people(sample)
-        hidden = st.privileged_sample(
-            replace(sample, annotations=[], extra={**sample.extra, "is_mpii": True, "mpii_image": key}),
-            {key: stand_ins})
-        views["privileged"] = replace(hidden, annotations=list(sample.annotations))
-        views["fusion"] = st.inverse_mask_sample(_as_panoptic(sample))
-        views["_titles"] = {"privileged": "privileged (held out)", "fusion": "inverse (as Panoptic)",
-                            "MPII (complete)": "stand-ins"}
-        people = (stand_ins, [None] * len(stand_ins))
+        held, people = _held_out_views(sample)
+        views.update(held)
     else:
         views["privileged"] = st.apply_strategy("privileged", [sample], index)[0]
         views["fusion"] = st.apply_strategy("fusion", [sample], index)[0]
-        if source == "mpii-nzl" and st.is_mpii_frame(sample):
-            key = st.image_key(sample.extra.get("mpii_image") or sample.file_name)
+        if source == "mpii-nzl" and is_mpii_frame(sample):
+            key = image_key(sample.extra.get("mpii_image") or sample.file_name)
             if key in index:
-                match, _ = st.match_people(st.annotated_people(sample), index[key])
+                match, _ = match_people(annotated_people(sample), index[key])
                 people = (index[key], match)
     views["MPII (complete)"] = people
     return views
@@ -245,16 +239,20 @@ def window_for(image: np.ndarray, rows: Sequence[tuple[str, dict[str, Any]]], pa
 
 
 def _unknown_note(sample: Any) -> str:
-    """'ignored types: ...' for the types the sample's source does not annotate ('' if it annotates all)."""
+    """'ignored types: ...' for the types the sample's source does not annotate ('' if it annotates all).
+
+    Regions of a person (`masking.joints.NAME_GROUPS`) when they cover the model, else keypoint names.
+    """
+    from pifhands.masking.joints import joints_of
     from pifhands.skeletons import get_model
 
     known = sample.types_known()
     if known.all():
         return ""
-    if sample.model == "hand-body-nzl":
-        groups = {"left hand": range(0, 21), "right hand": range(21, 42), "arms": range(42, 46)}
-        off = [g for g, r in groups.items() if not known[list(r)].any()]
-        part = [g for g, r in groups.items() if known[list(r)].any() and not known[list(r)].all()]
+    groups = joints_of(sample.model).groups
+    if groups and sum(len(g) for g in groups.values()) == len(known):
+        off = [g for g, r in groups.items() if not known[r].any()]
+        part = [g for g, r in groups.items() if known[r].any() and not known[r].all()]
         text = ", ".join(off + [f"part of {g}" for g in part])
     else:
         text = ", ".join(n for n, k in zip(get_model(sample.model).keypoints, known) if not k)
@@ -263,7 +261,7 @@ def _unknown_note(sample: Any) -> str:
 
 def draw_view(image: np.ndarray, sample: Any, win: Window, title: str) -> np.ndarray:
     """One panel: ignored pixels darkened, ignore boxes outlined (white), supervised boxes (green), annotations."""
-    from pifhands.masking.strategies import ignored_pixels
+    from pifhands.masking.inspection import ignored_pixels
     from pifhands.viz.draw import draw_annotations
 
     h, w = image.shape[:2]
@@ -290,7 +288,7 @@ def _people(n: int) -> str:
 def draw_mpii(image: np.ndarray, people: Any, win: Window, title: str = "MPII") -> np.ndarray:
     """The MPII panel: every person's body, unannotated ones boxed red, matched ones green."""
     from pifhands.annotations.sample import Annotation
-    from pifhands.masking.strategies import body_box
+    from pifhands.masking.boxes import body_box
     from pifhands.viz.draw import draw_annotations
 
     out = win.crop(image)
@@ -337,13 +335,13 @@ def render(image: np.ndarray, rows: Sequence[tuple[str, dict[str, Any]]], panel:
 
 def _pick(records: list, index: dict, n: int, hold_out: bool) -> list:
     """Prefer MPII+NZL samples where privileged masking has something to do."""
-    from pifhands.masking import strategies as st
+    from pifhands.masking.strategies import privileged
 
     if hold_out or not index:
         return records[:n]
     scored = []
     for k, (ref, s) in enumerate(records):
-        m = st.privileged([s], index)[0].extra.get("masking", {})
+        m = privileged([s], index)[0].extra.get("masking", {})
         scored.append((-int(m.get("unannotated_people", 0) > 0), k))
     return [records[k] for _, k in sorted(scored)[:n]]
 

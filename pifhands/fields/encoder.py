@@ -21,6 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
+from pifhands.annotations.regions import ignored_region
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.skeletons import KeypointModel, get_model
 from pifhands.fields.meta import FieldConfig, field_shape, keypoint_scales
@@ -50,21 +51,8 @@ class Targets:
 def _cell_ignore_mask(sample: Sample, height: int, width: int, stride: int,
                       grid_shape: tuple[int, int]) -> np.ndarray:
     """(H, W) bool: cells whose pixel position falls in an ignore box or mask."""
-    gh, gw = grid_shape
-    px = np.arange(gw) * stride
-    py = np.arange(gh) * stride
-    ignored = np.zeros(grid_shape, dtype=bool)
-    for x, y, w, h in np.concatenate([sample.ignore_boxes, sample.unlabelled_boxes]):
-        cols = (px >= x) & (px <= x + w)
-        rows = (py >= y) & (py <= y + h)
-        ignored |= rows[:, None] & cols[None, :]
-    if sample.ignore_mask is not None:
-        mask = np.asarray(sample.ignore_mask, dtype=bool)
-        mh, mw = mask.shape
-        iy = np.clip(py, 0, mh - 1)
-        ix = np.clip(px, 0, mw - 1)
-        ignored |= mask[np.ix_(iy, ix)]
-    return ignored
+    boxes = np.concatenate([sample.ignore_boxes, sample.unlabelled_boxes])
+    return ignored_region(boxes, sample.ignore_mask, grid_shape, stride)
 
 
 def _nearest_per_cell(keys: np.ndarray, dist: np.ndarray) -> np.ndarray:

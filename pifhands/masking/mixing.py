@@ -1,10 +1,10 @@
 """Data fusion: several sources in one training set, mixed by weight, with a strategy applied.
 
 A fused dataset is named by joining source names with '+' (`mpii-nzl+panoptic`,
-`synthetic-mpii-nzl+synthetic-panoptic`). `load_training_records` reads every source from a data
-root, builds MPII's complete annotation (the privileged information) from the companion MPII
-folder when the strategy needs it, applies the strategy and returns a `FusedRecords`: one list of
-(image path, Sample) with the sources one after the other, their sizes and their weights.
+`synthetic-mpii-nzl+synthetic-panoptic`). `fuse` applies a strategy to each source's records and
+concatenates them into a `FusedRecords`: one list of (image path, Sample) with the sources one
+after the other, their sizes and their weights (`masking.loading.load_training_records` reads
+them from a data root first).
 
 `WeightedSourceSampler` then draws each epoch a seeded order in which source s contributes
 round(w_s * epoch length) items (largest remainders, so the counts add up exactly), each
@@ -13,16 +13,14 @@ whole sequence shuffled together. It yields `(index, item_seed)` pairs exactly l
 `pifhands.training.datasets.EpochSampler`, and can start part-way into an epoch, so resumed runs see
 the same batches.
 
-    >>> from pifhands.masking.mixing import load_training_records, WeightedSourceSampler
-    >>> fused = load_training_records("mpii-nzl+panoptic", "datasets", "hand-body-nzl", "train",
-    ...                               strategy="fusion", weights="0.7,0.3")              # doctest: +SKIP
+    >>> from pifhands.masking.mixing import fuse, WeightedSourceSampler
+    >>> fused = fuse([nzl_records, panoptic_records], ["mpii-nzl", "panoptic"], "0.7,0.3",
+    ...              strategy="fusion", index=mpii)                                   # doctest: +SKIP
     >>> sampler = WeightedSourceSampler(fused.sizes, fused.weights, seed=0, epoch=0)    # doctest: +SKIP
 """
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import numpy as np
@@ -30,17 +28,26 @@ from torch.utils.data import Sampler
 
 from pifhands.errors import UserError
 from pifhands.annotations.sample import Sample
-from pifhands.masking.strategies import (PRIVILEGED_STRATEGIES, STRATEGIES, MaskConfig, MpiiIndex, apply_to_records, mpii_index)
+from pifhands.masking.config import PRIVILEGED_STRATEGIES, STRATEGIES, MaskConfig
+from pifhands.masking.mpii_index import MpiiIndex
+from pifhands.masking.strategies import apply_to_records
 
-LOG = logging.getLogger(__name__)
-
-__all__ = ["split_dataset_name", "parse_weights", "mix_counts", "FusedRecords", "WeightedSourceSampler",
-           "companion_mpii", "load_mpii_index", "load_training_records", "fuse"]
+__all__ = ["split_dataset_name", "parse_weights", "mix_counts", "FusedRecords", "WeightedSourceSampler", "fuse",
+           "check_strategy"]
 
 Record = tuple[Any, Sample]
 
-#: the MPII set holding the complete body annotation of each MPII+NZL-like set's frames
-COMPANIONS = {"mpii-nzl": "mpii", "synthetic-mpii-nzl": "synthetic-mpii"}
+#: names that lived here before the masking package was split, kept importable (pifhands.training.records)
+_MOVED = {"load_training_records": "pifhands.masking.loading", "companion_mpii": "pifhands.masking.mpii_index",
+          "load_mpii_index": "pifhands.masking.mpii_index", "COMPANIONS": "pifhands.masking.mpii_index"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def split_dataset_name(name: str) -> list[str]:
@@ -62,37 +69,48 @@ def parse_weights(weights: str | Sequence[float] | dict[str, float] | None, name
     if weights is None or (isinstance(weights, str) and not weights.strip()):
         w = np.ones(n)
     elif isinstance(weights, dict) or (isinstance(weights, str) and "=" in weights):
-        if isinstance(weights, str):
-            pairs = {}
-            for item in weights.split(","):
-                if "=" not in item:
-                    raise UserError(f"--dataset-weights {weights!r}: mix NAME=W and plain numbers")
-                k, v = item.split("=", 1)
-                pairs[k.strip()] = v
-        else:
-            pairs = dict(weights)
-        unknown = sorted(set(pairs) - set(names))
-        if unknown:
-            raise UserError(f"--dataset-weights names {', '.join(unknown)}, not among {', '.join(names)}")
-        missing = [k for k in names if k not in pairs]
-        if missing:
-            raise UserError(f"--dataset-weights gives no weight for {', '.join(missing)}")
-        w = np.array([_number(pairs[k], weights) for k in names])
+        w = _named_weights(weights, names)
     else:
         items = weights.split(",") if isinstance(weights, str) else list(weights)
         if len(items) != n:
-            raise UserError(f"--dataset-weights has {len(items)} values for {n} sources ({', '.join(names)})")
+            raise UserError(f"{len(items)} source weights for {n} sources ({', '.join(names)})")
         w = np.array([_number(v, weights) for v in items])
     if (w < 0).any() or not np.isfinite(w).all() or w.sum() <= 0:
-        raise UserError(f"--dataset-weights {weights!r}: weights must be >= 0 with a positive sum")
+        raise UserError(f"source weights {weights!r}: weights must be >= 0 with a positive sum")
     return w / w.sum()
+
+
+def _named_weights(weights: str | dict[str, float], names: Sequence[str]) -> np.ndarray:
+    """The weights of 'NAME=W,...' or a dict, in the order of `names` (every name once, no others)."""
+    if isinstance(weights, str):
+        pairs = {}
+        for item in weights.split(","):
+            if "=" not in item:
+                raise UserError(f"source weights {weights!r} mix NAME=W and plain numbers")
+            k, v = item.split("=", 1)
+            pairs[k.strip()] = v
+    else:
+        pairs = dict(weights)
+    unknown = sorted(set(pairs) - set(names))
+    if unknown:
+        raise UserError(f"source weights name {', '.join(unknown)}, not among the sources {', '.join(names)}")
+    missing = [k for k in names if k not in pairs]
+    if missing:
+        raise UserError(f"source weights give no weight for {', '.join(missing)}")
+    return np.array([_number(pairs[k], weights) for k in names])
 
 
 def _number(value: Any, whole: Any) -> float:
     try:
         return float(value)
     except (TypeError, ValueError):
-        raise UserError(f"--dataset-weights {whole!r}: {value!r} is not a number") from None
+        raise UserError(f"source weights {whole!r}: {value!r} is not a number") from None
+
+
+def check_strategy(strategy: str) -> None:
+    """Raise `UserError` unless `strategy` is one of `STRATEGIES`."""
+    if strategy not in STRATEGIES:
+        raise UserError(f"unknown strategy {strategy!r}: choose one of {', '.join(STRATEGIES)}")
 
 
 def mix_counts(weights: Sequence[float], total: int, sizes: Sequence[int] | None = None) -> np.ndarray:
@@ -202,8 +220,7 @@ def fuse(record_lists: Sequence[Sequence[Record]], names: Sequence[str], weights
     """Apply `strategy` to each source's records and concatenate them (in-memory sources)."""
     if len(record_lists) != len(names):
         raise ValueError(f"{len(record_lists)} record lists for {len(names)} names")
-    if strategy not in STRATEGIES:
-        raise UserError(f"unknown strategy {strategy!r}: choose one of {', '.join(STRATEGIES)}")
+    check_strategy(strategy)
     w = parse_weights(weights, list(names))
     records: list[Record] = []
     sizes = []
@@ -234,66 +251,3 @@ def _summary(records: Sequence[Record]) -> dict[str, int]:
         elif m.get("strategy") == "inverse":
             out["inverse"] += 1
     return out
-
-
-def companion_mpii(name: str) -> str | None:
-    """The MPII dataset whose complete annotation covers `name`'s frames ('mpii-nzl' -> 'mpii'), or None."""
-    return COMPANIONS.get(name)
-
-
-def load_mpii_index(folder: str | Path, dataset: str = "mpii", split: str | None = None) -> MpiiIndex:
-    """MPII's complete body annotation in `folder` (a data-root folder of `mpii` or `synthetic-mpii`).
-
-    Reads every annotation file there (only those whose name holds the split word when some
-    do: the synthetic twins reuse file names across splits), the RELEASE .mat with all its
-    images (`split='all'`), as `body-mpii`, with the annorects that have no joints.
-    """
-    from pifhands.datasets.registry import load_source, split_annotations
-
-    folder = Path(folder)
-    if not folder.exists():
-        raise UserError(f"privileged masking needs MPII's complete annotation: {folder} does not exist "
-                        f"(put {dataset} there, see datasets/README.md)")
-    found = split_annotations(dataset, folder, split)
-    samples: list[Sample] = []
-    for path, fmt in found:
-        options = {"split": "all"} if fmt == "mpii-mat" else {}
-        samples.extend(load_source(dataset, path, "body-mpii", fmt, **options))
-    return mpii_index(samples)
-
-
-def load_training_records(dataset: str, data_root: str | Path, model: str, split: str = "train",
-                          strategy: str = "default", weights: Any = None, mask_config: MaskConfig = MaskConfig(),
-                          n: int | None = None, mpii_folder: str | Path | None = None) -> FusedRecords:
-    """Records of one or several ('+'-joined) datasets under `data_root`, strategy applied, with weights.
-
-    `privileged` and `fusion` read MPII's complete annotation from `mpii_folder`, else from the
-    companion folder beside the MPII+NZL-like source (`<data_root>/mpii` for `mpii-nzl`,
-    `<data_root>/synthetic-mpii` for `synthetic-mpii-nzl`), of the same split. `n` caps each
-    source's records (before mixing).
-    """
-    from pifhands.datasets.registry import load_records
-
-    names = split_dataset_name(dataset)
-    if strategy not in STRATEGIES:
-        raise UserError(f"unknown strategy {strategy!r}: choose one of {', '.join(STRATEGIES)}")
-    root = Path(data_root)
-    lists = []
-    for name in names:
-        recs = list(load_records(name, root / name, model, split))
-        lists.append(recs[: n or None])
-    index = None
-    if strategy in PRIVILEGED_STRATEGIES + ("fusion",):
-        index = {}
-        for name in names:
-            comp = companion_mpii(name)
-            if comp is None:
-                continue
-            folder = Path(mpii_folder) if mpii_folder is not None else root / comp
-            index.update(load_mpii_index(folder, comp, split))
-        if strategy in PRIVILEGED_STRATEGIES and not any(companion_mpii(nm) for nm in names):
-            LOG.warning("strategy %s: none of %s is an MPII+NZL-like set; nothing to mask", strategy, dataset)
-    fused = fuse(lists, names, weights, strategy, index, mask_config)
-    for name, s in fused.summary.items():
-        LOG.info("%s (%s, %s): %s", name, split, strategy, ", ".join(f"{k} {v}" for k, v in s.items()))
-    return fused
