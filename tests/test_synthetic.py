@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from pifhands.annotations.sample import samples_from_coco
-from pifhands.synthetic.scene import (BENCH, GENERATOR_VERSION, MODELS, PRESETS, SceneConfig, generate_scene, iter_samples, overlap_stats, scene_to_sample, write_synthetic)
+from pifhands.synthetic.scene import (BENCH, GENERATOR_VERSION, MODELS, PRESETS, SceneConfig, generate_scene, iter_samples, overlap_stats, scene_to_sample)
+from pifhands.synthetic.writer import is_complete, write_synthetic
 from pifhands.synthetic import hand as sh
 from pifhands.synthetic.render import owner_id
 from pifhands.skeletons import get_model
@@ -44,6 +45,98 @@ def test_write_is_deterministic(tmp_path):
     info = json.loads(files_a["scene_info.json"])
     assert info["config"] == BENCH.to_dict()
     assert 0.0 <= info["stats"]["people_overlap_share"] <= 1.0
+
+
+def test_workers_write_the_same_bytes(tmp_path):
+    """Rendering in worker processes gives the files of the in-process loop, byte for byte."""
+    from pifhands.synthetic.layouts import write_layout
+
+    serial = write_synthetic(tmp_path / "one", 4, seed=3, preset="bench", draw=1, workers=1)
+    parallel = write_synthetic(tmp_path / "two", 4, seed=3, preset="bench", draw=1, workers=2)
+    assert serial == parallel
+    assert _tree_bytes(tmp_path / "one") == _tree_bytes(tmp_path / "two")
+    write_layout(tmp_path / "nzl1", "mpii-nzl", 3, seed=3, preset="bench", draw=1, workers=1)
+    write_layout(tmp_path / "nzl2", "mpii-nzl", 3, seed=3, preset="bench", draw=1, workers=2)
+    assert _tree_bytes(tmp_path / "nzl1") == _tree_bytes(tmp_path / "nzl2")
+    assert not list(tmp_path.rglob("*.tmp"))  # every file was renamed into place
+
+
+def test_default_workers_spare_small_sets():
+    from pifhands.synthetic.parallel import MIN_TASKS_PER_WORKER, default_workers, resolve_workers
+
+    assert resolve_workers(None, MIN_TASKS_PER_WORKER - 1) == 1
+    assert resolve_workers(None, 10_000) == default_workers()
+    assert resolve_workers(2, 1) == 1 and resolve_workers(2, 5) == 2
+    with pytest.raises(ValueError):
+        resolve_workers(0, 5)
+
+
+def _cache_config(tmp_path: Path) -> dict:
+    return {"model": "hand", "dataset": "synthetic",
+            "data": {"cache_dir": str(tmp_path / "cache"), "synthetic_preset": "bench", "synthetic_seed": None}}
+
+
+def test_cache_is_keyed_by_generator_version(tmp_path, monkeypatch):
+    from pifhands.training import records
+
+    config = _cache_config(tmp_path)
+    folder = records.synthetic_cache(config, "train", 2)
+    assert folder.name == f"bench-train-2-seedpreset-v{GENERATOR_VERSION}"
+    train = records.synthetic_records(config, "train", 2, workers=1)
+    assert [Path(p).name for p, _ in train] == ["000000.jpg", "000001.jpg"]
+    assert is_complete(folder, 2, preset="bench", split="train")
+    assert not is_complete(folder, 3, preset="bench", split="train")
+    assert not is_complete(folder, 2, seed=5, preset="bench", split="train")
+    monkeypatch.setattr(records, "GENERATOR_VERSION", GENERATOR_VERSION + 1)
+    assert records.synthetic_cache(config, "train", 2) != folder
+    assert records.synthetic_cache(config, "train", 2).name.endswith(f"-v{GENERATOR_VERSION + 1}")
+    from pifhands.synthetic import writer
+
+    monkeypatch.setattr(writer, "GENERATOR_VERSION", GENERATOR_VERSION + 1)
+    assert not is_complete(folder, 2, preset="bench", split="train")  # a folder of the old generator
+
+
+def test_interrupted_render_is_rendered_again(tmp_path, monkeypatch):
+    from pifhands.synthetic import writer
+    from pifhands.training import records
+
+    config = _cache_config(tmp_path)
+    folder = records.synthetic_cache(config, "val", 3)
+    complete = records.synthetic_records(config, "val", 3, workers=1)
+    want = _tree_bytes(folder)
+
+    def interrupted(out, results):
+        (out / "annotations" / "hand.json").write_text("{")  # half a file, as a crash would leave it
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(writer, "_write_annotations", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        writer.write_synthetic(folder, 3, preset="bench", split="val", workers=1)
+    assert (folder / "images" / "000002.jpg").is_file() and not (folder / writer.INFO_FILE).exists()
+    assert not is_complete(folder, 3, preset="bench", split="val")
+    monkeypatch.undo()
+    again = records.synthetic_records(config, "val", 3, workers=1)
+    assert _tree_bytes(folder) == want
+    assert [(p, s.image_id, len(s.annotations)) for p, s in again] == [
+        (p, s.image_id, len(s.annotations)) for p, s in complete]
+
+
+def test_public_face():
+    import subprocess
+    import sys
+
+    import pifhands.synthetic as synthetic
+
+    assert set(synthetic.__all__) >= {"generate_scene", "scene_to_sample", "iter_samples", "write_synthetic",
+                                      "write_layout", "PRESETS", "SceneConfig", "GENERATOR_VERSION"}
+    for name in synthetic.__all__:
+        assert getattr(synthetic, name) is not None
+    assert synthetic.write_synthetic is write_synthetic and synthetic.PRESETS is PRESETS
+    from pifhands.synthetic import scene
+
+    assert scene.write_synthetic is write_synthetic  # the old place still answers
+    light = "import sys, pifhands.synthetic; assert 'cv2' not in sys.modules, 'cv2 imported'"
+    subprocess.run([sys.executable, "-c", light], check=True)
 
 
 def test_images_of_a_split_are_independent():

@@ -8,14 +8,15 @@ from pathlib import Path
 
 from pifhands.errors import UserError
 
+HELP = "count images, persons, hands and problems of the datasets under a data root"
+DESCRIPTION = ("Reads every dataset found under the data root (tree: datasets/README.md) with the training adapters "
+               "and prints a table. Exit status 1 when there is an error (missing image, keypoint outside the image, "
+               "unreadable annotations) or, with --strict, a warning (duplicate files, joint-order suspicions).")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "check-data", help="count images, persons, hands and problems of the datasets under a data root",
-        description="Reads every dataset found under the data root (tree: datasets/README.md) with the "
-                    "training adapters and prints a table. Exit status 1 when there is an error (missing "
-                    "image, keypoint outside the image, unreadable annotations) or, with --strict, a "
-                    "warning (duplicate files, joint-order suspicions).")
+    """Add the `check-data` subcommand."""
+    p = sub.add_parser("check-data", help=HELP, description=DESCRIPTION)
     p.add_argument("--data-root", required=True, help="the folder holding mpii/, mpii-nzl/, panoptic/, ...")
     p.add_argument("--dataset", action="append", default=None,
                    help="check only this dataset (repeatable; default: all found)")
@@ -33,6 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Check the datasets, print the table (and write the JSON report and overlays); the exit status."""
     from pifhands.datasets import checks
 
     root = Path(args.data_root)

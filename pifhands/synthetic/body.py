@@ -214,8 +214,12 @@ def _wrist_targets(rng: np.random.Generator, cfg: SceneConfig, fig: Figure, shou
     return targets, reaching
 
 
-def build_figure(rng: np.random.Generator, cfg: SceneConfig, fig: Figure, placed: list[Figure]) -> None:
-    """Place the person and pose body, arms and hands (fills fig.body, fig.hands)."""
+def _pose_torso(rng: np.random.Generator, cfg: SceneConfig, fig: Figure,
+                placed: list[Figure]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Place the person, lean and turn it; fills thorax, shoulders, neck, head and pelvis.
+
+    Returns the person's right side (a unit image vector) and the two hip positions.
+    """
     n = _names()
     hb = fig.height
     fig.body[n["thorax"]] = _anchor(rng, cfg, fig, placed)
@@ -244,7 +248,13 @@ def build_figure(rng: np.random.Generator, cfg: SceneConfig, fig: Figure, placed
         pelvis = pelvis + (0.0, drop)
         hips = {k: v + (0.0, drop) for k, v in hips.items()}
     fig.body[n["pelvis"]] = pelvis
-    # legs: thighs out a little, knees bend a little, sometimes a stride
+    return right, hips
+
+
+def _pose_legs(rng: np.random.Generator, fig: Figure, right: np.ndarray, hips: dict[str, np.ndarray]) -> None:
+    """Hips, knees and ankles: thighs out a little, knees bend a little, sometimes a stride."""
+    n = _names()
+    hb, up, lat = fig.height, fig.up, fig.lateral
     stride = rng.uniform(0.1, 0.35) if rng.random() < 0.25 else 0.0
     for side_name in ("right", "left"):
         side = right if side_name == "right" else -right
@@ -258,7 +268,17 @@ def build_figure(rng: np.random.Generator, cfg: SceneConfig, fig: Figure, placed
         fig.body[n[f"{side_name}_hip"]] = hip
         fig.body[n[f"{side_name}_knee"]] = knee
         fig.body[n[f"{side_name}_ankle"]] = ankle
-    # arms by inverse kinematics, with random foreshortening of each segment
+
+
+def _pose_arms(rng: np.random.Generator, cfg: SceneConfig, fig: Figure,
+               placed: list[Figure]) -> tuple[list[np.ndarray], int | None]:
+    """Elbows and wrists by inverse kinematics (random foreshortening of each segment), hands posed.
+
+    Returns the two hands' unit points (left, right) rotated along their forearms, and the arm
+    reaching to another person's hand (None if none).
+    """
+    n = _names()
+    hb, up, thorax = fig.height, fig.up, fig.body[n["thorax"]]
     shoulders = np.stack([fig.body[n["left_shoulder"]], fig.body[n["right_shoulder"]]])
     l1 = UPPER_ARM * hb * rng.uniform(0.65, 1.0, 2)
     l2 = FOREARM * hb * rng.uniform(0.55, 1.0, 2)
@@ -274,8 +294,13 @@ def build_figure(rng: np.random.Generator, cfg: SceneConfig, fig: Figure, placed
         fig.body[n[f"{side_name}_wrist"]] = wrist
         fore = wrist - elbow
         posed.append(sh.pose_hand(hands_local[arm], float(np.arctan2(fore[1], fore[0]))))
-    # hand scale: the two hands' keypoint boxes average to the nominal hand size
-    body_hand = HAND_FRACTION * hb
+    return posed, reaching
+
+
+def _scale_hands(fig: Figure, posed: list[np.ndarray]) -> None:
+    """Hands at the wrists, scaled so that their keypoint boxes average to the nominal hand size."""
+    n = _names()
+    body_hand = HAND_FRACTION * fig.height
     ratio = 0.5 * (sh.box_side(posed[0]) + sh.box_side(posed[1]))
     length = float(np.clip(fig.hand_size / max(ratio, 1e-6), 0.8 * body_hand, 1.35 * body_hand))
     for arm, side_name in enumerate(("left", "right")):
@@ -284,6 +309,14 @@ def build_figure(rng: np.random.Generator, cfg: SceneConfig, fig: Figure, placed
         pts[:, :2] += wrist
         fig.hands[arm] = pts
         fig.hand_length[arm] = length
+
+
+def build_figure(rng: np.random.Generator, cfg: SceneConfig, fig: Figure, placed: list[Figure]) -> None:
+    """Place the person and pose body, arms and hands (fills fig.body, fig.hands)."""
+    right, hips = _pose_torso(rng, cfg, fig, placed)
+    _pose_legs(rng, fig, right, hips)
+    posed, reaching = _pose_arms(rng, cfg, fig, placed)
+    _scale_hands(fig, posed)
     if reaching is not None:
         fig.hands_front = fig.hands_front or bool(rng.random() < 0.5)
 

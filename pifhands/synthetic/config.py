@@ -1,7 +1,7 @@
 """Configuration of the synthetic world: `SceneConfig` and the named presets.
 
 Kept free of heavy imports (no OpenCV) so that the command line can list presets cheaply.
-The public names are re-exported by `pifhands.synthetic.scene`.
+The public names are re-exported by `pifhands.synthetic` (and `pifhands.synthetic.scene`).
 
 Hand size, everywhere in this module: the longer side (px) of the axis-aligned box around the
 hand's 21 keypoints.
@@ -140,34 +140,10 @@ class SceneConfig:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
 
 
-#: the frozen benchmark world; tests/test_synthetic.py asserts every value (change = new benchmark)
-BENCH = SceneConfig(
-    width=641,
-    height=641,
-    people=(1, 6),
-    upper_body_share=0.5,
-    hand_size_full=(20.0, 56.0),
-    hand_size_upper=(32.0, 213.0),
-    crowd_exponent=0.5,
-    crowd_reference=2,
-    overlap_share=0.5,
-    hands_together_share=0.3,
-    hand_reach_share=0.3,
-    hands_in_front_share=0.15,
-    back_facing_share=0.1,
-    background_kinds=BACKGROUND_KINDS,
-    background_shapes=(0, 20),
-    distractor_share=0.3,
-    lighting=(0.0, 0.45),
-    brightness=(0.7, 1.2),
-    tint=(0.9, 1.1),
-    blur_share=0.3,
-    blur_sigma=(0.5, 1.5),
-    noise_sigma=(1.0, 7.0),
-    jpeg_quality=92,
-    val_seed=641,
-    train_seed=642,
-)
+#: the frozen benchmark world: the defaults above as of GENERATOR_VERSION 2, with its own seeds.
+#: tests/test_synthetic.py asserts every value (change = new benchmark): when a default changes,
+#: write the old value here.
+BENCH = SceneConfig(val_seed=641, train_seed=642)
 
 #: named worlds; `bench` is frozen, the others may evolve
 PRESETS: dict[str, SceneConfig] = {

@@ -30,18 +30,20 @@ import json
 import math
 import re
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
-import cv2
 import numpy as np
 
-from pifhands.synthetic.scene import (GENERATOR_VERSION, PRESETS, Person, Scene, draw_scene, encode_jpeg, generate_scene, get_preset, overlap_stats)
-from pifhands.synthetic.config import DEFAULT_UNANNOTATED_SHARE, LAYOUTS, SceneConfig
+from pifhands._util.atomic import write_bytes_atomic, write_text_atomic
+from pifhands.synthetic.config import DEFAULT_UNANNOTATED_SHARE, GENERATOR_VERSION, LAYOUTS, SceneConfig, get_preset
+from pifhands.synthetic.parallel import render_map
+from pifhands.synthetic.scene import Person, Scene, generate_scene, overlap_stats
+from pifhands.synthetic.writer import draw_scene, encode_jpeg, encode_png, preset_name
 
 __all__ = ["LAYOUTS", "LAYOUT_DATASETS", "DEFAULT_UNANNOTATED_SHARE", "SELECTION_SALT", "CMU_SPLITS",
-           "MPII_SPLITS", "PANOPTIC_FILE", "LayoutScene", "iter_layout_scenes", "write_layout",
+           "MPII_SPLITS", "PANOPTIC_FILE", "LayoutScene", "UnannotatedPicker", "iter_layout_scenes", "write_layout",
            "has_labelled_hand", "has_labelled_keypoint"]
 
 #: the dataset name each real layout is read under (`pifhands.datasets.registry.SYNTHETIC_NAMES`)
@@ -82,23 +84,35 @@ def has_labelled_keypoint(person: Person) -> bool:
     return bool((person.body[:, 2] > 0).any() or has_labelled_hand(person))
 
 
+class UnannotatedPicker:
+    """Chooses, image after image, the people the MPII+NZL-like set leaves unannotated (module doc)."""
+
+    def __init__(self, base_seed: int, unannotated_share: float) -> None:
+        if not 0.0 <= unannotated_share <= 1.0:
+            raise ValueError(f"unannotated_share must lie in [0, 1], got {unannotated_share}")
+        self.base_seed, self.share = base_seed, unannotated_share
+        self.eligible_total = self.chosen_total = 0
+
+    def pick(self, index: int, people: list[Person]) -> tuple[list[int], list[int]]:
+        """(unannotated, eligible) person indices of image `index`; call for images 0, 1, ... in order."""
+        eligible = [p for p, person in enumerate(people) if has_labelled_hand(person)]
+        self.eligible_total += len(eligible)
+        target = int(math.floor(self.share * self.eligible_total + 0.5))
+        k = min(max(target - self.chosen_total, 0), len(eligible))
+        self.chosen_total += k
+        rng = np.random.default_rng([self.base_seed, index, SELECTION_SALT])
+        return (sorted(eligible[j] for j in rng.permutation(len(eligible))[:k]) if k else []), eligible
+
+
 def iter_layout_scenes(preset: str | SceneConfig, split: str, n_images: int, seed: int | None = None,
                        unannotated_share: float = DEFAULT_UNANNOTATED_SHARE) -> Iterator[LayoutScene]:
     """Scenes 0 .. n_images - 1 of a split with the people the MPII+NZL-like set leaves out (module doc)."""
-    if not 0.0 <= unannotated_share <= 1.0:
-        raise ValueError(f"unannotated_share must lie in [0, 1], got {unannotated_share}")
     cfg = get_preset(preset)
     base = cfg.split_seed(split) if seed is None else int(seed)
-    eligible_total = chosen_total = 0
+    picker = UnannotatedPicker(base, unannotated_share)
     for i in range(n_images):
         scene = generate_scene(cfg, (base, i))
-        eligible = [p for p, person in enumerate(scene.people) if has_labelled_hand(person)]
-        eligible_total += len(eligible)
-        target = int(math.floor(unannotated_share * eligible_total + 0.5))
-        k = min(max(target - chosen_total, 0), len(eligible))
-        chosen_total += k
-        rng = np.random.default_rng([base, i, SELECTION_SALT])
-        pick = sorted(eligible[j] for j in rng.permutation(len(eligible))[:k]) if k else []
+        pick, eligible = picker.pick(i, scene.people)
         yield LayoutScene(index=i, file_name=f"{i:06d}.jpg", scene=scene, unannotated=pick, eligible=eligible)
 
 
@@ -129,24 +143,40 @@ def _deterministic_mat_header(path: Path) -> None:
             fh.write(b"MATLAB 5.0 MAT-file, written by pifhands synth".ljust(116, b" "))
 
 
-def write_layout(out_dir: str | Path, layout: str, n_images: int, seed: int | None = None,
-                 preset: str | SceneConfig = "default", split: str = "val", *,
-                 unannotated_share: float = DEFAULT_UNANNOTATED_SHARE, draw: int = 0,
-                 progress: bool = False) -> dict[str, Any]:
-    """Write a synthetic set in a real layout ('mpii-nzl', 'mpii', 'panoptic') to `out_dir`; its summary.
+@dataclass(frozen=True)
+class _StagedTask:
+    """One image of a layout set, as handed to a render worker."""
 
-    `out_dir` is the dataset's folder under a data root (e.g. `datasets/synthetic-mpii-nzl`);
-    `scene_info.json` there records the preset, seeds, the unannotated people (mpii-nzl: per
-    image file name, person indices in drawing order, which is also `mpii_annorect_idx`) and
-    what was written. `draw` K > 0 also writes `overlays/%06d.png` (all people) for the first K.
-    """
-    from pifhands.datasets.layouts import LayoutImage, write_cmu_hands, write_mpii_json, write_panoptic_hands
+    config: SceneConfig
+    base_seed: int
+    index: int
+    staging: str
+    overlay_dir: str | None  # where to draw the image's overlay, None: no overlay
 
-    if layout not in LAYOUT_DATASETS:
-        raise ValueError(f"layout must be one of {', '.join(LAYOUT_DATASETS)}, got {layout!r}")
-    cfg = get_preset(preset)
-    base = cfg.split_seed(split) if seed is None else int(seed)
-    out = Path(out_dir)
+
+def _render_staged(task: _StagedTask) -> tuple[list[Person], int, int]:
+    """Render image `task.index`, stage its JPEG (and write its overlay); its people, width and height."""
+    scene = generate_scene(task.config, (task.base_seed, task.index))
+    write_bytes_atomic(Path(task.staging) / f"{task.index:06d}.jpg", encode_jpeg(scene.image, task.config.jpeg_quality))
+    if task.overlay_dir is not None:
+        write_bytes_atomic(Path(task.overlay_dir) / f"{task.index:06d}.png", encode_png(draw_scene(scene)))
+    h, w = scene.image.shape[:2]
+    return scene.people, w, h
+
+
+@dataclass
+class _StagedSet:
+    """The rendered images of a layout set, staged for the writers, and who is left unannotated."""
+
+    images: list[Any] = field(default_factory=list)  # LayoutImage
+    selection: dict[str, list[int]] = field(default_factory=dict)  # file name -> unannotated people
+    people: list[list[Person]] = field(default_factory=list)
+    n_visible: int = 0
+    n_eligible: int = 0
+
+
+def _prepare_layout_folder(out: Path, layout: str, split: str, draw: int) -> Path:
+    """Create `out`, remove an earlier run's files of this split and return an empty staging folder."""
     out.mkdir(parents=True, exist_ok=True)
     _remove_stale(out, layout, split)
     staging = out / ".staging"
@@ -155,61 +185,74 @@ def write_layout(out_dir: str | Path, layout: str, n_images: int, seed: int | No
     staging.mkdir()
     if draw:
         (out / "overlays").mkdir(exist_ok=True)
-    share = unannotated_share if layout == "mpii-nzl" else 0.0
-    images: list[LayoutImage] = []
-    selection: dict[str, list[int]] = {}
-    people_lists: list[list[Person]] = []
-    n_visible = n_eligible = 0
-    scenes: Iterator[LayoutScene] = iter_layout_scenes(cfg, split, n_images, base, share)
-    if progress:
-        from tqdm import tqdm
-        scenes = tqdm(scenes, total=n_images, desc=f"synth {layout}", unit="img")
-    for ls in scenes:
-        staged = staging / ls.file_name
-        staged.write_bytes(encode_jpeg(ls.scene.image, cfg.jpeg_quality))
-        h, w = ls.scene.image.shape[:2]
-        images.append(LayoutImage(ls.file_name, w, h, list(ls.scene.people), staged))
-        selection[ls.file_name] = ls.unannotated
-        people_lists.append(ls.scene.people)
-        n_visible += sum(has_labelled_keypoint(p) for p in ls.scene.people)
-        n_eligible += len(ls.eligible)
-        if ls.index < draw:
-            cv2.imwrite(str(out / "overlays" / f"{ls.index:06d}.png"),
-                        cv2.cvtColor(draw_scene(ls.scene), cv2.COLOR_RGB2BGR))
-    written: dict[str, Any] = {}
-    try:
-        if layout == "mpii-nzl":
-            sel = [set(selection[im.file_name]) for im in images]
-            folder = write_cmu_hands(images, out, split=CMU_SPLITS[split],
-                                     annotated=lambda i, j: j not in sel[i], link="hardlink")
-            files = sorted(folder.glob("*.json"))
-            written = {"annotations": str(folder.relative_to(out)), "hand_files": len(files),
-                       "images": len({f.stem.rsplit("_", 2)[0] for f in files}),
-                       "persons": len({f.stem.rsplit("_", 1)[0] for f in files})}
-        elif layout == "mpii":
-            path = write_mpii_json(images, out, split=MPII_SPLITS[split], link="hardlink")
-            mat = path.parent / f"gt_{MPII_SPLITS[split]}.mat"
-            if mat.is_file():
-                _deterministic_mat_header(mat)
-            rows = json.loads(path.read_text())
-            written = {"annotations": str(path.relative_to(out)), "persons": len(rows),
-                       "images": len({r["image"] for r in rows})}
-        else:
-            path = write_panoptic_hands(images, out, link="hardlink", name=PANOPTIC_FILE, validation=split == "val",
-                                        number_from=PANOPTIC_VAL_FIRST if split == "val" else 1)
-            entries = [e for e in json.loads(path.read_text())["root"] if bool(e["isValidation"]) == (split == "val")]
-            written = {"annotations": str(path.relative_to(out)), "hands": len(entries),
-                       "images": len({e["img_paths"] for e in entries})}
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    preset_name = preset if isinstance(preset, str) else next(
-        (k for k, v in PRESETS.items() if v == cfg), "custom")
-    n_unannotated = sum(len(v) for v in selection.values())
+    return staging
+
+
+def _stage_images(cfg: SceneConfig, base: int, n_images: int, share: float, out: Path, staging: Path, *,
+                  draw: int, workers: int | None, progress: bool, desc: str) -> _StagedSet:
+    """Render the images into `staging` (in worker processes) and choose the unannotated people."""
+    from pifhands.datasets.layouts import LayoutImage
+
+    tasks = [_StagedTask(cfg, base, i, str(staging), str(out / "overlays") if i < draw else None)
+             for i in range(n_images)]
+    picker, staged = UnannotatedPicker(base, share), _StagedSet()
+    rendered = render_map(_render_staged, tasks, workers, progress=progress, desc=desc)
+    for task, (people, w, h) in zip(tasks, rendered):
+        name = f"{task.index:06d}.jpg"
+        unannotated, eligible = picker.pick(task.index, people)
+        staged.images.append(LayoutImage(name, w, h, list(people), staging / name))
+        staged.selection[name] = unannotated
+        staged.people.append(people)
+        staged.n_visible += sum(has_labelled_keypoint(p) for p in people)
+        staged.n_eligible += len(eligible)
+    return staged
+
+
+def _write_mpii_nzl(staged: _StagedSet, out: Path, split: str) -> dict[str, Any]:
+    from pifhands.datasets.layouts import write_cmu_hands
+
+    sel = [set(staged.selection[im.file_name]) for im in staged.images]
+    folder = write_cmu_hands(staged.images, out, split=CMU_SPLITS[split],
+                             annotated=lambda i, j: j not in sel[i], link="hardlink")
+    files = sorted(folder.glob("*.json"))
+    return {"annotations": str(folder.relative_to(out)), "hand_files": len(files),
+            "images": len({f.stem.rsplit("_", 2)[0] for f in files}),
+            "persons": len({f.stem.rsplit("_", 1)[0] for f in files})}
+
+
+def _write_mpii(staged: _StagedSet, out: Path, split: str) -> dict[str, Any]:
+    from pifhands.datasets.layouts import write_mpii_json
+
+    path = write_mpii_json(staged.images, out, split=MPII_SPLITS[split], link="hardlink")
+    mat = path.parent / f"gt_{MPII_SPLITS[split]}.mat"
+    if mat.is_file():
+        _deterministic_mat_header(mat)
+    rows = json.loads(path.read_text())
+    return {"annotations": str(path.relative_to(out)), "persons": len(rows), "images": len({r["image"] for r in rows})}
+
+
+def _write_panoptic(staged: _StagedSet, out: Path, split: str) -> dict[str, Any]:
+    from pifhands.datasets.layouts import write_panoptic_hands
+
+    path = write_panoptic_hands(staged.images, out, link="hardlink", name=PANOPTIC_FILE, validation=split == "val",
+                                number_from=PANOPTIC_VAL_FIRST if split == "val" else 1)
+    entries = [e for e in json.loads(path.read_text())["root"] if bool(e["isValidation"]) == (split == "val")]
+    return {"annotations": str(path.relative_to(out)), "hands": len(entries),
+            "images": len({e["img_paths"] for e in entries})}
+
+
+#: the writer of each layout: (staged set, out folder, split) -> what was written
+_WRITERS = {"mpii-nzl": _write_mpii_nzl, "mpii": _write_mpii, "panoptic": _write_panoptic}
+
+
+def _layout_info(layout: str, preset: str | SceneConfig, cfg: SceneConfig, split: str, base: int, n_images: int,
+                 share: float, staged: _StagedSet, written: dict[str, Any]) -> dict[str, Any]:
+    """The summary of a written layout set (`scene_info.json`)."""
     info: dict[str, Any] = {
         "generator_version": GENERATOR_VERSION,
         "layout": layout,
         "dataset": LAYOUT_DATASETS[layout],
-        "preset": preset_name,
+        "preset": preset_name(preset, cfg),
         "config": cfg.to_dict(),
         "split": split,
         "seed": base,
@@ -217,20 +260,51 @@ def write_layout(out_dir: str | Path, layout: str, n_images: int, seed: int | No
         "file_names": ("image i is %06d.jpg % i (panoptic: imgs/%08d.jpg % (i + 1), val from "
                        f"{PANOPTIC_VAL_FIRST}); seed (seed, i)"),
         "written": written,
-        "visible_people": n_visible,
-        "stats": overlap_stats(people_lists),
+        "visible_people": staged.n_visible,
+        "stats": overlap_stats(staged.people),
     }
     if layout == "mpii-nzl":
+        n_unannotated = sum(len(v) for v in staged.selection.values())
         info.update({
-            "unannotated_share": unannotated_share,
-            "eligible_people": n_eligible,
+            "unannotated_share": share,
+            "eligible_people": staged.n_eligible,
             "unannotated_people": n_unannotated,
-            "unannotated_share_realised": round(n_unannotated / max(n_eligible, 1), 4),
+            "unannotated_share_realised": round(n_unannotated / max(staged.n_eligible, 1), 4),
             "selection_seed": [base, "image index", SELECTION_SALT],
-            "unannotated": {k: v for k, v in selection.items() if v},
+            "unannotated": {k: v for k, v in staged.selection.items() if v},
         })
-    text = json.dumps(info, indent=1, sort_keys=True)
-    (out / "scene_info.json").write_text(text)  # the split written last
-    (out / f"scene_info_{split}.json").write_text(text)
     return info
 
+
+def write_layout(out_dir: str | Path, layout: str, n_images: int, seed: int | None = None,
+                 preset: str | SceneConfig = "default", split: str = "val", *,
+                 unannotated_share: float = DEFAULT_UNANNOTATED_SHARE, draw: int = 0,
+                 progress: bool = False, workers: int | None = None) -> dict[str, Any]:
+    """Write a synthetic set in a real layout ('mpii-nzl', 'mpii', 'panoptic') to `out_dir`; its summary.
+
+    `out_dir` is the dataset's folder under a data root (e.g. `datasets/synthetic-mpii-nzl`);
+    `scene_info.json` there records the preset, seeds, the unannotated people (mpii-nzl: per
+    image file name, person indices in drawing order, which is also `mpii_annorect_idx`) and
+    what was written. `draw` K > 0 also writes `overlays/%06d.png` (all people) for the first K.
+    `workers` render processes (None: one per CPU; 1: in this process); the files do not depend on it.
+    """
+    if layout not in LAYOUT_DATASETS:
+        raise ValueError(f"layout must be one of {', '.join(LAYOUT_DATASETS)}, got {layout!r}")
+    share = unannotated_share if layout == "mpii-nzl" else 0.0
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"unannotated_share must lie in [0, 1], got {unannotated_share}")
+    cfg = get_preset(preset)
+    base = cfg.split_seed(split) if seed is None else int(seed)
+    out = Path(out_dir)
+    staging = _prepare_layout_folder(out, layout, split, draw)
+    try:
+        staged = _stage_images(cfg, base, n_images, share, out, staging, draw=draw, workers=workers,
+                               progress=progress, desc=f"synth {layout}")
+        written = _WRITERS[layout](staged, out, split)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    info = _layout_info(layout, preset, cfg, split, base, n_images, share, staged, written)
+    text = json.dumps(info, indent=1, sort_keys=True)
+    write_text_atomic(out / "scene_info.json", text)  # the split written last
+    write_text_atomic(out / f"scene_info_{split}.json", text)
+    return info

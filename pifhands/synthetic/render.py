@@ -196,10 +196,8 @@ def _smooth_field(rng: np.random.Generator, size: int, octaves: int, base: int) 
     return (field - lo) / max(hi - lo, 1e-6)
 
 
-def render_background(rng: np.random.Generator, cfg: SceneConfig) -> np.ndarray:
-    """A textured (H, W, 3) uint8 RGB background: base texture, random shapes, distractors."""
-    h, w = cfg.height, cfg.width
-    kind = cfg.background_kinds[int(rng.integers(len(cfg.background_kinds)))]
+def _base_texture(rng: np.random.Generator, kind: str, w: int, h: int) -> np.ndarray:
+    """The (h, w, 3) base texture of a background kind: a gradient, smooth noise or tiles."""
     c0, c1 = _color(rng), _color(rng)
     small = 64
     if kind == "noise":
@@ -212,33 +210,62 @@ def render_background(rng: np.random.Generator, cfg: SceneConfig) -> np.ndarray:
         contrast = rng.uniform(0.1, 1.0)
         base = c0[None, None, :] + (contrast * proj)[..., None] * (c1 - c0)[None, None, :]
     base = np.clip(base, 0, 255).astype(np.uint8)
-    if kind == "tiles":  # one colour per tile, jittered, with grout lines
-        ts = int(rng.integers(16, 120))
-        ny, nx = h // ts + 1, w // ts + 1
-        grid = cv2.resize(base, (nx, ny), interpolation=cv2.INTER_AREA).astype(np.float32)
-        grid = np.clip(grid * rng.uniform(0.75, 1.25, (ny, nx, 1)), 0, 255).astype(np.uint8)
-        img = cv2.resize(grid, (nx * ts, ny * ts), interpolation=cv2.INTER_NEAREST)[:h, :w].copy()
-        grout = _col(_color(rng))
-        gw = max(1, int(ts * rng.uniform(0.03, 0.12)))
-        for x in range(0, w, ts):
-            cv2.line(img, (x, 0), (x, h - 1), grout, gw)
-        for y in range(0, h, ts):
-            cv2.line(img, (0, y), (w - 1, y), grout, gw)
-    else:
-        img = cv2.resize(base, (w, h), interpolation=cv2.INTER_LINEAR)
+    if kind != "tiles":
+        return cv2.resize(base, (w, h), interpolation=cv2.INTER_LINEAR)
+    # one colour per tile, jittered, with grout lines
+    ts = int(rng.integers(16, 120))
+    ny, nx = h // ts + 1, w // ts + 1
+    grid = cv2.resize(base, (nx, ny), interpolation=cv2.INTER_AREA).astype(np.float32)
+    grid = np.clip(grid * rng.uniform(0.75, 1.25, (ny, nx, 1)), 0, 255).astype(np.uint8)
+    img = cv2.resize(grid, (nx * ts, ny * ts), interpolation=cv2.INTER_NEAREST)[:h, :w].copy()
+    grout = _col(_color(rng))
+    gw = max(1, int(ts * rng.uniform(0.03, 0.12)))
+    for x in range(0, w, ts):
+        cv2.line(img, (x, 0), (x, h - 1), grout, gw)
+    for y in range(0, h, ts):
+        cv2.line(img, (0, y), (w - 1, y), grout, gw)
+    return img
+
+
+def _stripes(rng: np.random.Generator, img: np.ndarray) -> np.ndarray:
+    """Parallel stripes of one colour blended over the image."""
+    h, w = img.shape[:2]
+    color = _col(_color(rng))
+    period = rng.uniform(8.0, 80.0)
+    ang = rng.uniform(0, np.pi)
+    nrm, d = np.array([np.cos(ang), np.sin(ang)]), np.array([-np.sin(ang), np.cos(ang)])
+    centre, reach = np.array([w / 2, h / 2]), 0.75 * (w + h)
+    th = max(1, int(period * rng.uniform(0.2, 0.6)))
+    overlay = img.copy()
+    for t in np.arange(-reach, reach, period):
+        c = centre + nrm * t
+        cv2.line(overlay, _pt(c - d * reach), _pt(c + d * reach), color, th, AA, SHIFT)
+    alpha = rng.uniform(0.3, 1.0)
+    return cv2.addWeighted(overlay, alpha, img, 1.0 - alpha, 0.0)
+
+
+def _distractors(rng: np.random.Generator, img: np.ndarray) -> None:
+    """Skin-coloured blobs and sticks (hard negatives), drawn into `img`."""
+    h, w = img.shape[:2]
+    for _ in range(int(rng.integers(1, 5))):
+        skin = SKIN_TONES[int(rng.integers(len(SKIN_TONES)))] * rng.uniform(0.9, 1.1)
+        c = rng.uniform(0, 1, 2) * (w, h)
+        size = rng.uniform(6, 0.15 * min(w, h))
+        if rng.random() < 0.5:
+            axes = (int(size * _FIX), int(size * rng.uniform(0.3, 1.0) * _FIX))
+            cv2.ellipse(img, _pt(c), axes, rng.uniform(0, 180), 0, 360, _col(skin), -1, AA, SHIFT)
+        else:
+            pts = c + np.cumsum(rng.normal(0, size, (int(rng.integers(2, 4)), 2)), axis=0)
+            cv2.polylines(img, [_pts(pts)], False, _col(skin), max(1, int(size * 0.25)), AA, SHIFT)
+
+
+def render_background(rng: np.random.Generator, cfg: SceneConfig) -> np.ndarray:
+    """A textured (H, W, 3) uint8 RGB background: base texture, random shapes, distractors."""
+    h, w = cfg.height, cfg.width
+    kind = cfg.background_kinds[int(rng.integers(len(cfg.background_kinds)))]
+    img = _base_texture(rng, kind, w, h)
     if kind == "stripes":
-        color = _col(_color(rng))
-        period = rng.uniform(8.0, 80.0)
-        ang = rng.uniform(0, np.pi)
-        nrm, d = np.array([np.cos(ang), np.sin(ang)]), np.array([-np.sin(ang), np.cos(ang)])
-        centre, reach = np.array([w / 2, h / 2]), 0.75 * (w + h)
-        th = max(1, int(period * rng.uniform(0.2, 0.6)))
-        overlay = img.copy()
-        for t in np.arange(-reach, reach, period):
-            c = centre + nrm * t
-            cv2.line(overlay, _pt(c - d * reach), _pt(c + d * reach), color, th, AA, SHIFT)
-        alpha = rng.uniform(0.3, 1.0)
-        img = cv2.addWeighted(overlay, alpha, img, 1.0 - alpha, 0.0)
+        img = _stripes(rng, img)
     n_shapes = int(rng.integers(cfg.background_shapes[0], cfg.background_shapes[1] + 1))
     if n_shapes:
         overlay = img.copy()
@@ -248,16 +275,7 @@ def render_background(rng: np.random.Generator, cfg: SceneConfig) -> np.ndarray:
         alpha = rng.uniform(0.3, 0.9)
         img = cv2.addWeighted(overlay, alpha, img, 1.0 - alpha, 0.0)
     if rng.random() < cfg.distractor_share:
-        for _ in range(int(rng.integers(1, 5))):
-            skin = SKIN_TONES[int(rng.integers(len(SKIN_TONES)))] * rng.uniform(0.9, 1.1)
-            c = rng.uniform(0, 1, 2) * (w, h)
-            size = rng.uniform(6, 0.15 * min(w, h))
-            if rng.random() < 0.5:
-                axes = (int(size * _FIX), int(size * rng.uniform(0.3, 1.0) * _FIX))
-                cv2.ellipse(img, _pt(c), axes, rng.uniform(0, 180), 0, 360, _col(skin), -1, AA, SHIFT)
-            else:
-                pts = c + np.cumsum(rng.normal(0, size, (int(rng.integers(2, 4)), 2)), axis=0)
-                cv2.polylines(img, [_pts(pts)], False, _col(skin), max(1, int(size * 0.25)), AA, SHIFT)
+        _distractors(rng, img)
     return img
 
 

@@ -23,25 +23,22 @@ Example::
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
-import cv2
 import numpy as np
 
 from pifhands.skeletons import KeypointModel, get_model
-from pifhands.annotations.sample import Annotation, Sample, samples_to_coco
+from pifhands.annotations.sample import Annotation, Sample
 from pifhands.synthetic.body import Figure, plan_scene
 from pifhands.synthetic.config import BENCH, GENERATOR_VERSION, PRESETS, SceneConfig, get_preset
 from pifhands.synthetic.render import (PART_BODY, PART_LEFT, PART_RIGHT, draw_body, draw_hand, finish, head_box, owner_id, render_background)
 
 __all__ = ["SceneConfig", "PRESETS", "BENCH", "GENERATOR_VERSION", "Person", "Scene", "generate_scene",
-           "scene_to_sample", "iter_samples", "write_synthetic", "overlap_stats", "get_preset",
+           "scene_to_sample", "iter_samples", "overlap_stats", "get_preset",
            "MODELS", "HAND_SIZE_BINS"]
 
-#: the keypoint models written by write_synthetic
+#: the keypoint models written by `pifhands.synthetic.writer.write_synthetic`
 MODELS = ("hand", "hand-body-nzl", "body-mpii")
 #: bin edges (px) of the hand size histogram in overlap_stats
 HAND_SIZE_BINS = (0, 16, 24, 32, 48, 64, 96, 128, 192, 256, 100000)
@@ -236,6 +233,25 @@ def _intersect(boxes: np.ndarray) -> np.ndarray:
     return hit
 
 
+def _image_boxes(people: Sequence[Person]) -> tuple[list[np.ndarray], list[np.ndarray], list[int], int, int]:
+    """Person boxes, hand boxes with their owners, labelled and occluded keypoint counts of one image."""
+    pboxes, hboxes, howner = [], [], []
+    n_lab = n_occ = 0
+    for k, person in enumerate(people):
+        all_kp = np.concatenate([person.body, person.left_hand[1:], person.right_hand[1:]])
+        n_lab += int((all_kp[:, 2] > 0).sum())
+        n_occ += int((all_kp[:, 2] == 1).sum())
+        box = _box(all_kp)
+        if box is not None:
+            pboxes.append(box)
+        for hand in (person.left_hand, person.right_hand):
+            hb = _box(hand)
+            if hb is not None:
+                hboxes.append(hb)
+                howner.append(k)
+    return pboxes, hboxes, howner, n_lab, n_occ
+
+
 def overlap_stats(scenes: Iterable[Scene | Sequence[Person]]) -> dict[str, Any]:
     """Crowding statistics of scenes (or of per-image lists of people).
 
@@ -256,21 +272,10 @@ def overlap_stats(scenes: Iterable[Scene | Sequence[Person]]) -> dict[str, Any]:
     for scene in scenes:
         people = scene.people if isinstance(scene, Scene) else list(scene)
         n_images += 1
-        pboxes, hboxes, howner = [], [], []
-        for k, person in enumerate(people):
-            all_kp = np.concatenate([person.body, person.left_hand[1:], person.right_hand[1:]])
-            lab = all_kp[:, 2] > 0
-            n_lab += int(lab.sum())
-            n_occ += int((all_kp[:, 2] == 1).sum())
-            box = _box(all_kp)
-            if box is not None:
-                pboxes.append(box)
-            for hand in (person.left_hand, person.right_hand):
-                hb = _box(hand)
-                if hb is not None:
-                    hboxes.append(hb)
-                    howner.append(k)
-                    sizes.append(float(max(hb[2] - hb[0], hb[3] - hb[1])))
+        pboxes, hboxes, howner, labelled, occluded = _image_boxes(people)
+        n_lab += labelled
+        n_occ += occluded
+        sizes.extend(float(max(hb[2] - hb[0], hb[3] - hb[1])) for hb in hboxes)
         people_hist[len(pboxes)] = people_hist.get(len(pboxes), 0) + 1
         n_people += len(pboxes)
         n_hands += len(hboxes)
@@ -297,78 +302,13 @@ def overlap_stats(scenes: Iterable[Scene | Sequence[Person]]) -> dict[str, Any]:
     }
 
 
-# ---- files ----------------------------------------------------------------------------------------
-def encode_jpeg(image_rgb: np.ndarray, quality: int) -> bytes:
-    """JPEG bytes of an RGB image (deterministic for the same input and OpenCV build)."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, int(quality), cv2.IMWRITE_JPEG_OPTIMIZE, 0])
-    if not ok:
-        raise RuntimeError("JPEG encoding failed")
-    return buf.tobytes()
+#: names that moved to `pifhands.synthetic.writer`, still importable from here
+_MOVED_TO_WRITER = ("write_synthetic", "encode_jpeg", "draw_scene")
 
 
-def draw_scene(scene: Scene, sample_models: Sequence[str] = ("body-mpii", "hand")) -> np.ndarray:
-    """An RGB overlay of the scene with the skeletons of the given models drawn."""
-    from pifhands.viz.draw import draw_annotations
+def __getattr__(name: str) -> Any:
+    if name in _MOVED_TO_WRITER:
+        from pifhands.synthetic import writer
 
-    out = scene.image
-    for m in sample_models:
-        sample = scene_to_sample(scene, m, 0, "")
-        out = draw_annotations(out, sample.annotations, m, mark_occluded=True)
-    return out
-
-
-def write_synthetic(out_dir: str | Path, n_images: int, seed: int | None = None,
-                    preset: str | SceneConfig = "default", split: str = "val", *,
-                    draw: int = 0, progress: bool = False) -> dict[str, Any]:
-    """Write a synthetic data set to `out_dir` and return its summary (also `scene_info.json`).
-
-    Layout: `images/%06d.jpg` (image i, seed (seed, i), image_id i + 1),
-    `annotations/{hand,hand-body-nzl,body-mpii}.json` (COCO style, file names relative to
-    `images/`), `scene_info.json` (preset values, seeds, statistics) and, with `draw` K > 0,
-    `overlays/%06d.png` for the first K images. `seed` defaults to the preset's seed of `split`.
-    Same arguments give byte-identical files.
-    """
-    cfg = get_preset(preset)
-    base = cfg.split_seed(split) if seed is None else int(seed)
-    out = Path(out_dir)
-    (out / "images").mkdir(parents=True, exist_ok=True)
-    (out / "annotations").mkdir(parents=True, exist_ok=True)
-    if draw:
-        (out / "overlays").mkdir(parents=True, exist_ok=True)
-    samples: dict[str, list[Sample]] = {m: [] for m in MODELS}
-    people_lists = []
-    indices: Iterable[int] = range(n_images)
-    if progress:
-        from tqdm import tqdm
-        indices = tqdm(indices, desc="synth", unit="img")
-    for i in indices:
-        scene = generate_scene(cfg, (base, i))
-        name = f"{i:06d}.jpg"
-        (out / "images" / name).write_bytes(encode_jpeg(scene.image, cfg.jpeg_quality))
-        for m in MODELS:
-            samples[m].append(scene_to_sample(scene, m, image_id=i + 1, file_name=name))
-        people_lists.append(scene.people)
-        if i < draw:
-            overlay = draw_scene(scene)
-            cv2.imwrite(str(out / "overlays" / f"{i:06d}.png"), cv2.cvtColor(overlay, cv2.COLOR_RGB2BGR))
-    counts = {}
-    for m in MODELS:
-        data = samples_to_coco(samples[m], m)
-        (out / "annotations" / f"{m}.json").write_text(json.dumps(data, separators=(",", ":")))
-        counts[m] = len(data["annotations"])
-    preset_name = preset if isinstance(preset, str) else next(
-        (k for k, v in PRESETS.items() if v == cfg), "custom")
-    info = {
-        "generator_version": GENERATOR_VERSION,
-        "layout": "coco",
-        "preset": preset_name,
-        "config": cfg.to_dict(),
-        "split": split,
-        "seed": base,
-        "images": n_images,
-        "instances": counts,
-        "stats": overlap_stats(people_lists),
-    }
-    (out / "scene_info.json").write_text(json.dumps(info, indent=1, sort_keys=True))
-    return info
+        return getattr(writer, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -8,32 +8,50 @@ from typing import Any, Mapping
 
 from pifhands.annotations.sample import Sample, samples_from_coco
 from pifhands.errors import UserError
+from pifhands.synthetic.config import GENERATOR_VERSION
 
 LOG = logging.getLogger(__name__)
 Record = tuple[Any, Sample]
 
 
+def _synthetic_seed(data: Mapping[str, Any]) -> int | None:
+    seed = data.get("synthetic_seed")
+    return None if seed is None else int(seed)
+
+
 def synthetic_cache(config: Mapping[str, Any], split: str, n: int) -> Path:
+    """The cache folder of n synthetic images of a split.
+
+    Keyed by preset, split, count, seed and the generator's version, so that a changed
+    generator never reuses the images of an older one.
+    """
     data = config["data"]
     root = Path(data.get("cache_dir") or Path.home() / ".cache" / "pifhands" / "synthetic")
-    return root / f"{data.get('synthetic_preset', 'bench')}-{split}-{n}-seed{data.get('synthetic_seed') or 'preset'}"
+    seed = _synthetic_seed(data)
+    return root / (f"{data.get('synthetic_preset', 'bench')}-{split}-{n}-seed{'preset' if seed is None else seed}"
+                   f"-v{GENERATOR_VERSION}")
 
 
-def synthetic_records(config: Mapping[str, Any], split: str, n: int) -> list[Record]:
-    """Write (once, cached) and read back n synthetic images of the recipe's preset."""
+def synthetic_records(config: Mapping[str, Any], split: str, n: int, workers: int | None = None) -> list[Record]:
+    """Write (once, cached) and read back n synthetic images of the recipe's preset.
+
+    A cache folder counts only once its set is complete (`pifhands.synthetic.writer.is_complete`);
+    an interrupted render is rendered again. `workers` render processes (None: the recipe's
+    `data.synthetic_workers`, else one per CPU).
+    """
     try:
-        from pifhands.synthetic import scene as synthetic
+        from pifhands.synthetic import writer
     except ImportError as exc:
         raise UserError(f"the synthetic world is not available: {exc}") from None
-    model = config["model"]
+    data = config["data"]
+    preset, seed, model = data.get("synthetic_preset", "bench"), _synthetic_seed(data), config["model"]
     out = synthetic_cache(config, split, n)
-    ann_file = out / "annotations" / f"{model}.json"
-    if not ann_file.is_file():
-        LOG.info("writing %d synthetic %s images (%s) to %s", n, split, config["data"].get("synthetic_preset"), out)
-        seed = config["data"].get("synthetic_seed")
-        synthetic.write_synthetic(out, n_images=n, seed=None if seed is None else int(seed),
-                                  preset=config["data"].get("synthetic_preset", "bench"), split=split)
-    samples = samples_from_coco(json.loads(ann_file.read_text()), model=model)
+    if not writer.is_complete(out, n, seed=seed, preset=preset, split=split):
+        workers = data.get("synthetic_workers") if workers is None else workers
+        LOG.info("rendering %d synthetic %s images (%s) to %s", n, split, preset, out)
+        writer.write_synthetic(out, n_images=n, seed=seed, preset=preset, split=split, progress=True,
+                               workers=None if workers is None else int(workers))
+    samples = samples_from_coco(json.loads((out / "annotations" / f"{model}.json").read_text()), model=model)
     return [(str(out / "images" / s.file_name), s) for s in samples]
 
 
