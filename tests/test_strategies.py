@@ -357,3 +357,76 @@ def test_show_masks_on_synthetic_layouts(tmp_path):
     assert len(names) == 2 and names[0].startswith("masks_synthetic-mpii-nzl_")
     assert names[1].startswith("masks_synthetic-panoptic_")
     assert main(["show-masks", "--out", str(tmp_path)]) == 2  # no source given
+
+
+# ---- joints by name ----------------------------------------------------------------------------------
+def test_joints_are_found_by_name_in_a_model_never_seen(tmp_path):
+    """A JSON model with hand-body-nzl's joint names in another order masks as hand-body-nzl does."""
+    from pifhands.cli.show_masks import _as_panoptic
+    from pifhands.masking.joints import joints_of
+    from pifhands.skeletons import get_model
+
+    names = ["right_elbow", "left_index4", "left_wrist", "right_wrist", "left_elbow", "right_index4"]
+    flip = {n: ("left" + n[5:] if n.startswith("right") else "right" + n[4:]) for n in names}
+    path = tmp_path / "arms.json"
+    path.write_text(json.dumps({"name": "arms", "keypoints": names, "sigmas": [0.05] * 6, "flip": flip,
+                                "pose": [[i, i] for i in range(6)],
+                                "bones": [["left_wrist", "left_elbow"], ["right_wrist", "right_elbow"],
+                                          ["left_wrist", "left_index4"], ["right_wrist", "right_index4"]]}))
+    joints = joints_of(str(path))
+    assert joints.sided and joints.wrist is None
+    assert joints.arms == {"left": {"wrist": 2, "elbow": 4}, "right": {"wrist": 3, "elbow": 0}}
+    assert joints.group_mask("right hand").tolist() == [False, False, False, True, False, True]
+    nzl = get_model("hand-body-nzl")
+    xy = {"left_wrist": (100, 100), "left_elbow": (100, 150), "right_wrist": (60, 100), "right_elbow": (60, 150)}
+
+    def person(model_names, model):
+        kps = np.zeros((len(model_names), 3))
+        for n, p in xy.items():
+            kps[model_names.index(n)] = (*p, 2)
+        return Annotation(model, kps, extra={"person": 0, "mpii_annorect_idx": 0})
+
+    ours = annotated_people(Sample(1, "a.jpg", 640, 480, str(path), [person(names, str(path))]))[0]
+    theirs = annotated_people(Sample(1, "a.jpg", 640, 480, "hand-body-nzl", [person(list(nzl.keypoints), nzl.name)]))[0]
+    for side in ("left", "right"):
+        assert np.array_equal(ours.wrists[side], theirs.wrists[side])
+        assert np.array_equal(ours.elbows[side], theirs.elbows[side])
+    # privileged masking: the whole-body box, as for hand-body-nzl
+    sample, index = _frame()
+    ann = person(names, str(path))
+    masked = privileged_sample(Sample(1, "img_00_l.jpg", 640, 480, str(path), [ann], source="mpii-nzl",
+                                      extra={"is_mpii": True, "mpii_image": "img.jpg"}), index)
+    assert sorted(r["kind"] for r in masked.extra["masking"]["regions"]) == ["body", "person-without-joints"]
+    # Panoptic's view: the right hand's joints only
+    seen = _as_panoptic(Sample(1, "a.jpg", 640, 480, str(path), [ann], source="mpii-nzl"))
+    assert seen.known_types.tolist() == [False, False, False, True, False, True]
+    with pytest.raises(ValueError, match="wrists"):
+        privileged_sample(Sample(1, "b.jpg", 64, 48, _no_wrist_model(tmp_path), [], source="mpii-nzl"), index)
+
+
+def _no_wrist_model(tmp_path) -> str:
+    path = tmp_path / "tips.json"
+    path.write_text(json.dumps({"name": "tips", "keypoints": ["a", "b"], "sigmas": [0.05, 0.05],
+                                "pose": [[0, 0], [1, 1]], "bones": [["a", "b"]]}))
+    return str(path)
+
+
+def test_library_errors_name_no_command_line_flag(tmp_path):
+    for bad in ("1", "a=1", "c=1,a=1,b=1", "x,1", "-1,2", "0,0"):
+        with pytest.raises(UserError) as err:
+            fusion.parse_weights(bad, ["a", "b"])
+        assert "--" not in str(err.value)
+    with pytest.raises(UserError, match="unknown strategy") as err:
+        fusion.fuse([[]], ["a"], strategy="bogus")
+    assert "--" not in str(err.value)
+
+
+def test_companion_index_reads_only_the_companions(synthetic_root):
+    from pifhands.masking.mpii_index import companion_index
+
+    index = companion_index(["synthetic-mpii-nzl", "synthetic-panoptic"], synthetic_root, "train")
+    assert index.keys() == load_mpii_index(synthetic_root / "synthetic-mpii", "synthetic-mpii", "train").keys()
+    assert companion_index(["synthetic-panoptic"], synthetic_root, "train") == {}
+    assert companion_index(["synthetic-mpii-nzl"], synthetic_root / "nowhere", "train", missing_ok=True) == {}
+    with pytest.raises(UserError, match="does not exist"):
+        companion_index(["synthetic-mpii-nzl"], synthetic_root / "nowhere", "train")
