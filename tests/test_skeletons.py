@@ -99,3 +99,23 @@ def test_user_model_from_file(tmp_path):
     m = get_model(str(path))
     assert m.n_bones == 2 and len(m.bone_colors) == 2 and m.score_weights == (1.0, 1.0, 1.0)
     assert np.all(m.sigmas_array() > 0) and HAND_NAMES[0] == "wrist"
+
+
+def test_a_model_read_from_a_file_is_found_by_its_name(tmp_path):
+    """Samples and checkpoints name their model: a file's model is found by that name afterwards,
+    and a file read again replaces it (nothing stale is kept); built-in names stay built in."""
+    from pifhands.skeletons import register
+
+    data = {"name": "finger-by-name", "keypoints": ["base", "tip"], "bones": [["base", "tip"]],
+            "sigmas": [0.02, 0.02], "pose": [[0, 0], [0, -1]]}
+    path = tmp_path / "finger.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(KeypointModelError, match="unknown keypoint model"):
+        get_model("finger-by-name")
+    assert get_model(str(path)) is get_model("finger-by-name")
+    path.write_text(json.dumps({**data, "sigmas": [0.05, 0.05]}))
+    get_model(str(path))
+    assert get_model("finger-by-name").sigmas == (0.05, 0.05)
+    assert register(get_model("hand")) is get_model("hand")
+    with pytest.raises(KeypointModelError, match="built-in"):
+        register(from_dict({**hand_model(), "sigmas": [0.05] * 21}))

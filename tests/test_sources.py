@@ -481,3 +481,128 @@ def test_coco_wholebody_invalid_hands_get_no_loss_and_no_crowd(tmp_path):
     assert aug.unlabelled_boxes[0][2] == pytest.approx(w * 0.5, rel=0.05)
     back = samples_from_coco(samples_to_coco([sample], "hand"), "hand")[0]
     np.testing.assert_allclose(back.unlabelled_boxes, sample.unlabelled_boxes, atol=1e-3)
+
+
+# ---- mapping onto a keypoint model by names -------------------------------------------------------
+def _user_model(name, keypoints, bones=()):
+    """A model the code has not seen, registered so that samples naming it find it."""
+    from pifhands.skeletons import from_dict, register
+
+    return register(from_dict({"name": name, "keypoints": list(keypoints), "bones": [list(b) for b in bones],
+                      "sigmas": [0.03] * len(keypoints), "pose": [[0.0, float(i)] for i in range(len(keypoints))]}))
+
+
+def _person_record(coverage=None):
+    """One person with distinct, labelled values everywhere: body joint j at (j, 1000), hand joint
+    i at (100 + i, 2000) (left) or (200 + i, 2000) (right); the left hand's wrist unlabelled."""
+    from pifhands.datasets.records import Coverage, RawHand, RawImage, RawPerson
+
+    body = np.column_stack([np.arange(16), np.full(16, 1000.0), np.full(16, 2.0)])
+    hands = []
+    for side, x0 in (("left", 100), ("right", 200)):
+        kps = np.column_stack([x0 + np.arange(21.0), np.full(21, 2000.0), np.full(21, 2.0)])
+        if side == "left":
+            kps[0] = 0.0
+        hands.append(RawHand(kps, side=side, box=np.array([x0, 2000, 20, 5.0]), area=100.0))
+    person = RawPerson(body=body, hands=hands, bbox=np.array([0, 0, 300, 3000.0]), area=9e5)
+    coverage = coverage or Coverage(body=Coverage.full_body(), left_hand=True, right_hand=True)
+    return RawImage("a.jpg", 400, 3000, [person], coverage)
+
+
+def test_any_model_of_known_names_is_filled_by_names():
+    from pifhands.datasets.mapping import mapping_for, to_samples
+
+    tips = _user_model("tips", ["left_wrist", "left_thumb4", "left_index4", "left_middle4",
+                                "right_wrist", "right_little4", "right_ring4", "left_elbow"])
+    # the fewest parts that hold every name, the part holding most of the open names first
+    assert mapping_for(tips).parts == ("left_hand", "right_hand", "body")
+    ann = to_samples([_person_record()], tips, "test")[0].annotations[0]
+    # left wrist: not labelled in the hand, so the body's (MPII 15); tips from the hands; elbow from the body (14)
+    assert ann.keypoints[:, 0].tolist() == [15, 104, 108, 112, 200, 220, 216, 14] and ann.known.all()
+    assert ann.bbox is None  # the instance spans several parts: its box follows from the keypoints
+    # a body-only model reads the body alone, with the person's box
+    wrists = _user_model("wrists", ["left_wrist", "right_wrist"])
+    assert mapping_for(wrists).parts == ("body",)
+    ann = to_samples([_person_record()], wrists, "test")[0].annotations[0]
+    assert ann.keypoints[:, 0].tolist() == [15, 10] and ann.bbox.tolist() == [0, 0, 300, 3000]
+    # one sided hand: that hand's box; plain hand names: one instance per hand
+    right = to_samples([_person_record()], _user_model("rt", ["right_index4", "right_wrist"]), "test")[0]
+    assert right.annotations[0].bbox.tolist() == [200, 2000, 20, 5]
+    plain = to_samples([_person_record()], _user_model("plain", ["little4", "wrist"]), "test")[0]
+    assert [a.keypoints[:, 0].tolist() for a in plain.annotations] == [[120, 0], [220, 200]]
+    assert [a.extra["is_left"] for a in plain.annotations] == [True, False]
+
+
+def test_known_types_follow_the_parts_that_hold_each_name():
+    from pifhands.datasets.mapping import to_samples
+    from pifhands.datasets.records import Coverage
+
+    body_only = Coverage(body=Coverage.full_body())
+    tips = _user_model("tips", ["left_wrist", "left_thumb4", "left_elbow"])
+    s = to_samples([_person_record(body_only)], tips, "test")[0]
+    assert s.known_types.tolist() == [True, False, True]  # the wrist is known through the body
+    assert s.annotations[0].keypoints[1].tolist() == [0, 0, 0]
+    hands_only = Coverage(left_hand=True, right_hand=True)
+    with pytest.raises(UserError, match="annotates no keypoint type"):
+        to_samples([_person_record(hands_only)], _user_model("legs", ["left_knee", "right_ankle"]), "test")
+
+
+def test_names_nobody_holds_are_named_in_the_error():
+    from pifhands.datasets.mapping import mapping_for, to_samples
+    from pifhands.datasets.records import Coverage
+
+    with pytest.raises(UserError, match="left_toe, nose"):
+        mapping_for(_user_model("feet", ["left_toe", "left_ankle", "nose"]))
+    with pytest.raises(UserError, match="wrist"):  # plain hand names and a person's joints do not mix
+        mapping_for(_user_model("mixed", ["wrist", "left_elbow"]))
+    with pytest.raises(UserError, match="no left/right side"):
+        to_samples([_person_record(Coverage(unsided_hands=True, left_hand=True))],
+                   _user_model("tips", ["left_wrist", "left_thumb4"]), "test")
+
+
+def test_samples_of_a_larger_model_serve_a_smaller_one_by_names():
+    """The synthetic world's hand-body-nzl samples, cut to a 12-joint model by names, equal the
+    world's own samples of that model."""
+    from dataclasses import asdict
+
+    from pifhands.datasets.mapping import select_keypoints
+    from pifhands.synthetic import scene as synthetic
+
+    names = [f"{s}_{j}" for s in ("left", "right") for j in ("wrist", "thumb4", "index4", "middle4", "ring4", "little4")]
+    tips = _user_model("tips-select", names, [(f"{s}_wrist", f"{s}_thumb4") for s in ("left", "right")])
+    full = [s for _, s in synthetic.iter_samples("bench", "val", 3, "hand-body-nzl")]
+    direct = [s for _, s in synthetic.iter_samples("bench", "val", 3, tips)]
+    cut = select_keypoints(full, tips)
+    assert sum(len(s.annotations) for s in direct) > 0
+    for a, b in zip(cut, direct):
+        assert a.model == b.model == "tips-select" and len(a.annotations) == len(b.annotations)
+        for x, y in zip(a.annotations, b.annotations):
+            for key, value in asdict(x).items():
+                np.testing.assert_array_equal(value, asdict(y)[key], err_msg=key)
+    with pytest.raises(UserError, match="left_elbow"):
+        select_keypoints(direct, "hand-body-nzl")
+
+
+# ---- no state between loads -----------------------------------------------------------------------
+def test_loads_read_the_files_as_they_are_now(tmp_path):
+    """Loads in one process share nothing: files rewritten in place (same mtime) are read anew."""
+    def hand_set(x):
+        kps = [[x + i, 10.0, 2] for i in range(21)]
+        return {"images": [{"id": 1, "file_name": "h.png", "width": 0, "height": 0}],
+                "annotations": [{"id": 1, "image_id": 1, "keypoints": sum(kps, []), "bbox": [0, 0, 30, 30]}]}
+
+    def rewrite(path, write):
+        stamp = path.stat().st_mtime_ns
+        write()
+        os.utime(path, ns=(stamp, stamp))
+
+    path, image = tmp_path / "hands.json", tmp_path / "h.png"
+    path.write_text(json.dumps(hand_set(1)))
+    cv2.imwrite(str(image), np.zeros((40, 50, 3), np.uint8))
+    first = load_source("freihand", path, "hand")[0]
+    assert detect_format(path) == "coco-hand"  # detection parses this file: nothing may keep it
+    rewrite(path, lambda: path.write_text(json.dumps(hand_set(2))))
+    rewrite(image, lambda: cv2.imwrite(str(image), np.zeros((60, 70, 3), np.uint8)))
+    second = load_source("freihand", path, "hand")[0]
+    assert first.annotations[0].keypoints[0, 0] == 1 and second.annotations[0].keypoints[0, 0] == 2
+    assert (first.width, first.height) == (50, 40) and (second.width, second.height) == (70, 60)

@@ -25,7 +25,7 @@ A name that no part holds is an error that lists it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -36,7 +36,7 @@ from pifhands.errors import UserError
 from pifhands.skeletons import KeypointModel, get_model
 from pifhands.skeletons.builtin import BODY_MPII_NAMES, HAND_NAMES
 
-__all__ = ["PERSON_PARTS", "HAND_PART", "KeypointMapping", "mapping_for", "to_samples"]
+__all__ = ["PERSON_PARTS", "HAND_PART", "KeypointMapping", "mapping_for", "to_samples", "select_keypoints"]
 
 #: the keypoint names each part of a person record holds, in the order of its array
 PERSON_PARTS: dict[str, tuple[str, ...]] = {
@@ -222,3 +222,32 @@ def to_samples(images: Sequence[RawImage], model: str | KeypointModel, source: s
                               extra={**im.extra, "image_root": im.image_root},
                               unlabelled_boxes=im.unlabelled_boxes))
     return samples
+
+
+# ---- samples of a larger model --------------------------------------------------------------------
+def select_keypoints(samples: Sequence[Sample], model: str | KeypointModel) -> list[Sample]:
+    """Samples of a model whose keypoint names include all of `model`'s, in `model`, by names.
+
+    Each instance keeps the keypoints, known and off-frame flags of those names and its extra;
+    instances left without a labelled keypoint are dropped, and boxes and areas go with a changed
+    keypoint set (they follow from the keypoints). E.g. the synthetic world's `hand-body-nzl`
+    files serve any model of hand and arm joints.
+    """
+    target = get_model(model)
+    out = []
+    for s in samples:
+        full = s.keypoint_model()
+        missing = [n for n in target.keypoints if n not in full.keypoints]
+        if missing:
+            raise UserError(f"samples of keypoint model {full.name!r} have no keypoint {', '.join(missing)} "
+                            f"of model {target.name!r}")
+        if full.keypoints == target.keypoints:
+            out.append(s)
+            continue
+        rows = np.array([full.index(n) for n in target.keypoints], dtype=np.int64)
+        anns = [replace(a, model=target.name, keypoints=a.keypoints[rows], known=a.known[rows], bbox=None,
+                        area=None, extra=dict(a.extra), outside=None if a.outside is None else a.outside[rows])
+                for a in s.annotations if (a.keypoints[rows, 2] > 0).any()]
+        known = None if s.known_types is None else np.asarray(s.known_types, dtype=bool)[rows]
+        out.append(replace(s, model=target.name, annotations=anns, known_types=known, extra=dict(s.extra)))
+    return out

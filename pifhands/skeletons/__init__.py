@@ -1,4 +1,14 @@
-"""Keypoint models as data, and the registry that finds them by name or file."""
+"""Keypoint models as data, and the registry that finds them by name or file.
+
+    >>> from pifhands.skeletons import get_model
+    >>> get_model("hand").n_keypoints
+    21
+
+A model read from a JSON file (`get_model("my_model.json")`) or handed to `register` is found by
+its name from then on, in this process: samples, annotations and checkpoints name their model,
+and whoever reads them looks the name up here. The built-in names cannot be taken by another
+definition; a file read again replaces what its name stood for (no stale copy is kept).
+"""
 from __future__ import annotations
 
 from functools import lru_cache
@@ -7,7 +17,11 @@ from pathlib import Path
 from pifhands.skeletons.builtin import BUILTIN
 from pifhands.skeletons.model import KeypointModel, KeypointModelError, from_dict, load, validate
 
-__all__ = ["KeypointModel", "KeypointModelError", "get_model", "list_models", "from_dict", "load", "validate"]
+__all__ = ["KeypointModel", "KeypointModelError", "get_model", "list_models", "register", "from_dict", "load",
+           "validate"]
+
+#: user models by name (read from files or registered), in this process
+_USER_MODELS: dict[str, KeypointModel] = {}
 
 
 def list_models() -> list[str]:
@@ -20,14 +34,30 @@ def _builtin(name: str) -> KeypointModel:
     return from_dict(BUILTIN[name]())
 
 
+def register(model: KeypointModel) -> KeypointModel:
+    """Make a user model findable by its name (`get_model(model.name)`); returns it.
+
+    A built-in name may only be registered with the built-in definition itself.
+    """
+    if model.name in BUILTIN:
+        if model != _builtin(model.name):
+            raise KeypointModelError(f"keypoint model {model.name!r} differs from the built-in model of that "
+                                     "name: give it a name of its own")
+        return model
+    _USER_MODELS[model.name] = model
+    return model
+
+
 def get_model(name_or_path: str | Path | KeypointModel) -> KeypointModel:
-    """A built-in model by name, or a user model from a JSON file path."""
+    """A built-in model by name, a user model from a JSON file path, or one read/registered before by name."""
     if isinstance(name_or_path, KeypointModel):
         return name_or_path
     key = str(name_or_path)
     if key in BUILTIN:
         return _builtin(key)
     if key.endswith(".json") or Path(key).is_file():
-        return load(key)
+        return register(load(key))
+    if key in _USER_MODELS:
+        return _USER_MODELS[key]
     raise KeypointModelError(
         f"unknown keypoint model {key!r}: choose one of {', '.join(list_models())} or give a JSON file")
