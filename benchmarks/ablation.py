@@ -121,7 +121,8 @@ def field_confidence(predictor, image: np.ndarray, sample) -> np.ndarray:
     """
     from pifhands.evaluation.fieldcache import network_fields
 
-    cif, _, fx, fy, _ = network_fields(predictor, image)
+    fields, _ = network_fields(predictor, image)
+    cif, fx, fy = fields.cif, fields.fx, fields.fy
     stride = predictor.net.stride
     gh, gw = cif.shape[2:]
     out = np.full((len(sample.annotations), cif.shape[0]), np.nan)

@@ -7,7 +7,8 @@ ground truth is encoded to fields (stride 8), a background level drawn from U(0.
 added to every confidence channel, and both decoders decode those fields with the same
 thresholds (the recipe's, see configs/). The peer runs in its own virtual environment
 (`shared/peers/install_openpifpaf.sh`), fed through `benchmarks/peer_pifpaf_decode.py`;
-`peer_median_ms` is null when it is not installed. Both decoders' OKS AP on the same fields is
+The peer's python comes from `--peer-python`, else the environment
+variable `PIFHANDS_PEER_PYTHON`; `peer_median_ms` is null when neither names one that runs. Both decoders' OKS AP on the same fields is
 reported too, so that speed is never bought with accuracy.
 """
 from __future__ import annotations
@@ -34,12 +35,12 @@ from pifhands.decoder import CompositeFieldDecoder, DecoderConfig  # noqa: E402
 from pifhands.evaluation.coco import evaluate_oks  # noqa: E402
 from pifhands.fields.encoder import encode_sample
 from pifhands.fields.oracle import targets_to_fields  # noqa: E402
-from pifhands.training.recipe_files import decoder_config_for  # noqa: E402
+from pifhands.training.recipe import decoder_config_for  # noqa: E402
 from pifhands.skeletons import get_model  # noqa: E402
 
 STRIDE = 8
-DEFAULT_PEER = [os.environ.get("PIFHANDS_PEER_PYTHON", ""), "/work/peers-work/v1/bin/python",
-                str(ROOT / "peers-work" / "v1" / "bin" / "python")]
+#: the environment variable naming the peer's python when --peer-python is not given
+PEER_ENV = "PIFHANDS_PEER_PYTHON"
 
 
 def planted_fields(model: str, people: int, index: int):
@@ -68,10 +69,9 @@ def to_peer_layout(cif: np.ndarray, caf: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def find_peer(explicit: str | None) -> str | None:
-    for candidate in ([explicit] if explicit else DEFAULT_PEER):
-        if candidate and Path(candidate).is_file():
-            return candidate
-    return None
+    """The peer's python: `explicit` (--peer-python), else $PIFHANDS_PEER_PYTHON; None when that is no file."""
+    candidate = explicit or os.environ.get(PEER_ENV, "")
+    return candidate if candidate and Path(candidate).is_file() else None
 
 
 def run_peer(peer: str, cases: list, model: str, config: DecoderConfig, repeats: int) -> list[dict] | None:
@@ -149,7 +149,8 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=3, help="alternations of ours and the peer per row")
     parser.add_argument("--models", nargs="+", default=["hand", "hand-body-nzl"])
     parser.add_argument("--people", nargs="+", type=int, default=[1, 6, 20])
-    parser.add_argument("--peer-python", help="python of the OpenPifPaf venv (default: autodetect)")
+    parser.add_argument("--peer-python", help=f"python of the OpenPifPaf venv (default: ${PEER_ENV}; "
+                                              "neither: no peer row)")
     args = parser.parse_args()
     peer = find_peer(args.peer_python)
     if peer is None:

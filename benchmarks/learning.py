@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     trainer = Trainer(config, out, train, val, progress=not args.json)
     trainer.run()
     # final score on all val images, outside the budget
-    from pifhands.inference.predictor import Predictor, evaluate_predictor
+    from pifhands.evaluation.networks import Predictor, evaluate_predictor
     net = trainer.eval_network().eval()
     predictor = Predictor(net, decoder=cfg.decoder_settings(config, "synthetic"),
                           scale=float(config["augment"]["base_scale"]))

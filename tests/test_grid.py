@@ -21,6 +21,8 @@ from pifhands.network.checkpoint import save_checkpoint
 from pifhands.network.model import create_network
 from pifhands.inference.predictor import Predictor
 from pifhands.skeletons import get_model
+from pifhands.training.recipe_writer import write_recipe_decoder
+from pifhands.viz.heatmaps import HEATMAP_METRICS
 from tests.helpers import posed_instance
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -220,7 +222,7 @@ def test_write_config_changes_only_the_dataset_entry(tmp_path):
     before_text = path.read_text()
     before = json.loads(before_text)
     settings = {"seed_threshold": 0.01, "instance_threshold": 0.1, "keypoint_threshold": 0.15}
-    G.write_recipe_decoder(path, "synthetic", settings)
+    write_recipe_decoder(path, "synthetic", settings)
     after_text = path.read_text()
     after = json.loads(after_text)
     expected = json.loads(before_text)
@@ -230,7 +232,7 @@ def test_write_config_changes_only_the_dataset_entry(tmp_path):
     assert len(before_text.splitlines()) == len(after_text.splitlines()) and len(changed) == 1
     assert '"synthetic"' in changed[0][1]
     # a dataset without an entry is added, keeping every other line
-    G.write_recipe_decoder(path, "onehand10k", {"seed_threshold": 0.2})
+    write_recipe_decoder(path, "onehand10k", {"seed_threshold": 0.2})
     lines = path.read_text().splitlines()
     assert json.loads(path.read_text())["decoder"]["onehand10k"] == {"seed_threshold": 0.2}
     new_line = [n for n, ln in enumerate(lines) if "onehand10k" in ln]
@@ -243,7 +245,7 @@ def test_write_config_changes_only_the_dataset_entry(tmp_path):
     # no decoder section at all; an empty one
     for text in ('{"model": "hand"}\n', '{"model": "hand", "decoder": {}}'):
         path.write_text(text)
-        G.write_recipe_decoder(path, "synthetic", settings)
+        write_recipe_decoder(path, "synthetic", settings)
         assert json.loads(path.read_text()) == {"model": "hand", "decoder": {"synthetic": settings}}
     assert not list(tmp_path.glob(".*.tmp"))
 
@@ -265,7 +267,7 @@ def test_grid_command_end_to_end(tmp_path, checkpoint, capsys):
     assert {"AP", "AR", "duplicate_rate", "miss_rate"} <= set(result["rows"][0])
     header = (out / "grid.csv").read_text().splitlines()[0].split(",")
     assert header[:3] == ["seed_threshold", "instance_threshold", "keypoint_threshold"]
-    for metric in G.HEATMAP_METRICS:
+    for metric in HEATMAP_METRICS:
         assert (out / f"grid_{metric}.png").stat().st_size > 1000
     rec = result["recommended"]
     written = json.loads(recipe.read_text())["decoder"]["synthetic"]

@@ -13,7 +13,9 @@ from PIL import Image
 from pifhands._util.image_io import ImageReadError, read_image
 from pifhands.network.checkpoint import save_checkpoint
 from pifhands.network.model import create_network
-from pifhands.inference.predictor import Predictor, evaluate_checkpoint, image_id_of, prediction_record
+from pifhands.evaluation.networks import evaluate_checkpoint
+from pifhands.inference.outputs import image_id_of, prediction_record
+from pifhands.inference.predictor import Predictor
 from tests.helpers import posed_instance
 
 
@@ -151,7 +153,7 @@ class _OracleNet(torch.nn.Module):
 def test_prediction_path_round_trips_perfect_fields():
     """Perfect fields through resize, decode and the mapping back give AP 1 at any scale."""
     from pifhands.annotations.sample import Sample
-    from pifhands.inference.predictor import evaluate_predictor
+    from pifhands.evaluation.networks import evaluate_predictor
     ann = posed_instance("hand", (60.3, 50.7), 70)
     sample = Sample(1, "a", 121, 101, "hand", [ann])
     for scale in (1.0, 0.5):
@@ -162,3 +164,93 @@ def test_prediction_path_round_trips_perfect_fields():
         pred = Predictor(net, scale=scale)
         stats = evaluate_predictor(pred, [(np.zeros((101, 121, 3), np.uint8), sample)])
         assert stats["AP"] > 0.99, (scale, stats["AP"])
+
+
+def _same_annotations(a_list, b_list) -> None:
+    assert len(a_list) == len(b_list)
+    for a, b in zip(a_list, b_list):
+        assert np.array_equal(a.keypoints, b.keypoints) and a.score == b.score
+
+
+def test_public_steps_compose_to_predict_arrays(checkpoint):
+    """preprocess -> forward -> decode -> to_original is exactly what predict_arrays returns,
+    and the grid's field cache sees the very fields forward gives."""
+    from pifhands.evaluation.fieldcache import FieldCache, decode_entry, fill_from_predictor, network_fields
+    from pifhands.annotations.sample import Sample
+
+    rng = np.random.default_rng(3)
+    images = [rng.integers(0, 255, (70, 90, 3), dtype=np.uint8), rng.integers(0, 255, (50, 41, 3), dtype=np.uint8)]
+    p = Predictor(checkpoint, scale=0.75, batch_size=2)
+    batch = p.preprocess(images)
+    assert batch.pixels.shape[1:3] == (57, 73) and (batch.pixels.shape[1] - 1) % p.net.stride == 0
+    assert batch.originals == ((70, 90), (50, 41)) and batch.sizes == ((52, 68), (38, 31))
+    fields, _ = p.forward(batch)
+    steps = [p.to_original(p.decode(f), f.fx, f.fy) for f in fields]
+    preds = p.predict_arrays(images)
+    assert sum(len(a) for a in steps) > 0
+    for anns, pred, f in zip(steps, preds, fields):
+        _same_annotations(anns, pred.annotations)
+        assert (pred.width, pred.height) == (f.width, f.height)
+    # one image at a time (the field cache's way): the same fields on the image's own cells
+    single = Predictor(checkpoint, scale=0.75)
+    for image, pred in zip(images, preds):
+        f, _ = network_fields(single, image)
+        _same_annotations(single.to_original(single.decode(f), f.fx, f.fy), single.predict_arrays([image])[0].annotations)
+    samples = [Sample(i + 1, f"{i}.png", im.shape[1], im.shape[0], "hand", []) for i, im in enumerate(images)]
+    with FieldCache("hand", single.net.stride, dtype=np.float32) as cache:
+        fill_from_predictor(cache, single, zip(images, samples))
+        for s, image in zip(samples, images):
+            expected = single.predict_arrays([image])[0].annotations
+            got = decode_entry(cache, s.image_id, single_decoder(single))
+            assert len(got) == len(expected)
+            for a, b in zip(got, expected):
+                assert np.allclose(a.keypoints, b.keypoints, atol=1e-3) and abs(a.score - b.score) < 1e-4
+
+
+def single_decoder(predictor):
+    from pifhands.decoder import CompositeFieldDecoder
+
+    return CompositeFieldDecoder(predictor.model, predictor.net.stride, predictor.decoder_config)
+
+
+def test_decoder_threshold_precedence(checkpoint, tmp_path):
+    """Command line > recipe decoder.<dataset> > recipe decoder.default > DecoderConfig's default,
+    the same through every entry point."""
+    import argparse
+
+    from pifhands.cli.common import add_decoder_arguments, decoder_config_from_args
+    from pifhands.decoder import DecoderConfig
+    from pifhands.inference.thresholds import resolve_decoder_config
+    from pifhands.training.recipe import Recipe, decoder_config, load_recipe
+
+    recipe = {"decoder": {"default": {"seed_threshold": 0.3, "instance_threshold": 0.2},
+                          "mpii": {"seed_threshold": 0.1}}}
+    builtin = DecoderConfig()
+    c = resolve_decoder_config(recipe, "mpii", {"seed_threshold": 0.05, "instance_threshold": None})
+    assert c.seed_threshold == 0.05                      # command line
+    c = resolve_decoder_config(recipe, "mpii")
+    assert c.seed_threshold == 0.1                       # recipe, per dataset
+    assert c.instance_threshold == 0.2                   # recipe default
+    assert c.keypoint_threshold == builtin.keypoint_threshold  # built-in
+    assert resolve_decoder_config(recipe, "coco").seed_threshold == 0.3
+    assert resolve_decoder_config(None, "mpii") == builtin
+    with pytest.raises(ValueError, match="seed_thresh"):
+        resolve_decoder_config({"decoder": {"default": {"seed_thresh": 0.1}}})
+    # the command line's parser, the recipe module and the Predictor resolve alike
+    parser = argparse.ArgumentParser()
+    add_decoder_arguments(parser)
+    args = parser.parse_args(["--instance-threshold", "0.07", "--no-keypoint-nms"])
+    from_args = decoder_config_from_args(args, recipe, "mpii")
+    assert (from_args.seed_threshold, from_args.instance_threshold, from_args.nms) == (0.1, 0.07, False)
+    assert decoder_config(recipe, "mpii", {"instance_threshold": 0.07, "nms": False}) == from_args
+    assert Recipe.from_config(recipe).decoder.config("mpii", {"instance_threshold": 0.07, "nms": False}) == from_args
+    stored = Predictor(checkpoint).decoder_config   # the checkpoint's recipe: decoder.default only
+    assert (stored.seed_threshold, stored.cif_threshold) == (0.005, 0.005)
+    assert stored.caf_threshold == builtin.caf_threshold
+    assert Predictor(checkpoint, seed_threshold=0.5).decoder_config.seed_threshold == 0.5
+    for name in ("hand", "body-mpii", "hand-body-nzl"):
+        config = load_recipe(name)
+        view = Recipe.from_config(config)
+        assert view.decoder.config("synthetic") == decoder_config(config, "synthetic")
+        assert view.optim.to_dict() == config["optim"] and view.train.to_dict() == config["train"]
+        assert view.network.to_dict() == config["network"] and view.fields.stride == config["fields"]["stride"]

@@ -8,7 +8,8 @@ from pathlib import Path
 from pifhands.errors import UserError
 from pifhands.evaluation.oracle import DEFAULT_NOISE
 from pifhands.fields.meta import FieldConfig
-from pifhands.cli.common import (add_decoder_arguments, decoder_config_from_args, print_table, write_json_atomic)
+from pifhands.cli.common import (add_decoder_arguments, checkpoint_meta, decoder_config_from_args, labelled_samples,
+                                  print_table, synthetic_world, write_json_atomic)
 
 LOG = logging.getLogger(__name__)
 
@@ -45,26 +46,16 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
     Returns samples, or (image loader, sample) pairs with `with_images` (images are read lazily).
     """
     if args.annotations:
-        from pifhands.datasets.registry import image_path, load_source
         from pifhands._util.image_io import read_image
+        from pifhands.datasets.registry import image_path
 
-        samples = load_source(args.dataset, args.annotations, args.model, fmt=args.format)
-        samples = [s for s in samples if any(a.n_labelled for a in s.annotations)]
-        if not samples:
-            raise UserError(f"{args.annotations} holds no labelled {args.model} instance for dataset {args.dataset}")
+        samples = labelled_samples(args, args.model, what=f"{args.model} ")
         if with_images:
             return [((lambda s=s: read_image(image_path(s))), s) for s in samples]
         return samples
-    if args.dataset.startswith("synthetic"):
-        from pifhands.synthetic import scene as synthetic
-
-        if args.preset not in synthetic.PRESETS:
-            raise UserError(f"unknown synthetic preset {args.preset!r}; choose one of {', '.join(synthetic.PRESETS)}")
-        pairs = [((lambda im=im: im), s) for im, s in
-                 synthetic.iter_samples(args.preset, args.split, args.images, args.model)]
-        return pairs if with_images else [s for _, s in pairs]
-    raise UserError(f"name the ground truth of dataset {args.dataset!r} with --annotations FILE_OR_DIR, "
-                    f"or use --dataset synthetic")
+    synthetic = synthetic_world(args)
+    pairs = [((lambda im=im: im), s) for im, s in synthetic.iter_samples(args.preset, args.split, args.images, args.model)]
+    return pairs if with_images else [s for _, s in pairs]
 
 
 def read_predictions(path: str, model: str, ids_by_name: dict[str, int] | None = None) -> dict[int, list]:
@@ -130,14 +121,12 @@ def run(args: argparse.Namespace) -> int:
                        progress=lambda it: tqdm(it, desc="oracle", unit="img"), predictions_out=predictions)
     stats.update({"dataset": args.dataset, "preset": args.preset, "split": args.split,
                   "decoder_config": decoder_config.to_dict()})
-    print_table([(k, stats[k]) for k in SUMMARY_KEYS + ("decoder_ms_median",)],
+    print_table([(k, stats.get(k, "-")) for k in SUMMARY_KEYS + ("decoder_ms_median",)],
                 title=f"oracle {model} on {args.dataset}/{args.preset} ({len(samples)} images, noise {args.oracle_noise})")
     stats["metrics"] = report_metrics(args, samples, predictions, model,
                                       {"network_ms_per_image": 0.0, "decoder_ms_per_image": stats["decoder_ms_mean"],
                                        "decoder_ms_median": stats["decoder_ms_median"]})
-    if args.output:
-        write_json_atomic(args.output, stats)
-        print(f"wrote {args.output}")
+    _write(args, stats)
     return 0
 
 
@@ -146,51 +135,35 @@ SUMMARY_KEYS = ("AP", "AP50", "AP75", "AR", "AP_small", "AP_large", "n_gt", "n_p
 
 def run_checkpoint(args: argparse.Namespace) -> int:
     """Run a checkpoint's network on the evaluation images, decode, score."""
-    from pathlib import Path
-
     from tqdm import tqdm
 
     from pifhands.evaluation.coco import evaluate_oks
+    from pifhands.evaluation.networks import predict_pairs
     from pifhands.inference.predictor import Predictor
-    from pifhands.training.recipe_files import decoder_settings
 
-    if not Path(args.checkpoint).is_file():
-        raise UserError(f"checkpoint {args.checkpoint} does not exist")
-    from pifhands.decoder import DecoderConfig
-    from pifhands.network.checkpoint import read_checkpoint
-
-    meta = read_checkpoint(args.checkpoint)["meta"]
-    model = meta["keypoint_model"]
-    if args.model != model:
-        LOG.info("evaluating the checkpoint's keypoint model %s", model)
-        args.model = model
-    # thresholds: the checkpoint's recipe for this dataset, then the command line
-    base = DecoderConfig().updated(**decoder_settings(meta.get("config") or {}, args.dataset))
-    predictor = Predictor(args.checkpoint, decoder=decoder_config_from_args(args, base), long_edge=args.long_edge,
-                          device=args.device)
+    meta = checkpoint_meta(args.checkpoint)
+    if args.model != meta["keypoint_model"]:
+        LOG.info("evaluating the checkpoint's keypoint model %s", meta["keypoint_model"])
+        args.model = meta["keypoint_model"]
+    # thresholds: the command line, then the checkpoint's recipe for this dataset
+    decoder = decoder_config_from_args(args, meta.get("config") or {}, args.dataset)
+    predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, device=args.device)
     model = predictor.model.name
     pairs = load_eval_samples(args, with_images=True)
-    samples, predictions = [], {}
-    t_net = t_dec = 0.0
-    for load, sample in tqdm(pairs, desc="eval", unit="img"):
-        pred = predictor.predict_arrays([load()])[0]
-        samples.append(sample)
-        predictions[sample.image_id] = pred.annotations
-        t_net += pred.network_seconds
-        t_dec += pred.decoder_seconds
+    done = predict_pairs(predictor, ((load(), sample) for load, sample in tqdm(pairs, desc="eval", unit="img")))
+    samples, predictions = done.samples, done.predictions
     n = max(1, len(samples))
     stats = dict(evaluate_oks(samples, predictions, model))
     stats.update({"checkpoint": str(args.checkpoint), "model": model, "dataset": args.dataset, "images": len(samples),
-                  "network_ms_per_image": 1e3 * t_net / n, "decoder_ms_per_image": 1e3 * t_dec / n,
+                  "network_ms_per_image": 1e3 * done.network_seconds / n,
+                  "decoder_ms_per_image": 1e3 * done.decoder_seconds / n,
                   "decoder_config": predictor.decoder_config.to_dict()})
-    print_table([(k, stats[k]) for k in SUMMARY_KEYS + ("network_ms_per_image", "decoder_ms_per_image")],
+    print_table([(k, stats.get(k, "-")) for k in SUMMARY_KEYS + ("network_ms_per_image", "decoder_ms_per_image")],
                 title=f"{args.checkpoint} on {args.dataset} ({len(samples)} images)")
     stats["metrics"] = report_metrics(args, samples, predictions, model,
                                       {"network_ms_per_image": stats["network_ms_per_image"],
                                        "decoder_ms_per_image": stats["decoder_ms_per_image"]})
-    if args.output:
-        write_json_atomic(args.output, stats)
-        print(f"wrote {args.output}")
+    _write(args, stats)
     return 0
 
 
@@ -213,12 +186,17 @@ def run_predictions(args: argparse.Namespace, model: str) -> int:
     stats = dict(evaluate_oks(samples, predictions, model))
     stats.update({"predictions": str(args.predictions), "model": model, "dataset": args.dataset,
                   "images": len(samples), "images_with_predictions": len(predictions)})
-    print_table([(k, stats[k]) for k in SUMMARY_KEYS], title=f"{args.predictions} against {args.dataset}")
+    print_table([(k, stats.get(k, "-")) for k in SUMMARY_KEYS], title=f"{args.predictions} against {args.dataset}")
     stats["metrics"] = report_metrics(args, samples, predictions, model)
+    _write(args, stats)
+    return 0
+
+
+def _write(args: argparse.Namespace, stats: dict) -> None:
+    """The statistics as JSON to --output, when given."""
     if args.output:
         write_json_atomic(args.output, stats)
         print(f"wrote {args.output}")
-    return 0
 
 
 def report_metrics(args: argparse.Namespace, samples, predictions, model, timings=None) -> dict:

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Iterator
 
 from pifhands.errors import UserError
-from pifhands.cli.common import add_decoder_arguments
+from pifhands.cli.common import add_decoder_arguments, checkpoint_recipe, decoder_config_from_args
 
 LOG = logging.getLogger(__name__)
 
@@ -68,26 +68,39 @@ def output_names(paths: list[Path]) -> dict[Path, str]:
     return out
 
 
-def run(args: argparse.Namespace) -> int:
-    from pifhands.network.checkpoint import read_checkpoint
-    from pifhands.inference.predictor import Predictor, atomic_write_image, atomic_write_text, prediction_record
-    from pifhands.training.recipe_files import decoder_settings
-    from pifhands.cli.common import decoder_config_from_args
+def _output_folders(args: argparse.Namespace) -> tuple[Path, Path | None]:
+    """The JSON folder and the overlay folder (None: no overlays)."""
+    json_dir = Path(args.json_output)
+    if not args.image_output:
+        return json_dir, None
+    return json_dir, json_dir if args.image_output is True else Path(args.image_output)
 
-    data = read_checkpoint(args.checkpoint)
-    recipe = data["meta"].get("config") or {}
-    from pifhands.decoder.greedy import DecoderConfig
-    base = DecoderConfig(**decoder_settings(recipe, args.dataset)) if recipe else DecoderConfig()
-    predictor = Predictor(args.checkpoint, decoder=decoder_config_from_args(args, base),
-                          long_edge=args.long_edge, scale=args.scale, batch_size=args.batch_size, device=args.device)
+
+def _write_overlay(path: Path, pred, model, target: Path) -> None:
+    """The annotations drawn over the image; a failure is reported, not raised."""
+    from pifhands._util.image_io import read_image
+    from pifhands.inference.outputs import atomic_write_image
+    from pifhands.viz.draw import draw_annotations
+
+    try:
+        atomic_write_image(target, draw_annotations(read_image(path), pred.annotations, model))
+    except Exception as exc:
+        print(f"no overlay for {path}: {type(exc).__name__}: {exc}", file=sys.stderr)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pifhands.inference.outputs import atomic_write_text, prediction_record
+    from pifhands.inference.predictor import Predictor
+
+    # thresholds: the command line, then the checkpoint's recipe for --dataset
+    decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
+    predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
+                          batch_size=args.batch_size, device=args.device)
     paths = list(expand_paths(args.paths))
     if not paths:
         raise UserError("no images found")
     names = output_names(paths)
-    json_dir = Path(args.json_output)
-    image_dir = None
-    if args.image_output:
-        image_dir = json_dir if args.image_output is True else Path(args.image_output)
+    json_dir, image_dir = _output_folders(args)
     model = predictor.model
     done = skipped = 0
     for pred in predictor.predict_paths(paths):
@@ -96,16 +109,9 @@ def run(args: argparse.Namespace) -> int:
             skipped += 1
             print(f"skipped {path}: {pred.error}", file=sys.stderr)
             continue
-        record = prediction_record(pred, model.name, model.keypoints)
         if image_dir is not None:
-            try:
-                from pifhands._util.image_io import read_image
-                from pifhands.viz.draw import draw_annotations
-                overlay = draw_annotations(read_image(path), pred.annotations, model)
-                atomic_write_image(image_dir / f"{names[path]}.overlay.jpg", overlay)
-            except Exception as exc:
-                print(f"no overlay for {path}: {type(exc).__name__}: {exc}", file=sys.stderr)
-        atomic_write_text(json_dir / f"{names[path]}.json", json.dumps(record))
+            _write_overlay(path, pred, model, image_dir / f"{names[path]}.overlay.jpg")
+        atomic_write_text(json_dir / f"{names[path]}.json", json.dumps(prediction_record(pred, model.name, model.keypoints)))
         done += 1
         LOG.info("%s: %d instances", path, len(pred.annotations))
     print(f"predicted {done} images, skipped {skipped}; JSON in {json_dir}")

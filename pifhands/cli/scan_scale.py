@@ -5,8 +5,8 @@ import argparse
 from pathlib import Path
 
 from pifhands.errors import UserError
-from pifhands.cli.common import add_decoder_arguments, decoder_config_from_args
-from pifhands.cli.grid import (add_data_arguments, base_decoder_config, checkpoint_recipe, pair_source, set_threads)
+from pifhands.cli.common import (add_data_arguments, add_decoder_arguments, checkpoint_meta, decoder_config_from_args,
+                                  pair_source, set_threads)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,21 +27,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+def _check_sizes(args: argparse.Namespace) -> tuple[float, ...]:
+    """The hand size bin edges (--bins, else the default), after checking them and --long-edge."""
+    from pifhands.evaluation.scale_scan import HAND_SIZE_EDGES
 
-    from pifhands.evaluation.report import write_stats
-    from pifhands.evaluation.scale_scan import HAND_SIZE_EDGES, format_scan, plot_scan, scan_scale
-    from pifhands.network.checkpoint import read_checkpoint
-
-    set_threads(args)
     edges = tuple(sorted(args.bins)) if args.bins else HAND_SIZE_EDGES
     if any(e <= 0 for e in edges):
         raise UserError("--bins must be positive sizes in pixels")
     if any(v < 16 for v in args.long_edge):
         raise UserError("--long-edge values must be at least 16 px")
-    model = read_checkpoint(args.checkpoint)["meta"]["keypoint_model"]
-    decoder = decoder_config_from_args(args, base_decoder_config(model, args.dataset, checkpoint_recipe(args.checkpoint)))
+    return edges
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from pifhands.evaluation.report import write_stats
+    from pifhands.evaluation.scale_scan import format_scan, scan_scale
+    from pifhands.training.recipe import recipe_for_model
+    from pifhands.viz.scale_scan import plot_scan
+
+    set_threads(args)
+    edges = _check_sizes(args)
+    meta = checkpoint_meta(args.checkpoint)
+    model = meta["keypoint_model"]
+    # thresholds: the command line, then the model's recipe file (else the checkpoint's) for --dataset
+    decoder = decoder_config_from_args(args, recipe_for_model(model, meta.get("config")), args.dataset)
     pairs = pair_source(args, model)
     long_edges = sorted(set(args.long_edge))
 
@@ -66,5 +77,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"training resolution: long edge about {train_long_edge:.0f} px (recipe base_scale {result['train_scale']:g})")
     out = Path(args.out or f"scale-{model}")
     print(f"wrote {write_stats(out / 'scale.json', result)}")
-    print(f"wrote {plot_scan(result, out / 'scale.png', title=f'{model}: {Path(args.checkpoint).name} on {pairs.description}', train_long_edge=train_long_edge)}")
+    title = f"{model}: {Path(args.checkpoint).name} on {pairs.description}"
+    print(f"wrote {plot_scan(result, out / 'scale.png', title=title, train_long_edge=train_long_edge)}")
     return 0

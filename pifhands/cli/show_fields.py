@@ -120,10 +120,11 @@ def augmentation_seed(config: dict[str, Any], args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pifhands.cli.common import set_threads
     from pifhands.network.checkpoint import load_network, read_checkpoint
     from pifhands.training import recipe as cfg
-    from pifhands.viz.fields import render_all, training_view
-    from pifhands.cli.grid import set_threads
+    from pifhands.training.field_views import training_view
+    from pifhands.viz.fields import render_all
 
     set_threads(args)
     data = read_checkpoint(args.checkpoint)

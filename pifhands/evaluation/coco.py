@@ -311,17 +311,19 @@ def evaluate_oks(samples: Iterable[Sample], predictions: Mapping[int, Sequence[A
 
 
 def evaluate_oks_parts(samples: Iterable[Sample], predictions: Mapping[int, Sequence[Annotation]],
-                       model: KeypointModel | str, max_detections: int = 100) -> dict[str, dict[str, float]]:
+                       model: KeypointModel | str, max_detections: int = 100,
+                       whole_parts: bool = False) -> dict[str, dict[str, float]]:
     """COCO-WholeBody style: AP/AR over all keypoints ("all") and per part of the model.
 
-    A part that covers the whole model is not repeated; a part no image can be scored on (its
-    types are not annotated, or no ground truth has it) is left out.
+    A part that covers the whole model is not repeated unless `whole_parts` (then it is scored
+    as a part, with its keypoints); a part no image can be scored on (its types are not
+    annotated, or no ground truth has it) is left out.
     """
     km = get_model(model)
     samples = list(samples)
     out = {"all": evaluate_oks(samples, predictions, km, max_detections=max_detections)}
     for name, idx in km.parts.items():
-        if len(idx) == km.n_keypoints:
+        if len(idx) == km.n_keypoints and not whole_parts:
             continue
         try:
             out[name] = evaluate_oks(samples, predictions, km, keypoints=list(idx), max_detections=max_detections)

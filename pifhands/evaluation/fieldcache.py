@@ -15,7 +15,7 @@ A folder with a `manifest.json` is reused by a later `FieldCache` with the same 
 
 Example::
 
-    >>> from pifhands.inference.predictor import Predictor
+    >>> from pifhands.inference import Predictor
     >>> from pifhands.evaluation.fieldcache import FieldCache, fill_from_predictor, decode_entry
     >>> predictor = Predictor("runs/hand/last.pt")                              # doctest: +SKIP
     >>> cache = FieldCache(predictor.model, predictor.net.stride)               # doctest: +SKIP
@@ -28,14 +28,16 @@ import json
 import os
 import shutil
 import tempfile
-import time
 from dataclasses import dataclass, asdict
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
+from pifhands._util.atomic import write_text_atomic
 from pifhands.annotations.sample import Annotation, Sample
+from pifhands.decoder import CompositeFieldDecoder, Grown
+from pifhands.inference.predictor import ImageFields, Predictor, votes_anywhere
 from pifhands.skeletons import KeypointModel, get_model
 
 #: largest magnitude written in half precision (float16 overflows at 65504)
@@ -176,10 +178,8 @@ class FieldCache:
         """Record the on-disk entries so that a later cache with the same fingerprint reuses them."""
         if self.directory is None or self._own_dir:
             return
-        from pifhands.inference.predictor import atomic_write_text
-
         entries = [e.to_dict() for e in self.entries.values() if e.file]
-        atomic_write_text(self.directory / MANIFEST,
+        write_text_atomic(self.directory / MANIFEST,
                           json.dumps({"fingerprint": self.fingerprint, "entries": entries}))
 
     def __contains__(self, key: int) -> bool:
@@ -286,39 +286,14 @@ def fingerprint_for(checkpoint: Any, long_edge: int | None = None, scale: float 
     return out
 
 
-def network_fields(predictor, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, float]:
-    """Decoded fields of one RGB image exactly as `Predictor` computes them before decoding.
-
-    Returns (cif, caf, fx, fy, network seconds): the image is resized like `Predictor` does
-    (its long edge / scale), padded bottom/right to k·stride + 1 with the padding colour, run
-    through the network, and the fields are cropped to the image's own cells.
-    """
-    import torch
-
-    from pifhands._util.image_io import PAD_VALUE
-    from pifhands.inference.predictor import MIN_SIDE
-
-    net = predictor.net
-    stride = net.stride
-    resized, fx, fy = predictor._resize(np.asarray(image))
-    h, w = resized.shape[:2]
-    hp = -(-(max(MIN_SIDE, h) - 1) // stride) * stride + 1
-    wp = -(-(max(MIN_SIDE, w) - 1) // stride) * stride + 1
-    batch = np.empty((1, hp, wp, 3), dtype=np.uint8)
-    batch[:] = PAD_VALUE
-    batch[0, :h, :w] = resized
-    t0 = time.perf_counter()
-    with torch.no_grad():
-        x = torch.from_numpy(batch).to(predictor.device).permute(0, 3, 1, 2).float().div_(255.0)
-        fields = net.fields(x)
-        cif = fields["cif"][0].cpu().numpy()
-        caf = fields["caf"][0].cpu().numpy()
-    seconds = time.perf_counter() - t0
-    gh, gw = -(-h // stride), -(-w // stride)
-    return cif[:, :, :gh, :gw], caf[:, :, :gh, :gw], fx, fy, seconds
+def network_fields(predictor: Predictor, image: np.ndarray) -> tuple[ImageFields, float]:
+    """Decoded fields of one RGB image exactly as `Predictor` computes them before decoding
+    (its public `preprocess` and `forward` steps), and the network seconds."""
+    fields, seconds = predictor.forward(predictor.preprocess([image]))
+    return fields[0], seconds
 
 
-def fill_from_predictor(cache: FieldCache, predictor, pairs: Iterable[tuple[np.ndarray, Sample]],
+def fill_from_predictor(cache: FieldCache, predictor: Predictor, pairs: Iterable[tuple[np.ndarray, Sample]],
                         progress: Callable[[Iterable], Iterable] | None = None) -> list[Sample]:
     """Run the predictor's network once per (image, sample) pair not yet cached; returns the samples.
 
@@ -335,9 +310,8 @@ def fill_from_predictor(cache: FieldCache, predictor, pairs: Iterable[tuple[np.n
         samples.append(sample)
         if key in cache:
             continue
-        cif, caf, fx, fy, seconds = network_fields(predictor, image)
-        h, w = np.asarray(image).shape[:2]
-        cache.put(key, cif, caf, width=w, height=h, fx=fx, fy=fy, network_seconds=seconds)
+        f, seconds = network_fields(predictor, image)
+        cache.put(key, f.cif, f.caf, width=f.width, height=f.height, fx=f.fx, fy=f.fy, network_seconds=seconds)
     cache.write_manifest()
     return samples
 
@@ -381,50 +355,34 @@ def fill_from_oracle(cache: FieldCache, samples: Iterable[Sample], noise: float 
 # ---- decoding --------------------------------------------------------------------------------------
 def to_original(annotations: list[Annotation], entry: FieldEntry) -> list[Annotation]:
     """Map decoded keypoints from network-input pixels to the original image (in place), as Predictor does."""
-    for a in annotations:
-        kp = a.keypoints
-        kp[:, 0] = (kp[:, 0] + 0.5) / entry.fx - 0.5
-        kp[:, 1] = (kp[:, 1] + 0.5) / entry.fy - 0.5
-        a.bbox = None
-        a.area = None
-    return annotations
+    return Predictor.to_original(annotations, entry.fx, entry.fy)
 
 
-def decode_entry(cache: FieldCache, key: int, decoder) -> list[Annotation]:
+def decode_entry(cache: FieldCache, key: int, decoder: CompositeFieldDecoder) -> list[Annotation]:
     """Decode one cached image with a `CompositeFieldDecoder`; keypoints in original pixels.
 
     Images whose CIF confidence nowhere reaches the decoder's `cif_threshold` give no instances
     without decoding, as in `Predictor`.
     """
     cif, caf = cache.get(key)
-    floor = max(decoder.config.cif_threshold, 1e-6)
-    if float(cif[:, 0].max(initial=0.0)) < floor:
+    if not votes_anywhere(cif, decoder.config):
         return []
     return to_original(decoder.decode(cif, caf), cache.entry(key))
 
 
-def grow_entry(cache: FieldCache, key: int, decoder):
+def grow_entry(cache: FieldCache, key: int, decoder: CompositeFieldDecoder) -> Grown | None:
     """The decoder's grown instances (`Grown`) for one cached image; None where its CIF
     confidence nowhere reaches `cif_threshold` (no instances, as in `decode_entry`)."""
     cif, caf = cache.get(key)
-    floor = max(decoder.config.cif_threshold, 1e-6)
-    if float(cif[:, 0].max(initial=0.0)) < floor:
+    if not votes_anywhere(cif, decoder.config):
         return None
     return decoder.grow(cif, caf)
 
 
-def finish_entry(cache: FieldCache, key: int, decoder, grown, seed_threshold: float | None = None,
-                 keep_all: bool = False) -> list[Annotation]:
+def finish_entry(cache: FieldCache, key: int, decoder: CompositeFieldDecoder, grown: Grown | None,
+                 seed_threshold: float | None = None, keep_all: bool = False) -> list[Annotation]:
     """Scored, thresholded annotations (original pixels) from `grow_entry`'s result
     (`keep_all`: not cut to the decoder's `max_instances`, see `CompositeFieldDecoder.finish`)."""
     if grown is None:
         return []
     return to_original(decoder.finish(grown, seed_threshold, keep_all), cache.entry(key))
-
-
-def iter_decoded(cache: FieldCache, keys: Iterable[int], decoder) -> Iterator[tuple[int, list[Annotation], float]]:
-    """(key, annotations, decoder seconds) for each key."""
-    for key in keys:
-        t0 = time.perf_counter()
-        anns = decode_entry(cache, key, decoder)
-        yield int(key), anns, time.perf_counter() - t0

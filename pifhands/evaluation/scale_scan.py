@@ -1,7 +1,7 @@
 """Input-rescaling sensitivity: one checkpoint evaluated at several input sizes.
 
     >>> result = scan_scale("runs/hand/last.pt", pairs, long_edges=(161, 241, 321, 481, 641))  # doctest: +SKIP
-    >>> plot_scan(result, "scale.png")                                                          # doctest: +SKIP
+    >>> plot_scan(result, "scale.png")    # pifhands.viz.scale_scan                            # doctest: +SKIP
 
 For each long edge (images resized so that their longer side has that many pixels, as
 `pifhands predict --long-edge` does) the checkpoint predicts every image once and the result is
@@ -26,6 +26,10 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from pifhands.annotations.sample import Annotation, Sample
+from pifhands.evaluation.coco import evaluate_oks_parts
+from pifhands.evaluation.networks import PredictedSet, predict_pairs
+from pifhands.inference.predictor import Predictor
+from pifhands.inference.thresholds import resolve_decoder_config
 from pifhands.skeletons import KeypointModel, get_model
 
 #: default hand size bin edges in network-input pixels: <24, 24-32, 32-48, 48-96, >=96
@@ -188,127 +192,59 @@ def hand_selections(model: KeypointModel | str) -> dict[str, Sequence[int] | Non
     return {"all": None}  # a model without hands: bin whole instances by size
 
 
+def _train_scale_and_network(checkpoint: Any, decoder: Any) -> tuple[Any, float | None, Any]:
+    """A checkpoint path loaded once (network, recipe resolution, recipe decoder settings when
+    `decoder` is None); a network passes through."""
+    if not isinstance(checkpoint, (str, Path)):
+        return checkpoint, None, decoder
+    from pifhands.network.checkpoint import load_network, read_checkpoint
+
+    data = read_checkpoint(checkpoint)
+    recipe = dict(data["meta"].get("config") or {})
+    train_scale = float((recipe.get("augment") or {}).get("base_scale", 1.0))
+    return load_network(data), train_scale, resolve_decoder_config(recipe) if decoder is None else decoder
+
+
+def _scan_row(long_edge: int, done: PredictedSet, model: KeypointModel, edges: Sequence[float]) -> dict[str, Any]:
+    """AP, AR, per part and per hand size bin, hand PCK and timings at one input long edge."""
+    samples, predictions = done.samples, done.predictions
+    if not samples:
+        raise ValueError("no images to evaluate")
+    factors = {int(k): float(long_edge) / max(w, h) for k, (w, h) in done.sizes.items()}
+    parts = evaluate_oks_parts(samples, predictions, model)
+    by_size = {name: ap_by_size(samples, predictions, model, factors, edges, keypoints=idx)
+               for name, idx in hand_selections(model).items()}
+    return {"long_edge": int(long_edge), "AP": parts["all"]["AP"], "AR": parts["all"]["AR"],
+            "AP50": parts["all"].get("AP50"), "hand_PCK": hand_pck(samples, predictions, model),
+            "hand_PCK_by_size": pck_by_size(samples, predictions, model, factors, edges),
+            "AP_by_part": {k: v["AP"] for k, v in parts.items() if k != "all"},
+            "by_size": by_size, "n_images": len(samples), "mean_factor": float(np.mean(list(factors.values()))),
+            "network_seconds_per_image": done.per_image(done.network_seconds),
+            "decoder_seconds_per_image": done.per_image(done.decoder_seconds)}
+
+
 def scan_scale(checkpoint: Any, pairs: Iterable[tuple[np.ndarray, Sample]], long_edges: Sequence[int],
                decoder: Any = None, device: str = "cpu", edges: Sequence[float] = HAND_SIZE_EDGES,
                progress=None) -> dict[str, Any]:
     """Evaluate `checkpoint` (path or network) at each long edge; `pairs` may be iterated once per size.
 
+    `decoder`: a `DecoderConfig` or a dict of its fields; None: the checkpoint's recipe.
     Returns {"long_edges": [...], "results": [{"long_edge", "AP", "AR", "AP_by_part", "by_size": {hand part:
     {bin: {...}}}, "network_seconds_per_image", "decoder_seconds_per_image", "n_images"}, ...],
     "bins": labels, "edges": edges}.
     """
-    from pifhands.inference.predictor import Predictor
-    from pifhands.evaluation.coco import evaluate_oks_parts
-
-    train_scale = None
-    if isinstance(checkpoint, (str, Path)):  # load once, predict at every size
-        from pifhands.network.checkpoint import load_network, read_checkpoint
-
-        data = read_checkpoint(checkpoint)
-        recipe = dict(data["meta"].get("config") or {})
-        train_scale = float((recipe.get("augment") or {}).get("base_scale", 1.0))
-        if decoder is None:
-            decoder = (recipe.get("decoder") or {}).get("default", {})
-        checkpoint = load_network(data)
+    network, train_scale, decoder = _train_scale_and_network(checkpoint, decoder)
     results = []
-    model = None
+    predictor = None
     for L in long_edges:
-        predictor = Predictor(checkpoint, decoder=decoder, long_edge=int(L), device=device)
-        model = predictor.model
-        samples: list[Sample] = []
-        predictions: dict[int, list[Annotation]] = {}
-        factors: dict[int, float] = {}
-        t_net = t_dec = 0.0
-        it = pairs if progress is None else progress(pairs, f"long edge {L}")
-        for image, sample in it:
-            pred = predictor.predict_arrays([image])[0]
-            samples.append(sample)
-            predictions[int(sample.image_id)] = pred.annotations
-            h, w = np.asarray(image).shape[:2]
-            factors[int(sample.image_id)] = float(L) / max(h, w)
-            t_net += pred.network_seconds
-            t_dec += pred.decoder_seconds
-        if not samples:
-            raise ValueError("no images to evaluate")
-        parts = evaluate_oks_parts(samples, predictions, model)
-        by_size = {name: ap_by_size(samples, predictions, model, factors, edges, keypoints=idx)
-                   for name, idx in hand_selections(model).items()}
-        n = len(samples)
-        results.append({"long_edge": int(L), "AP": parts["all"]["AP"], "AR": parts["all"]["AR"],
-                        "AP50": parts["all"].get("AP50"), "hand_PCK": hand_pck(samples, predictions, model),
-                        "hand_PCK_by_size": pck_by_size(samples, predictions, model, factors, edges),
-                        "AP_by_part": {k: v["AP"] for k, v in parts.items() if k != "all"},
-                        "by_size": by_size, "n_images": n, "mean_factor": float(np.mean(list(factors.values()))),
-                        "network_seconds_per_image": t_net / n, "decoder_seconds_per_image": t_dec / n})
+        predictor = Predictor(network, decoder=decoder, long_edge=int(L), device=device)
+        done = predict_pairs(predictor, pairs, progress=None if progress is None else
+                             (lambda it, L=L: progress(it, f"long edge {L}")))
+        results.append(_scan_row(int(L), done, predictor.model, edges))
     return {"long_edges": [int(v) for v in long_edges], "results": results, "bins": bin_labels(edges),
             "pck_threshold": PCK_THRESHOLD,
-            "edges": [float(e) for e in edges], "model": None if model is None else model.name,
-            "train_scale": train_scale, "decoder": None if decoder is None else
-            (decoder.to_dict() if hasattr(decoder, "to_dict") else dict(decoder))}
-
-
-def plot_scan(result: Mapping[str, Any], path: str | Path, title: str = "", train_long_edge: float | None = None) -> Path:
-    """Two panels: AP against the input long edge, and AP against hand size (one line per long edge)."""
-    import matplotlib
-
-    from pifhands.viz.figure import new_figure, save_figure
-
-    rows = result["results"]
-    fig = new_figure(11.0, 4.3)
-    ax1, ax2 = fig.subplots(1, 2)
-    xs = [r["long_edge"] for r in rows]
-    ax1.plot(xs, [r["AP"] for r in rows], "o-", color="black", linewidth=2, label="all keypoints")
-    for part in (rows[0].get("AP_by_part") or {}):
-        ax1.plot(xs, [r["AP_by_part"].get(part) for r in rows], "o--", linewidth=1.2, label=part)
-    pck = [r.get("hand_PCK") for r in rows]
-    if any(v is not None for v in pck):
-        ax1.plot(xs, [np.nan if v is None else v for v in pck], "s:", color="#808080", linewidth=1.5,
-                 label=f"hand PCK@{result.get('pck_threshold', PCK_THRESHOLD):g} (box)")
-    if train_long_edge:
-        ax1.axvline(train_long_edge, color="#c04040", linestyle=":", linewidth=1.2,
-                    label=f"training resolution ({train_long_edge:g})")
-    ax1.set_xlabel("input long edge (px)")
-    ax1.set_ylabel("OKS AP (PCK dotted)")
-    ax1.set_ylim(0, max(0.05, 1.05 * max([r["AP"] or 0.0 for r in rows] + [v or 0.0 for v in pck])))
-    ax1.grid(True, alpha=0.3)
-    ax1.legend(fontsize=7)
-    ax1.set_title("AP and hand PCK against input size", fontsize=9)
-    labels = result["bins"]
-    xb = np.arange(len(labels))
-    cmap = matplotlib.colormaps["viridis"]
-    top = 0.05
-    for n, r in enumerate(rows):
-        parts = r["by_size"]
-        # pool the hands of a model by averaging AP over its hand parts per bin
-        vals = []
-        for label in labels:
-            v = [p[label]["AP"] for p in parts.values() if p[label]["AP"] is not None]
-            vals.append(float(np.mean(v)) if v else np.nan)
-        top = max([top] + [v for v in vals if np.isfinite(v)])
-        color = cmap(n / max(1, len(rows) - 1))
-        ax2.plot(xb, vals, "o-", color=color, label=f"long edge {r['long_edge']}: AP")
-        by = r.get("hand_PCK_by_size")
-        if by:
-            pv = [np.nan if by.get(label) is None else by[label] for label in labels]
-            top = max([top] + [v for v in pv if np.isfinite(v)])
-            ax2.plot(xb, pv, "s:", color=color, linewidth=1.0, alpha=0.8,
-                     label=f"long edge {r['long_edge']}: PCK@{result.get('pck_threshold', PCK_THRESHOLD):g}")
-        counts = [sum(p[label]["n_gt"] for p in parts.values()) for label in labels]
-        if n == len(rows) - 1:
-            for x, c in zip(xb, counts):
-                ax2.annotate(f"n={c}", (x, 0), textcoords="offset points", xytext=(0, 3), ha="center",
-                             fontsize=7, color="#333333")
-    ax2.set_xticks(xb)
-    ax2.set_xticklabels([f"{lab} px" for lab in labels], fontsize=8)
-    ax2.set_xlabel("hand size at the network input (sqrt of the OKS area, px)")
-    ax2.set_ylabel("OKS AP (solid), hand PCK (dotted)")
-    ax2.set_ylim(0, 1.05 * top)
-    ax2.grid(True, alpha=0.3)
-    ax2.legend(fontsize=6, ncol=2)
-    ax2.set_title("AP against hand size (n = hands in the bin at the largest input)", fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    return save_figure(fig, path, tight_layout=True)
+            "edges": [float(e) for e in edges], "model": None if predictor is None else predictor.model.name,
+            "train_scale": train_scale, "decoder": None if predictor is None else predictor.decoder_config.to_dict()}
 
 
 def format_scan(result: Mapping[str, Any]) -> str:

@@ -1,52 +1,222 @@
-"""Training recipes: nested JSON dicts with defaults, deep-merged overrides and typed views.
+"""Training recipes: where they live, how they are read and overridden, and typed views of them.
 
-A recipe (configs/<model>.json) overrides `default_config()`; the command line overrides the
-recipe (`--set optim.lr=0.001`, or the named flags of `pifhands train`). The merged dict is what
-the JSON-lines log and every checkpoint store.
+    >>> recipe = Recipe.from_config(load_recipe("hand"))
+    >>> recipe.optim.lr, recipe.fields.stride                                   # doctest: +SKIP
+    (0.002, 8)
+    >>> decoder_config(load_recipe("hand"), "mpii-nzl").seed_threshold          # doctest: +SKIP
+    0.01
+
+A recipe (`configs/<model>.json`, shipped in the wheel as `pifhands/configs`) overrides
+`default_config()`; overrides (`a.b.c=value`, from the command line) override the recipe. The
+merged dict is what the JSON-lines log and every checkpoint store. `Recipe.from_config` gives a
+frozen, typed view of each section; the decoder thresholds are resolved by one function
+(`pifhands.inference.thresholds.resolve_decoder_config`: overrides > `decoder.<dataset>` >
+`decoder.default` > `DecoderConfig()`), which `decoder_config` applies to a recipe.
 """
 from __future__ import annotations
 
 import copy
 import json
+from dataclasses import asdict, dataclass, field, fields as dataclass_fields
 from pathlib import Path
 from typing import Any, Mapping
 
+from pifhands.decoder import DecoderConfig
 from pifhands.errors import UserError
-from pifhands.training.recipe_files import CONFIG_DIR
-from pifhands.training.recipe_files import decoder_settings as recipe_decoder_settings
-from pifhands.training.augment import AugmentConfig
-from pifhands.masking.strategies import MaskConfig
 from pifhands.fields.meta import FieldConfig
+from pifhands.inference.thresholds import recipe_decoder_settings, resolve_decoder_config
+from pifhands.masking import MaskConfig
 from pifhands.network.heads import HeadConfig
 from pifhands.network.losses import LossConfig
+from pifhands.training.augment import AugmentConfig
 
 
+# ---- where recipes live -------------------------------------------------------------------------
+def _config_dir() -> Path:
+    """The recipes: inside an installed wheel (pifhands/configs), else configs/ of a source checkout."""
+    package = Path(__file__).resolve().parents[1]
+    shipped = package / "configs"
+    return shipped if shipped.is_dir() else package.parent / "configs"
 
+
+CONFIG_DIR = _config_dir()
+
+
+def recipe_file(model: str) -> Path:
+    """The recipe file of a keypoint model (it may not exist)."""
+    return CONFIG_DIR / f"{Path(model).stem}.json"
+
+
+def read_recipe(model: str) -> dict[str, Any]:
+    """The raw recipe of a keypoint model ({} when there is none)."""
+    path = recipe_file(model)
+    if not path.is_file():
+        return {}
+    return json.loads(path.read_text())
+
+
+def recipe_for_model(model: str, stored: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The model's recipe file when there is one, else `stored` (e.g. the recipe a checkpoint holds)."""
+    return read_recipe(model) if recipe_file(model).is_file() else dict(stored or {})
+
+
+# ---- typed views ------------------------------------------------------------------------------
+def _plain(value: Any) -> Any:
+    """Tuples as lists, recursively (what a JSON round trip gives)."""
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def _section(cls, name: str, data: Mapping[str, Any] | None):
+    """A frozen settings dataclass from a recipe section; unknown keys are an error."""
+    data = dict(data or {})
+    known = {f.name for f in dataclass_fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise UserError(f"recipe section {name!r} has unknown keys {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+@dataclass(frozen=True)
+class OptimSettings:
+    """The `optim` section: optimiser, learning-rate schedule, clipping, EMA, mixed precision."""
+
+    optimizer: str = "adamw"
+    lr: float = 2e-3
+    momentum: float = 0.9
+    nesterov: bool = True
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    schedule: str = "cosine"
+    schedule_clock: str = "steps"
+    step_milestones: tuple[float, ...] = (0.7, 0.9)
+    step_gamma: float = 0.1
+    min_lr_ratio: float = 0.02
+    clip_grad_norm: float = 5.0
+    ema_decay: float = 0.0
+    amp: bool = True
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(asdict(self))
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """The `train` section: length, batch, workers, seed, checkpoints, logging, validation, device."""
+
+    epochs: int = 10
+    batch_size: int = 8
+    workers: int = 1
+    seed: int = 0
+    max_minutes: float | None = None
+    max_steps: int | None = None
+    checkpoint_every: int = 0
+    log_every: int = 10
+    val_images: int = 50
+    val_every: int = 1
+    threads: int | None = None
+    device: str = "auto"
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(asdict(self))
+
+
+@dataclass(frozen=True)
+class NetworkSettings:
+    """The `network` section: backbone (and its options), head, pretrained weights."""
+
+    backbone: str = "compact"
+    backbone_options: Mapping[str, Any] = field(default_factory=dict)
+    head: HeadConfig = HeadConfig()
+    pretrained: str | None = None
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "NetworkSettings":
+        d = dict(data)
+        head = _section(HeadConfig, "network.head", d.pop("head", None))
+        view = _section(cls, "network", {k: v for k, v in d.items()})
+        return NetworkSettings(view.backbone, dict(view.backbone_options or {}), head, view.pretrained)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"backbone": self.backbone, "backbone_options": dict(self.backbone_options),
+                "head": self.head.to_dict(), "pretrained": self.pretrained}
+
+
+@dataclass(frozen=True)
+class DecoderSection:
+    """The `decoder` section: threshold sets by dataset, `default` the fallback."""
+
+    default: Mapping[str, Any] = field(default_factory=dict)
+    datasets: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any] | None) -> "DecoderSection":
+        d = dict(data or {})
+        return cls(dict(d.pop("default", {})), {k: dict(v) for k, v in d.items()})
+
+    def _recipe(self) -> dict[str, Any]:
+        return {"decoder": {"default": dict(self.default), **{k: dict(v) for k, v in self.datasets.items()}}}
+
+    def settings(self, dataset: str | None = None) -> dict[str, Any]:
+        """`default` updated by the dataset's set."""
+        return recipe_decoder_settings(self._recipe(), dataset)
+
+    def config(self, dataset: str | None = None, overrides: Mapping[str, Any] | None = None) -> DecoderConfig:
+        """The decoder settings in force (see `pifhands.inference.thresholds`)."""
+        return resolve_decoder_config(self._recipe(), dataset, overrides)
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A typed view of a merged recipe (`load_recipe`, or a checkpoint's stored configuration)."""
+
+    model: str
+    dataset: str
+    data: Mapping[str, Any]
+    network: NetworkSettings
+    fields: FieldConfig
+    loss: LossConfig
+    augment: AugmentConfig
+    optim: OptimSettings
+    train: TrainSettings
+    masking: MaskConfig
+    decoder: DecoderSection
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> "Recipe":
+        """The view of `config` over the defaults (sections it lacks take `default_config()`'s)."""
+        c = deep_merge(default_config(), config)
+        return cls(str(c["model"]), str(c["dataset"]), dict(c["data"]), NetworkSettings.from_dict(c["network"]),
+                   field_config(c), loss_config(c), augment_config(c), _section(OptimSettings, "optim", c["optim"]),
+                   _section(TrainSettings, "train", c["train"]), MaskConfig.from_dict(c["masking"]),
+                   DecoderSection.from_dict(c["decoder"]))
+
+
+# ---- defaults, reading, overrides --------------------------------------------------------------
 def default_config() -> dict[str, Any]:
+    """The built-in recipe that every recipe file overrides."""
     return {
         "model": "hand",
         "dataset": "synthetic",
         "data": {"root": "datasets", "synthetic_preset": "bench", "train_images": 2000, "val_images": 200,
                  "synthetic_seed": None, "cache_dir": None,
                  "strategy": "default", "dataset_weights": None, "mpii_folder": None},
-        "network": {"backbone": "compact", "backbone_options": {}, "head": HeadConfig().to_dict(),
-                    "pretrained": None},
+        "network": NetworkSettings().to_dict(),
         "fields": FieldConfig().to_dict(),
         "loss": LossConfig().to_dict(),
         "augment": AugmentConfig().to_dict(),
-        "optim": {"optimizer": "adamw", "lr": 2e-3, "momentum": 0.9, "nesterov": True, "weight_decay": 1e-4,
-                  "warmup_steps": 100, "schedule": "cosine", "schedule_clock": "steps",
-                  "step_milestones": [0.7, 0.9], "step_gamma": 0.1, "min_lr_ratio": 0.02,
-                  "clip_grad_norm": 5.0, "ema_decay": 0.0, "amp": True},
-        "train": {"epochs": 10, "batch_size": 8, "workers": 1, "seed": 0, "max_minutes": None,
-                  "max_steps": None, "checkpoint_every": 0, "log_every": 10, "val_images": 50,
-                  "val_every": 1, "threads": None, "device": "auto"},
+        "optim": OptimSettings().to_dict(),
+        "train": TrainSettings().to_dict(),
         "decoder": {"default": {"seed_threshold": 0.2, "instance_threshold": 0.15, "keypoint_threshold": 0.15}},
         "masking": MaskConfig().to_dict(),
     }
 
 
 def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    """`base` with `update` merged in, section by section (copies; neither input changes)."""
     out = copy.deepcopy(dict(base))
     for k, v in update.items():
         if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
@@ -57,6 +227,7 @@ def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, 
 
 
 def recipe_path(name: str) -> Path:
+    """A recipe's file: a JSON path as given, else `configs/<name>.json`."""
     p = Path(name)
     if p.suffix == ".json" or p.is_file():
         return p
@@ -80,6 +251,7 @@ def load_recipe(name_or_path: str | None) -> dict[str, Any]:
 
 
 def parse_value(text: str) -> Any:
+    """A JSON value, else the text itself."""
     try:
         return json.loads(text)
     except json.JSONDecodeError:
@@ -92,23 +264,25 @@ def set_path(config: dict[str, Any], dotted: str, value: Any) -> None:
     node = config
     for k in keys[:-1]:
         if not isinstance(node.get(k), dict):
-            raise UserError(f"--set {dotted}: {k!r} is not a section of the configuration")
+            raise UserError(f"override {dotted}: {k!r} is not a section of the configuration")
         node = node[k]
     free_form = keys[0] in ("decoder",) or keys[-2:-1] == ["backbone_options"]
     if keys[-1] not in node and not free_form:
-        raise UserError(f"--set {dotted}: unknown key {keys[-1]!r}; known: {', '.join(sorted(node))}")
+        raise UserError(f"override {dotted}: unknown key {keys[-1]!r}; known: {', '.join(sorted(node))}")
     node[keys[-1]] = value
 
 
 def apply_overrides(config: dict[str, Any], assignments: list[str]) -> dict[str, Any]:
+    """Apply `KEY=VALUE` assignments (dotted keys, JSON values) to `config` in place; returns it."""
     for item in assignments or []:
         if "=" not in item:
-            raise UserError(f"--set expects KEY=VALUE, got {item!r}")
+            raise UserError(f"an override is KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
         set_path(config, key.strip(), parse_value(value))
     return config
 
 
+# ---- the sections the trainer reads -------------------------------------------------------------
 def augment_config(config: Mapping[str, Any]) -> AugmentConfig:
     return AugmentConfig.from_dict(config["augment"])
 
@@ -120,7 +294,7 @@ def field_config(config: Mapping[str, Any]) -> FieldConfig:
     if head_stride is not None and int(head_stride) != fields.stride:
         raise UserError(f"fields.stride ({fields.stride}) differs from network.head.stride ({head_stride}): "
                         f"the targets must lie on the network's field grid; set both, e.g. "
-                        f"--set fields.stride={head_stride} --set network.head.stride={head_stride}")
+                        f"fields.stride={head_stride} and network.head.stride={head_stride}")
     return fields
 
 
@@ -128,6 +302,19 @@ def loss_config(config: Mapping[str, Any]) -> LossConfig:
     return LossConfig.from_dict(config["loss"])
 
 
+# ---- decoder thresholds -------------------------------------------------------------------------
 def decoder_settings(config: Mapping[str, Any], dataset: str | None = None) -> dict[str, Any]:
-    """The decoder thresholds for a dataset (default: the config's own dataset)."""
+    """The recipe's decoder thresholds for a dataset (default: the config's own dataset), as a dict."""
     return recipe_decoder_settings(config, dataset or config.get("dataset", ""))
+
+
+def decoder_config(config: Mapping[str, Any] | None, dataset: str | None = None,
+                   overrides: Mapping[str, Any] | None = None) -> DecoderConfig:
+    """The decoder settings in force for a recipe and dataset, with overrides (None: not given) on top."""
+    return resolve_decoder_config(config, dataset, overrides)
+
+
+def decoder_config_for(model: str, dataset: str | None = None,
+                       overrides: Mapping[str, Any] | None = None) -> DecoderConfig:
+    """The decoder settings of a keypoint model's recipe file for a dataset, with overrides on top."""
+    return resolve_decoder_config(read_recipe(model), dataset, overrides)

@@ -1,5 +1,6 @@
 """The fields debugger: a network's CIF/CAF fields beside the targets it was trained on.
 
+    >>> from pifhands.training.field_views import training_view
     >>> view = training_view(net, image, sample, augment_config, field_config, seed=3)   # doctest: +SKIP
     >>> render_cif_panel(view, view.model.index("wrist"), "cif_wrist.png")            # doctest: +SKIP
 
@@ -31,7 +32,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from pifhands.annotations.sample import Sample
-from pifhands.skeletons import KeypointModel, get_model
+from pifhands.skeletons import KeypointModel
 from pifhands.viz.figure import new_figure, save_figure
 
 POSITIVE = (1.0, 1.0, 1.0)
@@ -58,35 +59,6 @@ class FieldsView:
     @property
     def grid(self) -> tuple[int, int]:
         return self.cif.shape[2:]
-
-
-def predicted_fields(net, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Decoded fields of the network for one RGB uint8 image exactly as given (no resizing)."""
-    import torch
-
-    x = torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None].float().div_(255.0)
-    device = next(net.parameters()).device
-    with torch.no_grad():
-        f = net.fields(x.to(device))
-    return f["cif"][0].cpu().numpy(), f["caf"][0].cpu().numpy()
-
-
-def training_view(net, image: np.ndarray, sample: Sample, augment_config, field_config, seed: int = 0,
-                  train: bool = True, description: str = "") -> FieldsView:
-    """Augment (image, sample) as training does with `numpy.random.default_rng(seed)`, encode the
-    targets and run the network on the augmented image."""
-    from pifhands.training.augment import augment
-    from pifhands.fields.encoder import encode_sample
-
-    rng = np.random.default_rng(seed)
-    aug_image, aug = augment(image, sample, augment_config, rng, train=train)
-    h, w = aug_image.shape[:2]
-    targets = encode_sample(aug, w, h, field_config)
-    cif, caf = predicted_fields(net, aug_image)
-    if cif.shape[2:] != targets.cif_conf.shape[1:]:
-        raise ValueError(f"network field grid {cif.shape[2:]} differs from the target grid "
-                         f"{targets.cif_conf.shape[1:]}: network stride {net.stride}, field stride {field_config.stride}")
-    return FieldsView(aug_image, aug, targets, cif, caf, int(field_config.stride), get_model(aug.model), description)
 
 
 def state_image(conf: np.ndarray) -> np.ndarray:
@@ -216,6 +188,28 @@ def _arrows(ax, x0, y0, x1, y1, color: str, width: float = 0.004) -> None:
 
 
 # ---- panels ----------------------------------------------------------------------------------------------
+def _panel_figure(dpi: int):
+    """The five-axes figure of a detail panel."""
+    fig = _figure(17.0, 3.9, dpi)
+    return fig, fig.subplots(1, 5)
+
+
+def _input_axes(ax, view: FieldsView) -> None:
+    """The input image with the sample's ignore regions."""
+    _image_axes(ax, view)
+    _ignore_regions(ax, view)
+
+
+def _confidence_axes(fig, axes, view: FieldsView, t_conf: np.ndarray, p_conf: np.ndarray):
+    """Axes 2-4 of a detail panel: the target with its mask, the predicted confidence (with a
+    colour bar), the image under the vectors; returns the target-positive cells (i, j)."""
+    _target_axes(axes[1], view, t_conf, "target: white pos, black neg, red ignored")
+    im = _conf_axes(axes[2], view, p_conf, f"predicted confidence (max {np.nanmax(p_conf):.2f})")
+    fig.colorbar(im, ax=axes[2], fraction=0.046, pad=0.02)
+    _image_axes(axes[3], view, alpha=0.5)
+    return np.nonzero(np.nan_to_num(t_conf, nan=0.0) > 0.5)
+
+
 def render_cif_panel(view: FieldsView, k: int, path: str | Path, dpi: int = 80) -> Path:
     """The CIF detail panel of keypoint type k (see the module docstring)."""
     from matplotlib.patches import Circle
@@ -224,26 +218,18 @@ def render_cif_panel(view: FieldsView, k: int, path: str | Path, dpi: int = 80) 
     name = km.keypoints[k]
     t_conf = view.targets.cif_conf[k]
     p_conf = view.cif[k, 0]
-    fig = _figure(17.0, 3.9, dpi)
-    axes = fig.subplots(1, 5)
+    fig, axes = _panel_figure(dpi)
     # 1: image with the ground truth of this type
-    _image_axes(axes[0], view)
-    _ignore_regions(axes[0], view)
+    _input_axes(axes[0], view)
     col = _color(km.keypoint_colors[k])
     for a in view.sample.annotations:
         if a.visible[k]:
             axes[0].plot(a.keypoints[k, 0], a.keypoints[k, 1], "o", color=col, markeredgecolor="black", markersize=6)
     axes[0].set_title(f"input, ground truth '{name}'", fontsize=8)
     fig.suptitle(f"CIF '{name}' (type {k}): {view.description}", fontsize=9)
-    # 2: target and mask
-    _target_axes(axes[1], view, t_conf, "target: white pos, black neg, red ignored")
-    # 3: prediction
-    im = _conf_axes(axes[2], view, p_conf, f"predicted confidence (max {np.nanmax(p_conf):.2f})")
-    fig.colorbar(im, ax=axes[2], fraction=0.046, pad=0.02)
-    # 4: regression vectors
+    # 2: target and mask; 3: prediction; 4: regression vectors over the image
+    pi, pj = _confidence_axes(fig, axes, view, t_conf, p_conf)
     ax = axes[3]
-    _image_axes(ax, view, alpha=0.5)
-    pi, pj = np.nonzero(np.nan_to_num(t_conf, nan=0.0) > 0.5)
     _arrows(ax, pj * s, pi * s, view.targets.cif_xy[k, 0, pi, pj], view.targets.cif_xy[k, 1, pi, pj], "#20c020")
     qi, qj = _confident_cells(p_conf)
     px, py = view.cif[k, 1, qi, qj], view.cif[k, 2, qi, qj]
@@ -267,10 +253,8 @@ def render_caf_panel(view: FieldsView, b: int, path: str | Path, dpi: int = 80) 
     name = f"{km.keypoints[ia]} -> {km.keypoints[ib]}"
     t_conf = view.targets.caf_conf[b]
     p_conf = view.caf[b, 0]
-    fig = _figure(17.0, 3.9, dpi)
-    axes = fig.subplots(1, 5)
-    _image_axes(axes[0], view)
-    _ignore_regions(axes[0], view)
+    fig, axes = _panel_figure(dpi)
+    _input_axes(axes[0], view)
     col = _color(km.bone_colors[b])
     for a in view.sample.annotations:
         ends = a.bone_ends
@@ -278,12 +262,8 @@ def render_caf_panel(view: FieldsView, b: int, path: str | Path, dpi: int = 80) 
             axes[0].plot(a.keypoints[[ia, ib], 0], a.keypoints[[ia, ib], 1], "-", color=col, linewidth=2.5)
     axes[0].set_title("input, ground truth bone", fontsize=8)
     fig.suptitle(f"CAF {name} (bone {b}): {view.description}", fontsize=9)
-    _target_axes(axes[1], view, t_conf, "target: white pos, black neg, red ignored")
-    im = _conf_axes(axes[2], view, p_conf, f"predicted confidence (max {np.nanmax(p_conf):.2f})")
-    fig.colorbar(im, ax=axes[2], fraction=0.046, pad=0.02)
+    pi, pj = _confidence_axes(fig, axes, view, t_conf, p_conf)
     ax = axes[3]
-    _image_axes(ax, view, alpha=0.5)
-    pi, pj = np.nonzero(np.nan_to_num(t_conf, nan=0.0) > 0.5)
     cx, cy = pj * s, pi * s
     _arrows(ax, cx, cy, view.targets.caf_xy1[b, 0, pi, pj], view.targets.caf_xy1[b, 1, pi, pj], "#20c020")
     _arrows(ax, cx, cy, view.targets.caf_xy2[b, 0, pi, pj], view.targets.caf_xy2[b, 1, pi, pj], "#3070ff")
