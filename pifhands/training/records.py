@@ -32,12 +32,13 @@ def synthetic_cache(config: Mapping[str, Any], split: str, n: int) -> Path:
                    f"-v{GENERATOR_VERSION}")
 
 
-def synthetic_records(config: Mapping[str, Any], split: str, n: int, workers: int | None = None) -> list[Record]:
+def synthetic_records(config: Mapping[str, Any], split: str, n: int, workers: int | None = None,
+                      progress: bool = True) -> list[Record]:
     """Write (once, cached) and read back n synthetic images of the recipe's preset.
 
     A cache folder counts only once its set is complete (`pifhands.synthetic.writer.is_complete`);
     an interrupted render is rendered again. `workers` render processes (None: the recipe's
-    `data.synthetic_workers`, else one per CPU).
+    `data.synthetic_workers`, else one per CPU); `progress` shows the render's progress bar.
     """
     try:
         from pifhands.synthetic import writer
@@ -49,16 +50,17 @@ def synthetic_records(config: Mapping[str, Any], split: str, n: int, workers: in
     if not writer.is_complete(out, n, seed=seed, preset=preset, split=split):
         workers = data.get("synthetic_workers") if workers is None else workers
         LOG.info("rendering %d synthetic %s images (%s) to %s", n, split, preset, out)
-        writer.write_synthetic(out, n_images=n, seed=seed, preset=preset, split=split, progress=True,
+        writer.write_synthetic(out, n_images=n, seed=seed, preset=preset, split=split, progress=progress,
                                workers=None if workers is None else int(workers))
     samples = samples_from_coco(json.loads((out / "annotations" / f"{model}.json").read_text()), model=model)
     return [(str(out / "images" / s.file_name), s) for s in samples]
 
 
-def dataset_records(config: Mapping[str, Any], split: str, n: int | None = None) -> list[Record]:
+def dataset_records(config: Mapping[str, Any], split: str, n: int | None = None, *,
+                    progress: bool = True) -> list[Record]:
     dataset = config["dataset"]
     if dataset == "synthetic":
-        return synthetic_records(config, split, int(n or config["data"]["train_images"]))
+        return synthetic_records(config, split, int(n or config["data"]["train_images"]), progress=progress)
     data = config["data"]
     strategy = data.get("strategy", "default")
     if "+" in dataset or strategy != "default":
