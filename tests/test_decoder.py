@@ -188,3 +188,25 @@ def test_finish_keep_all_is_the_plain_decoding_before_its_last_cut():
             np.testing.assert_array_equal(a.keypoints, b.keypoints)
             assert a.score == b.score
     assert longer > 0
+
+
+def test_one_decoder_decodes_images_in_a_row_without_carrying_state():
+    """A, then B (another grid size), then A again: A's results are identical, and decoding
+    leaves nothing of an image on the decoder."""
+    a = Sample(1, "x", 241, 241, "hand", [posed_instance("hand", (120, 120), 90),
+                                          _unlabel(posed_instance("hand", (60, 70), 50, angle=0.5), ["wrist"])])
+    b = Sample(2, "y", 401, 161, "hand", [posed_instance("hand", (100 + 90 * i, 80), 60, angle=0.3 * i)
+                                          for i in range(3)])
+    fields_a, fields_b = oracle_fields(a, noise=1.0, seed=1), oracle_fields(b, noise=1.0, seed=2)
+    dec = CompositeFieldDecoder("hand", 8, DecoderConfig(seed_threshold=0.1))
+    held = dict(vars(dec))
+    first = dec.decode(*fields_a)
+    assert len(first) > 0 and len(dec.decode(*fields_b)) > 0
+    grown_b = dec.grow(*fields_b)
+    again = dec.decode(*fields_a)
+    assert vars(dec).keys() == held.keys() and all(vars(dec)[k] is v for k, v in held.items())
+    assert len(again) == len(first)
+    for x, y in zip(first, again):
+        assert x.score == y.score and x.extra == y.extra
+        np.testing.assert_array_equal(x.keypoints, y.keypoints)
+    assert len(dec.finish(grown_b)) == len(dec.decode(*fields_b))  # an earlier image's growth still finishes
