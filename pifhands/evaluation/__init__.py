@@ -7,12 +7,35 @@ Modules: `coco` (OKS AP/AR with pycocotools, per part), `pck` (PCK, PCKh, EPE), 
 metric set of a dataset), `oracle` (ground truth encoded and decoded), `networks` (a
 `Predictor` over (image, sample) pairs), `fieldcache` (network fields computed once),
 `grid` (decoder threshold search), `scale_scan` (AP against input and hand size),
-`matching` (OKS matrices).
+`matching` (OKS matrices). The names below are imported on first use, so that importing one
+module (say `coco`) does not load the network code.
 """
-from pifhands.evaluation.coco import evaluate_oks, evaluate_oks_parts
-from pifhands.evaluation.networks import evaluate_checkpoint, evaluate_predictor
-from pifhands.evaluation.oracle import run_oracle
-from pifhands.evaluation.report import score_predictions
+from __future__ import annotations
 
-__all__ = ["evaluate_checkpoint", "evaluate_oks", "evaluate_oks_parts", "evaluate_predictor", "run_oracle",
-           "score_predictions"]
+import importlib
+from typing import Any
+
+#: public name -> the module that defines it
+_PUBLIC = {
+    "evaluate_oks": "pifhands.evaluation.coco",
+    "evaluate_oks_parts": "pifhands.evaluation.coco",
+    "evaluate_checkpoint": "pifhands.evaluation.networks",
+    "evaluate_predictor": "pifhands.evaluation.networks",
+    "run_oracle": "pifhands.evaluation.oracle",
+    "score_predictions": "pifhands.evaluation.report",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name on first use."""
+    if name in _PUBLIC:
+        value = getattr(importlib.import_module(_PUBLIC[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pifhands.evaluation' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))
