@@ -10,11 +10,14 @@ follows COCO: 0 not labelled, 1 labelled but occluded, 2 labelled and visible.
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import numpy as np
+
+from pifhands.errors import UserError
 
 
 #: MPII joint ids (the order of body-mpii)
@@ -112,6 +115,15 @@ class RawImage:
 
 
 # ---- small helpers shared by the adapters --------------------------------------------------------
+def read_json_file(path: Path | str, what: str = "") -> Any:
+    """The parsed content of a JSON file; an error naming the file (as `what` + path) if it cannot be read."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise UserError(f"cannot read {what}{path}: {exc}") from None
+
+
 def as_points(data: Any, n: int, flag_map: str = "label") -> np.ndarray:
     """(n, 3) float array from a nested list [[x, y, flag], ...] or a flat list.
 

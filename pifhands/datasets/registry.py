@@ -15,7 +15,6 @@ in docs/datasets.md; `image_root=` overrides it.
 from __future__ import annotations
 
 import inspect
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -27,7 +26,7 @@ from pifhands.skeletons import KeypointModel
 from pifhands.annotations.sample import Sample
 from pifhands.datasets.readers import cmu_hands, coco, mpii, panoptic
 from pifhands.datasets.mapping import to_samples
-from pifhands.datasets.records import Coverage, RawHand, RawImage, RawPerson, hip_ankle_swapped
+from pifhands.datasets.records import Coverage, RawHand, RawImage, RawPerson, hip_ankle_swapped, read_json_file
 
 __all__ = ["DATASET_NAMES", "SYNTHETIC_NAMES", "FORMATS", "DATA_ROOT_DIRS", "FormatSpec", "detect_format",
            "load_raw", "load_source", "load_records", "split_annotations", "image_path", "find_annotations", "register_format", "base_dataset",
@@ -119,10 +118,7 @@ class JsonDocument:
 
     def data(self) -> Any:
         if self._data is self._UNREAD:
-            try:
-                self._data = json.loads(self.path.read_text())
-            except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise UserError(f"cannot read {self.path} as JSON: {exc}") from None
+            self._data = read_json_file(self.path)
         return self._data
 
 

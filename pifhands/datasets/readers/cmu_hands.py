@@ -19,7 +19,6 @@ is detected by geometry and repaired by default (`fix_order=False` only flags it
 """
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from pifhands.errors import UserError
-from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, head_box_flat, resolve_image_root)
+from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, head_box_flat, read_json_file, resolve_image_root)
 
 _MPII_NAME = re.compile(r"^(?P<image>.+)_(?P<person>\d{2})_(?P<side>[lr])$")
 _ONE_PERSON_NAME = re.compile(r"^(?P<image>.+)_(?P<side>[lr])$")
@@ -60,10 +59,7 @@ def body_points(data: Any) -> np.ndarray:
 
 
 def _read_hand_json(path: Path) -> dict[str, Any]:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserError(f"cannot read hand file {path}: {exc}") from None
+    return read_json_file(path, "hand file ")
 
 
 def _hand_dirs(path: Path, split: str | None) -> list[Path]:
@@ -145,7 +141,7 @@ def read_hand_coco(path: Path, image_root: Path | str | None = None, data: dict[
     """The COCO-style conversion of hand_labels (mmpose 'panoptic'): hands regrouped per image."""
     path = Path(path)
     if data is None:
-        data = json.loads(path.read_text())
+        data = read_json_file(path)
     images_by_id = {int(im["id"]): im for im in data.get("images", [])}
     groups: dict[str, dict[str, list[tuple[dict[str, Any], dict[str, Any], str | None]]]] = {}
     for ann in data.get("annotations", []):

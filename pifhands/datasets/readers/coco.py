@@ -23,7 +23,6 @@ holds the first images (or `image_root=`).
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +30,7 @@ import numpy as np
 
 from pifhands.errors import UserError
 from pifhands.annotations.handbox import ARM_JOINTS, estimate_hand_box
-from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, resolve_image_root)
+from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, read_json_file, resolve_image_root)
 
 #: COCO body joint index for each MPII joint (-1: COCO has no such joint)
 COCO_FOR_MPII = np.array([16, 14, 12, 11, 13, 15, -1, -1, -1, -1, 10, 8, 6, 5, 7, 9])
@@ -43,13 +42,11 @@ WHOLEBODY = Coverage(body=COCO_BODY_COVERAGE, left_hand=True, right_hand=True)
 HAND_SET = Coverage(unsided_hands=True)
 
 
-def _load(path: Path, data: dict[str, Any] | None) -> dict[str, Any]:
-    if data is not None:
-        return data
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserError(f"cannot read {path}: {exc}") from None
+def _open(path: Path, data: dict[str, Any] | None, image_root: Path | str | None) -> tuple[dict[str, Any], Path]:
+    """A COCO file's content (`data` when the caller parsed it already) and its image root."""
+    path = Path(path)
+    data = read_json_file(path) if data is None else data
+    return data, _coco_root(path, data, image_root)
 
 
 def _coco_root(path: Path, data: dict[str, Any], image_root: Path | str | None) -> Path:
@@ -101,9 +98,7 @@ def _raw_image(im: dict[str, Any], persons: list[RawPerson], coverage: Coverage,
 
 def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
     """COCO-WholeBody keypoint file (v1.0)."""
-    path = Path(path)
-    data = _load(path, data)
-    root = _coco_root(path, data, image_root)
+    data, root = _open(path, data, image_root)
     images = []
     for im, anns, crowd in _annotated_images(data):
         persons = []
@@ -156,9 +151,7 @@ def read_hand_set(path: Path, image_root: Path | str | None = None, data: dict[s
     """A COCO-style 21-keypoint hand file, one hand per annotation."""
     if finger_order not in ("base-first", "tip-first"):
         raise UserError(f"finger_order must be base-first or tip-first, not {finger_order!r}")
-    path = Path(path)
-    data = _load(path, data)
-    root = _coco_root(path, data, image_root)
+    data, root = _open(path, data, image_root)
     images = []
     for im, anns, crowd in _annotated_images(data):
         persons = []

@@ -20,7 +20,7 @@ import scipy.io as sio
 from scipy.spatial import cKDTree
 
 from pifhands.errors import UserError
-from pifhands.datasets.records import (N_BODY, Coverage, RawImage, RawPerson, check_body_order, fill_sizes, pckh_head_size, resolve_image_root)
+from pifhands.datasets.records import (N_BODY, Coverage, RawImage, RawPerson, check_body_order, fill_sizes, pckh_head_size, read_json_file, resolve_image_root)
 
 FULL_BODY = Coverage(body=Coverage.full_body())
 
@@ -279,10 +279,7 @@ def read_json(path: Path, image_root: Path | str | None = None, head_boxes: Path
     Head boxes are joined from a validation .mat (`head_boxes=`, else `gt_<stem>.mat` or
     `gt_valid.mat` beside the file, as in HRNet's annot/ folder) by identical joint positions.
     """
-    try:
-        rows = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserError(f"cannot read {path}: {exc}") from None
+    rows = read_json_file(path)
     if not isinstance(rows, list):
         raise UserError(f"{path}: an MPII JSON conversion is a list of persons")
     if head_boxes is None:

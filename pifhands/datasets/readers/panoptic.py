@@ -9,13 +9,12 @@ right hand is annotated: for `hand-body-nzl` only right-hand types are known. Co
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 
 from pifhands.errors import UserError
-from pifhands.datasets.records import (N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, fill_sizes, resolve_image_root)
+from pifhands.datasets.records import (N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, fill_sizes, read_json_file, resolve_image_root)
 
 RIGHT_ONLY = Coverage(right_hand=True)
 
@@ -24,11 +23,7 @@ def read_hands_v143(path: Path, image_root: Path | str | None = None, data: dict
                     split: str | None = None) -> list[RawImage]:
     """Read a hands_v143 file; `split` 'train' / 'val' filters on isValidation where present."""
     path = Path(path)
-    if data is None:
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise UserError(f"cannot read {path}: {exc}") from None
+    data = read_json_file(path) if data is None else data
     entries = data.get("root") if isinstance(data, dict) else None
     if not isinstance(entries, list):
         raise UserError(f"{path}: a hands_v143 file has a 'root' list")
