@@ -92,39 +92,11 @@ def read_hand_tree(path: Path, image_root: Path | str | None = None, split: str 
         groups.setdefault(key, {}).setdefault(person, []).append((f, data, side))
     images: list[RawImage] = []
     for (folder, image), people in groups.items():
-        persons, hand_files, has_body, is_mpii = [], [], False, False
-        for person_key in sorted(people):
-            hands, body, extra = [], None, {"person_key": person_key}
-            for f, data, name_side in people[person_key]:
-                side = name_side
-                if "is_left" in data:
-                    side = "left" if int(data["is_left"]) else "right"
-                    if name_side is not None and side != name_side:
-                        extra.setdefault("problems", []).append(f"{f.name}: is_left disagrees with the file name")
-                hand_extra = {"hand_file": f.name}
-                if data.get("hand_box_center") is not None:
-                    hand_extra["hand_box_center"] = [float(v) for v in data["hand_box_center"]]
-                hands.append(RawHand(as_points(data["hand_pts"], N_HAND, "label"), side=side, extra=hand_extra))
-                jpg = f.with_suffix(".jpg")
-                hand_files.append(str(jpg.resolve().relative_to(root)) if jpg.resolve().is_relative_to(root)
-                                  else str(jpg.resolve()))
-                if data.get("mpii_body_pts") is not None and np.size(data["mpii_body_pts"]):
-                    b = body_points(data["mpii_body_pts"])
-                    if body is not None and not np.allclose(b, body):
-                        extra.setdefault("problems", []).append(f"{f.name}: mpii_body_pts differ between hands")
-                    body = b if body is None else body
-                for k in ("mpii_image", "mpii_annorect_idx", "head_size", "is_mpii"):
-                    if data.get(k) is not None:
-                        extra[k] = data[k]
-                box = head_box_flat(data.get("head_box"))
-                if box is not None:
-                    extra["head_box"] = box
-            if "is_mpii" in extra:
-                extra["is_mpii"] = bool(extra["is_mpii"])
-            has_body |= body is not None
-            is_mpii |= bool(extra.get("is_mpii", False))
-            persons.append(RawPerson(body=body if body is not None else np.zeros((N_BODY, 3)), hands=hands,
-                                     extra=extra))
+        hand_files: list[str] = []
+        read = [_tree_person(key, people[key], root, hand_files) for key in sorted(people)]
+        persons = [person for person, _ in read]
+        has_body = any(given for _, given in read)
+        is_mpii = any(bool(p.extra.get("is_mpii", False)) for p in persons)
         check_body_order(persons, fix_order)
         hand_files.sort()
         cov = Coverage(body=(has_body,) * N_BODY, left_hand=True, right_hand=True)
@@ -135,6 +107,41 @@ def read_hand_tree(path: Path, image_root: Path | str | None = None, split: str 
                                                           if p.extra.get("mpii_image")), "")}))
     fill_sizes(images)
     return images
+
+
+def _tree_person(person_key: str, entries: list[tuple[Path, dict[str, Any], str | None]], root: Path,
+                 hand_files: list[str]) -> tuple[RawPerson, bool]:
+    """One person of the per-hand tree from its hand files (their image names go to `hand_files`),
+    and whether the files give the person's body."""
+    hands, body, extra = [], None, {"person_key": person_key}
+    for f, data, name_side in entries:
+        side = name_side
+        if "is_left" in data:
+            side = "left" if int(data["is_left"]) else "right"
+            if name_side is not None and side != name_side:
+                extra.setdefault("problems", []).append(f"{f.name}: is_left disagrees with the file name")
+        hand_extra = {"hand_file": f.name}
+        if data.get("hand_box_center") is not None:
+            hand_extra["hand_box_center"] = [float(v) for v in data["hand_box_center"]]
+        hands.append(RawHand(as_points(data["hand_pts"], N_HAND, "label"), side=side, extra=hand_extra))
+        jpg = f.with_suffix(".jpg")
+        hand_files.append(str(jpg.resolve().relative_to(root)) if jpg.resolve().is_relative_to(root)
+                          else str(jpg.resolve()))
+        if data.get("mpii_body_pts") is not None and np.size(data["mpii_body_pts"]):
+            b = body_points(data["mpii_body_pts"])
+            if body is not None and not np.allclose(b, body):
+                extra.setdefault("problems", []).append(f"{f.name}: mpii_body_pts differ between hands")
+            body = b if body is None else body
+        for k in ("mpii_image", "mpii_annorect_idx", "head_size", "is_mpii"):
+            if data.get(k) is not None:
+                extra[k] = data[k]
+        box = head_box_flat(data.get("head_box"))
+        if box is not None:
+            extra["head_box"] = box
+    if "is_mpii" in extra:
+        extra["is_mpii"] = bool(extra["is_mpii"])
+    person = RawPerson(body=body if body is not None else np.zeros((N_BODY, 3)), hands=hands, extra=extra)
+    return person, body is not None
 
 
 def read_hand_coco(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
