@@ -14,8 +14,17 @@ from pifhands.training.datasets import EpochSampler, PoseDataset
 from pifhands.skeletons import get_model
 from pifhands.training import recipe as cfg
 from pifhands.training.schedule import lr_factor
-from pifhands.training.trainer import Trainer, TrainingDiverged
+from pifhands.training.trainer import Trainer, TrainingDiverged, set_threads
 from tests.helpers import posed_instance
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """The tiny runs here are fastest on one thread (the Trainer leaves the thread count to its caller)."""
+    threads = torch.get_num_threads()
+    set_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 def toy_records(n: int, model: str = "hand", size: int = 97, seed: int = 0):
@@ -291,3 +300,112 @@ def test_a_training_set_smaller_than_one_batch_stops_with_a_message(tmp_path):
     records = list(synthetic.iter_samples("bench", "val", 2, "hand"))
     with pytest.raises(UserError, match="fewer than one batch"):
         Trainer(c, tmp_path / "run", records, progress=False)
+
+
+def _global_state():
+    return torch.get_rng_state(), np.random.get_state()[1].copy(), torch.get_num_threads()
+
+
+def test_constructing_a_trainer_changes_no_process_state_and_its_weights_follow_the_seed(tmp_path):
+    """The network's initial weights come from train.seed alone; torch's and NumPy's global generators
+    and torch's thread count are as they were (the caller sets them, with prepare_process)."""
+    recs = toy_records(4)
+    conf = tiny_config(threads=1)
+    torch.manual_seed(123)
+    np.random.seed(123)
+    before = _global_state()
+    a = Trainer(conf, tmp_path / "a", recs, progress=False)
+    after = _global_state()
+    assert torch.equal(before[0], after[0]) and np.array_equal(before[1], after[1]) and before[2] == after[2]
+    torch.rand(5)  # the global generator elsewhere: no effect on the next run's weights
+    b = Trainer(conf, tmp_path / "b", recs, progress=False)
+    c = Trainer(tiny_config(seed=1), tmp_path / "c", recs, progress=False)
+    for k, v in a.net.state_dict().items():
+        assert torch.equal(v, b.net.state_dict()[k]), k
+    assert not all(torch.equal(v, c.net.state_dict()[k]) for k, v in a.net.state_dict().items())
+
+
+def test_prepare_process_sets_threads_and_global_seeds():
+    from pifhands.training.trainer import prepare_process
+
+    threads = torch.get_num_threads()
+    try:
+        prepare_process(tiny_config(seed=5, threads=1))
+        assert torch.get_num_threads() == 1
+        x, y = torch.rand(3), np.random.rand(3)
+        prepare_process(tiny_config(seed=5, threads=None))
+        assert torch.equal(x, torch.rand(3)) and np.array_equal(y, np.random.rand(3))
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_logged_loss_is_the_mean_over_the_steps_of_its_window(tmp_path):
+    """3 steps per epoch, a record every 2 steps: the records at an epoch's end and at the first full
+    window of the next epoch average the steps they hold (1 and 2 steps), not log_every steps."""
+    recs = toy_records(6)
+    conf = tiny_config(epochs=2, log_every=2, val_images=0)
+    t = Trainer(conf, tmp_path, recs, progress=False)
+    real_step = t.train_step
+    totals = []
+
+    def recorded(*a, **k):
+        parts = real_step(*a, **k)
+        totals.append(parts["total"])
+        return parts
+
+    t.train_step = recorded
+    t.run()
+    log = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    train = [(r["step"], r["loss"]["total"]) for r in log if r["type"] == "train"]
+    assert [s for s, _ in train] == [2, 3, 4, 6]
+    expected = [np.mean(totals[0:2]), totals[2], totals[3], np.mean(totals[4:6])]
+    np.testing.assert_allclose([v for _, v in train], expected, rtol=1e-12)
+
+
+def test_loss_window_means_and_restarts():
+    from pifhands.training.log import LossWindow
+
+    w = LossWindow()
+    assert not w
+    w.add({"total": 1.0, "lr": 0.1})
+    w.add({"total": 3.0, "lr": 0.3})
+    assert w and w.take_mean() == pytest.approx({"total": 2.0, "lr": 0.2})
+    assert not w
+    w.add({"total": 5.0})
+    assert w.take_mean() == {"total": 5.0}
+
+
+def _import_order_probe(argv: list[str]) -> dict:
+    """Run `pifhands ARGV` in a fresh interpreter (no OMP_WAIT_POLICY set); report the variable when torch
+    was first imported (None: not set then; 'never': torch not imported) and at the end."""
+    import os
+    import subprocess
+    import sys
+
+    code = f"""
+import json, os, sys
+seen = {{}}
+class Probe:
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" and "at_torch" not in seen:
+            seen["at_torch"] = os.environ.get("OMP_WAIT_POLICY")
+        return None
+sys.meta_path.insert(0, Probe())
+from pifhands.cli.main import main
+try:
+    main({argv!r})
+except SystemExit:
+    pass
+print(json.dumps({{"at_torch": seen.get("at_torch", "never"), "at_end": os.environ.get("OMP_WAIT_POLICY")}}))
+"""
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True,
+                         timeout=300)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_only_the_train_command_asks_openmp_to_wait_passively_before_torch_loads(tmp_path):
+    train = _import_order_probe(["train", "--help"])
+    assert train["at_end"] == "PASSIVE" and train["at_torch"] in ("PASSIVE", "never")
+    other = _import_order_probe(["plot-log", str(tmp_path / "missing.jsonl")])
+    assert other["at_end"] is None

@@ -4,12 +4,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from pifhands import __version__
 from pifhands.errors import UserError
 
-#: one module per subcommand under pifhands/commands, each with register(subparsers)
+#: one module per subcommand under pifhands/cli, each with register(subparsers)
 COMMAND_MODULES = (
     "synth",
     "eval",
@@ -19,6 +20,27 @@ COMMAND_MODULES = (
     "show_masks",
     "grid", "scan_scale", "show_fields", "plot_log",
 )
+
+
+#: subcommands whose process asks OpenMP to wait passively (see `prefer_passive_openmp`)
+PASSIVE_OPENMP_COMMANDS = ("train",)
+
+
+def prefer_passive_openmp() -> bool:
+    """Ask OpenMP to wait passively (unless OMP_WAIT_POLICY is set); False if torch is already imported.
+
+    OpenMP threads that spin while waiting starve each other on a busy 2-core machine (training
+    steps ran 10-30x slower). The OpenMP runtime reads the variable once, when torch loads it, and
+    the subcommand modules may import torch as the parser is built: `main` therefore calls this
+    for the training command before it builds the parser, and for no other command.
+    """
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    return "torch" not in sys.modules
+
+
+def requested_command(argv: list[str]) -> str | None:
+    """The subcommand named on a command line before it is parsed (its first word that is not an option)."""
+    return next((a for a in argv if not a.startswith("-")), None)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if requested_command(argv) in PASSIVE_OPENMP_COMMANDS:
+        prefer_passive_openmp()  # before any module imports torch (building the parser may)
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,

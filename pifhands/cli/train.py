@@ -1,14 +1,14 @@
-"""`pifhands train`: train a network from a recipe (configs/<model>.json), overridable flag by flag."""
+"""`pifhands train`: train a network from a recipe (configs/<model>.json), overridable flag by flag.
+
+The process-wide settings of a run are made here, not by the library: OpenMP's passive waiting
+(`pifhands.cli.main` asks for it before any module imports torch, see `prefer_passive_openmp`),
+then torch's thread count and the global seeds (`pifhands.training.trainer.prepare_process`).
+"""
 from __future__ import annotations
 
 import argparse
-import os
 import logging
 from pathlib import Path
-
-# OpenMP threads that spin while waiting starve each other on a busy 2-core machine (steps ran
-# 10-30x slower); passive waiting must be chosen before torch starts its thread pool.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from pifhands.masking.strategies import STRATEGIES
 from pifhands.errors import UserError
@@ -87,7 +87,7 @@ def build_config(args: argparse.Namespace) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from pifhands.training.records import dataset_records
-    from pifhands.training.trainer import Trainer, TrainingDiverged
+    from pifhands.training.trainer import Trainer, TrainingDiverged, prepare_process
 
     config = build_config(args)
     out = Path(args.out)
@@ -95,12 +95,13 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--resume: {out / 'last.pt'} does not exist")
     train = dataset_records(config, "train", int(config["data"]["train_images"]))
     val = dataset_records(config, "val", int(config["train"]["val_images"])) if config["train"]["val_images"] else []
+    prepare_process(config)  # threads and global seeds, as the recipe says
     trainer = Trainer(config, out, train, val, resume=args.resume, progress=not args.no_progress)
     try:
         stats = trainer.run()
     except TrainingDiverged as exc:
         trainer.write_plots()
-        raise UserError(str(exc)) from None
+        raise UserError(f"{exc} (--resume)") from None
     if stats:
         print(f"finished: epoch {trainer.epoch}, {trainer.images_seen} images, "
               f"AP {stats.get('AP', float('nan')):.3f}, AR {stats.get('AR', float('nan')):.3f}; "

@@ -4,6 +4,12 @@ A run's state is fully in its checkpoint (weights, EMA, optimiser, step counters
 data order and augmentation depend only on (seed, epoch, index), so `resume` continues exactly:
 a run interrupted at any point and resumed from its last checkpoint ends with the same weights
 as one that never stopped.
+
+Constructing a `Trainer` changes no process-wide state. Its network's initial weights are drawn
+from `train.seed` (on a fork of torch's generator, which is left as it was); torch's thread count
+and the global generators are the caller's to set, once per process, with `prepare_process(config)`
+(or `set_threads` and `seed_everything`). A resumed run restores the global generators' states of
+its checkpoint when `run` starts.
 """
 from __future__ import annotations
 
@@ -18,13 +24,14 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from pifhands.training.datasets import EpochSampler, PoseDataset, collate, to_float
+from pifhands.training.datasets import EpochSampler, PoseDataset, collate, load_rgb, to_float
 from pifhands.errors import UserError
 from pifhands.network.checkpoint import read_checkpoint, rng_state, save_checkpoint, set_rng_state
 from pifhands.network.losses import composite_loss
 from pifhands.network.model import NetworkConfig, PoseNetwork
 from pifhands.training import recipe as cfg
 from pifhands.training.ema import WeightEMA
+from pifhands.training.log import LossWindow, append_record, write_plots
 from pifhands.training.schedule import lr_factor
 
 LOG = logging.getLogger(__name__)
@@ -32,6 +39,28 @@ LOG = logging.getLogger(__name__)
 
 class TrainingDiverged(UserError):
     """The loss became NaN or infinite."""
+
+
+def seed_everything(seed: int) -> None:
+    """Seed torch's and NumPy's global generators."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+
+
+def set_threads(n: int | None) -> None:
+    """Set torch's CPU thread count (None or 0: leave torch's default)."""
+    if n:
+        torch.set_num_threads(int(n))
+
+
+def prepare_process(config: Mapping[str, Any]) -> None:
+    """The process-wide settings a recipe asks for: `train.threads`, then the global seeds from `train.seed`.
+
+    Call it once before constructing the `Trainer` (as `pifhands train` does).
+    """
+    t = config["train"]
+    set_threads(t.get("threads"))
+    seed_everything(int(t["seed"]))
 
 
 def pick_device(name: str) -> torch.device:
@@ -73,6 +102,7 @@ class Trainer:
         self.config = json.loads(json.dumps(config))  # a private, JSON-clean copy
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
+        self.log_path = self.out / "log.jsonl"
         # several sources mixed with weights (`pifhands.masking.mixing.FusedRecords`) bring their sampler
         self._weighted_sampler = getattr(train_records, "sampler", None)
         self.train_records = list(train_records)
@@ -80,24 +110,14 @@ class Trainer:
         self.validate_fn = validate_fn
         self.progress = progress
         t = self.config["train"]
-        if t.get("threads"):
-            torch.set_num_threads(int(t["threads"]))
         self.device = pick_device(t.get("device", "auto"))
         self.seed = int(t["seed"])
-        torch.manual_seed(self.seed)
-        np.random.seed(self.seed % 2**32)
-        netcfg = NetworkConfig.from_dict(self.config["network"])
-        self.net = PoseNetwork(self.config["model"], netcfg, pretrained=self.config["network"].get("pretrained")).to(self.device)
-        self.optim_cfg = self.config["optim"]
-        self.optimizer = build_optimizer(self.net, self.optim_cfg)
-        self.ema = WeightEMA(self.net, float(self.optim_cfg["ema_decay"])) if self.optim_cfg.get("ema_decay") else None
-        self.use_amp = bool(self.optim_cfg.get("amp")) and self.device.type == "cuda"
-        self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp)
+        self._build_model()
         self.batch_size = int(t["batch_size"])
         if len(self.train_records) < self.batch_size:
             # full batches only (drop_last): an epoch would hold no step, and training would loop
             raise UserError(f"the training set holds {len(self.train_records)} images, fewer than one batch "
-                            f"of {self.batch_size}; use more images or a smaller --batch-size")
+                            f"of {self.batch_size}; use more images or a smaller batch size (train.batch_size)")
         self.steps_per_epoch = max(1, len(self.train_records) // self.batch_size)
         self.total_steps = self.steps_per_epoch * int(t["epochs"])
         self.epoch = 0
@@ -106,13 +126,26 @@ class Trainer:
         self.images_seen = 0
         self.train_seconds = 0.0
         self.history: list[dict[str, Any]] = []
+        self._rng_to_restore: Mapping[str, Any] | None = None
         self.dataset = PoseDataset(self.train_records, cfg.augment_config(self.config), cfg.field_config(self.config))
         if resume:
             self._resume(self.out / "last.pt" if resume is True else Path(resume))
-        self.log_path = self.out / "log.jsonl"
         self._log({"type": "config", "config": self.config, "resumed_from": str(resume) if resume else None,
                    "n_train": len(self.train_records), "n_val": len(self.val_records),
                    "steps_per_epoch": self.steps_per_epoch, "device": str(self.device)})
+
+    def _build_model(self) -> None:
+        """The network (initial weights drawn from `train.seed`), its optimiser, EMA and AMP scaler."""
+        netcfg = NetworkConfig.from_dict(self.config["network"])
+        with torch.random.fork_rng(devices=[]):  # torch's CPU generator is restored on exit
+            torch.default_generator.manual_seed(self.seed)  # the weights are initialised on the CPU
+            net = PoseNetwork(self.config["model"], netcfg, pretrained=self.config["network"].get("pretrained"))
+        self.net = net.to(self.device)
+        self.optim_cfg = self.config["optim"]
+        self.optimizer = build_optimizer(self.net, self.optim_cfg)
+        self.ema = WeightEMA(self.net, float(self.optim_cfg["ema_decay"])) if self.optim_cfg.get("ema_decay") else None
+        self.use_amp = bool(self.optim_cfg.get("amp")) and self.device.type == "cuda"
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp)
 
     # ---- state -----------------------------------------------------------
     def train_state(self) -> dict[str, Any]:
@@ -143,12 +176,16 @@ class Trainer:
         self.images_seen = int(ts["images_seen"])
         self.train_seconds = float(ts["train_seconds"])
         self.history = list(ts.get("history", []))
-        set_rng_state(ts["rng"])
+        self._rng_to_restore = ts["rng"]  # global generators: set when the run continues, not here
         LOG.info("resumed from %s at epoch %d step %d", path, self.epoch, self.step)
 
     def _log(self, record: dict[str, Any]) -> None:
-        with open(self.out / "log.jsonl", "a") as fh:
-            fh.write(json.dumps(record) + "\n")
+        append_record(self.log_path, record)
+
+    def _log_train(self, loss: Mapping[str, float]) -> None:
+        """A `train` record: the mean loss parts of the steps since the previous one."""
+        self._log({"type": "train", "epoch": self.epoch, "step": self.step, "images_seen": self.images_seen,
+                   "train_seconds": round(self.train_seconds, 2), "loss": dict(loss)})
 
     # ---- loop ------------------------------------------------------------
     def _progress(self) -> float:
@@ -182,6 +219,7 @@ class Trainer:
         return bool(t.get("max_steps")) and self.step >= int(t["max_steps"])
 
     def train_step(self, images: torch.Tensor, targets: Mapping[str, torch.Tensor]) -> dict[str, float]:
+        """One optimiser step on a batch; returns the named loss parts, `lr` and (when clipping) `grad_norm`."""
         self.net.train()
         lr = self._set_lr()
         x = to_float(images.to(self.device, non_blocking=True))
@@ -193,17 +231,10 @@ class Trainer:
             raise TrainingDiverged(
                 f"loss became {parts['total']} at epoch {self.epoch} step {self.step} ({parts}); stopping. "
                 f"The last good checkpoint {self.out / 'last.pt'} is untouched; lower optim.lr or "
-                f"check the data, then --resume")
+                f"check the data, then resume from it")
         self.optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(total).backward()
-        clip = float(self.optim_cfg.get("clip_grad_norm") or 0)
-        if clip > 0:
-            self.scaler.unscale_(self.optimizer)
-            norm = torch.nn.utils.clip_grad_norm_(self.net.parameters(), clip)
-            parts["grad_norm"] = float(norm)
-            if not math.isfinite(parts["grad_norm"]) and not self.use_amp:
-                raise TrainingDiverged(f"gradient norm became {parts['grad_norm']} at step {self.step}; stopping. "
-                                       f"The last good checkpoint {self.out / 'last.pt'} is untouched")
+        self._clip_gradients(parts)
         self.scaler.step(self.optimizer)
         self.scaler.update()
         if self.ema is not None:
@@ -211,64 +242,87 @@ class Trainer:
         parts["lr"] = lr
         return parts
 
+    def _clip_gradients(self, parts: dict[str, float]) -> None:
+        """Clip the gradient norm to `optim.clip_grad_norm` (if set), recording the norm before clipping."""
+        clip = float(self.optim_cfg.get("clip_grad_norm") or 0)
+        if clip <= 0:
+            return
+        self.scaler.unscale_(self.optimizer)
+        norm = torch.nn.utils.clip_grad_norm_(self.net.parameters(), clip)
+        parts["grad_norm"] = float(norm)
+        if not math.isfinite(parts["grad_norm"]) and not self.use_amp:
+            raise TrainingDiverged(f"gradient norm became {parts['grad_norm']} at step {self.step}; stopping. "
+                                   f"The last good checkpoint {self.out / 'last.pt'} is untouched")
+
     def run(self) -> dict[str, Any]:
         """Train until `train.epochs`, `train.max_minutes` or `train.max_steps`; returns the last validation."""
-        from tqdm import tqdm
-
-        t = self.config["train"]
-        epochs = int(t["epochs"])
-        log_every = max(1, int(t.get("log_every", 10)))
-        ckpt_every = int(t.get("checkpoint_every", 0) or 0)
+        if self._rng_to_restore is not None:  # a resumed run continues the process state it saved
+            set_rng_state(self._rng_to_restore)
+            self._rng_to_restore = None
+        epochs = int(self.config["train"]["epochs"])
         last_val: dict[str, Any] = {}
         stopped = False
         while self.epoch < epochs and not stopped:
-            bar = tqdm(total=self.steps_per_epoch, initial=self.epoch_step, desc=f"epoch {self.epoch}",
-                       disable=not self.progress, leave=False, dynamic_ncols=True)
-            running: dict[str, float] = {}
-            t_last = time.perf_counter()
-            for images, targets, _ in self._loader():
-                parts = self.train_step(images, targets)
-                now = time.perf_counter()
-                self.train_seconds += now - t_last
-                t_last = now
-                self.step += 1
-                self.epoch_step += 1
-                self.images_seen += len(images)
-                for k, v in parts.items():
-                    running[k] = running.get(k, 0.0) + v
-                bar.update(1)
-                bar.set_postfix(loss=f"{parts['total']:.3f}", lr=f"{parts['lr']:.2g}")
-                if self.step % log_every == 0:
-                    n = log_every
-                    mean = {k: v / n for k, v in running.items()}
-                    running = {}
-                    self._log({"type": "train", "epoch": self.epoch, "step": self.step,
-                               "images_seen": self.images_seen, "train_seconds": round(self.train_seconds, 2),
-                               "loss": mean})
-                if ckpt_every and self.step % ckpt_every == 0:
-                    self.save(self.out / "last.pt")
-                    t_last = time.perf_counter()
-                if self._out_of_budget():
-                    stopped = True
-                    break
-            bar.close()
-            if running:  # the tail of the epoch that did not fill a logging window
-                n = self.step % log_every or log_every
-                self._log({"type": "train", "epoch": self.epoch, "step": self.step, "images_seen": self.images_seen,
-                           "train_seconds": round(self.train_seconds, 2), "loss": {k: v / n for k, v in running.items()}})
-            if not stopped or self.epoch_step >= self.steps_per_epoch:
-                self.epoch += 1
-                self.epoch_step = 0
-            self.save(self.out / "last.pt")
-            if not stopped:
-                self.save(self.out / f"epoch{self.epoch:03d}.pt")
-            if self.val_records or self.validate_fn:
-                every = max(1, int(t.get("val_every", 1)))
-                if stopped or self.epoch % every == 0 or self.epoch >= epochs:
-                    last_val = self.validate()
-                    self.save(self.out / "last.pt")
+            stopped = self._train_epoch()
+            self._close_epoch(stopped)
+            if self._validation_due(stopped):
+                last_val = self.validate()
+                self.save(self.out / "last.pt")
         self.write_plots()
         return last_val
+
+    def _train_epoch(self) -> bool:
+        """The steps of the current epoch from `epoch_step` on, logged and checkpointed; True if the budget ran out."""
+        from tqdm import tqdm
+
+        t = self.config["train"]
+        log_every = max(1, int(t.get("log_every", 10)))
+        ckpt_every = int(t.get("checkpoint_every", 0) or 0)
+        bar = tqdm(total=self.steps_per_epoch, initial=self.epoch_step, desc=f"epoch {self.epoch}",
+                   disable=not self.progress, leave=False, dynamic_ncols=True)
+        window = LossWindow()
+        stopped = False
+        t_last = time.perf_counter()
+        for images, targets, _ in self._loader():
+            parts = self.train_step(images, targets)
+            now = time.perf_counter()
+            self.train_seconds += now - t_last
+            t_last = now
+            self.step += 1
+            self.epoch_step += 1
+            self.images_seen += len(images)
+            window.add(parts)
+            bar.update(1)
+            bar.set_postfix(loss=f"{parts['total']:.3f}", lr=f"{parts['lr']:.2g}")
+            if self.step % log_every == 0:
+                self._log_train(window.take_mean())
+            if ckpt_every and self.step % ckpt_every == 0:
+                self.save(self.out / "last.pt")
+                t_last = time.perf_counter()  # checkpoint writing is not training time
+            if self._out_of_budget():
+                stopped = True
+                break
+        bar.close()
+        if window:  # the tail of the epoch that did not fill a logging window
+            self._log_train(window.take_mean())
+        return stopped
+
+    def _close_epoch(self, stopped: bool) -> None:
+        """Count a finished epoch and checkpoint (`last.pt`; `epoch<N>.pt` unless the budget stopped it)."""
+        if not stopped or self.epoch_step >= self.steps_per_epoch:
+            self.epoch += 1
+            self.epoch_step = 0
+        self.save(self.out / "last.pt")
+        if not stopped:
+            self.save(self.out / f"epoch{self.epoch:03d}.pt")
+
+    def _validation_due(self, stopped: bool) -> bool:
+        """Validate every `train.val_every` epochs, after the last one and when the budget stops the run."""
+        if not (self.val_records or self.validate_fn):
+            return False
+        t = self.config["train"]
+        every = max(1, int(t.get("val_every", 1)))
+        return stopped or self.epoch % every == 0 or self.epoch >= int(t["epochs"])
 
     # ---- validation ------------------------------------------------------
     def eval_network(self) -> PoseNetwork:
@@ -297,13 +351,24 @@ class Trainer:
         return stats
 
     def _default_validation(self, net: PoseNetwork) -> dict[str, Any]:
-        from pifhands.training.datasets import load_rgb
-        from pifhands.inference.predictor import Predictor, evaluate_predictor
+        """Loss terms and OKS AP/AR of `net` on the first `train.val_images` validation records."""
+        from pifhands.evaluation.networks import Predictor, evaluate_predictor
 
         n = int(self.config["train"].get("val_images", 50) or len(self.val_records))
         recs = self.val_records[:n]
-        stats: dict[str, Any] = {}
-        ds = PoseDataset(recs, cfg.augment_config(self.config), cfg.field_config(self.config), train=False)
+        losses = self._validation_losses(net, recs)
+        stats: dict[str, Any] = {"val_loss": losses.get("total", float("nan")), "val_losses": losses}
+        predictor = Predictor(net, decoder=cfg.decoder_settings(self.config),
+                              scale=float(self.config["augment"]["base_scale"]), device=str(self.device))
+        try:
+            stats.update(evaluate_predictor(predictor, ((load_rgb(r), s) for r, s in recs)))
+        except ValueError as exc:  # no ground truth to score against
+            stats["AP_error"] = str(exc)
+        return stats
+
+    def _validation_losses(self, net: PoseNetwork, records: Sequence) -> dict[str, float]:
+        """Mean loss parts over the records, each at the evaluation scale (no augmentation)."""
+        ds = PoseDataset(records, cfg.augment_config(self.config), cfg.field_config(self.config), train=False)
         losses: dict[str, float] = {}
         with torch.no_grad():
             for i in range(len(ds)):
@@ -313,69 +378,12 @@ class Trainer:
                                           net.config.head, cfg.loss_config(self.config))
                 for k, v in parts.items():
                     losses[k] = losses.get(k, 0.0) + v / len(ds)
-        stats["val_loss"] = losses.get("total", float("nan"))
-        stats["val_losses"] = losses
-        predictor = Predictor(net, decoder=cfg.decoder_settings(self.config),
-                              scale=float(self.config["augment"]["base_scale"]), device=str(self.device))
-        try:
-            stats.update(evaluate_predictor(predictor, ((load_rgb(r), s) for r, s in recs)))
-        except ValueError as exc:  # no ground truth to score against
-            stats["AP_error"] = str(exc)
-        return stats
+        return losses
 
     # ---- plots -----------------------------------------------------------
     def write_plots(self) -> None:
+        """loss.png and ap.png of the run so far (see `pifhands.training.log.write_plots`)."""
         try:
-            write_plots(self.out / "log.jsonl", self.out)
+            write_plots(self.log_path, self.out)
         except Exception as exc:  # plotting must never fail a finished run
             LOG.warning("could not write plots: %s", exc)
-
-
-def read_log(path: str | Path) -> list[dict[str, Any]]:
-    out = []
-    for line in Path(path).read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return out
-
-
-def write_plots(log_path: str | Path, out_dir: str | Path) -> list[Path]:
-    """loss.png (train terms per step, val loss per epoch) and ap.png (AP/AR vs training minutes)."""
-    from pifhands.viz.figure import new_figure, save_figure
-
-    records = read_log(log_path)
-    train = [r for r in records if r.get("type") == "train"]
-    val = [r for r in records if r.get("type") == "val"]
-    out_dir = Path(out_dir)
-    written = []
-    if train:
-        fig = new_figure(8, 5)
-        ax = fig.subplots()
-        steps = [r["step"] for r in train]
-        keys = [k for k in train[-1]["loss"] if k not in ("lr", "grad_norm")]
-        for k in keys:
-            ax.plot(steps, [r["loss"].get(k, np.nan) for r in train], label=k, lw=2 if k == "total" else 1)
-        if val and any("val_loss" in r for r in val):
-            ax.plot([r["step"] for r in val], [r.get("val_loss", np.nan) for r in val], "ko-", label="val total")
-        ax.set_yscale("symlog")
-        ax.set_xlabel("step")
-        ax.set_ylabel("loss (per image)")
-        ax.legend(fontsize=7, ncol=2)
-        ax.grid(alpha=0.3)
-        written.append(save_figure(fig, out_dir / "loss.png", tight_layout=True))
-    if val:
-        fig = new_figure(6, 4)
-        ax = fig.subplots()
-        minutes = [r["train_seconds"] / 60 for r in val]
-        for k in ("AP", "AR", "AP_large", "AP50"):
-            if any(k in r for r in val):
-                ax.plot(minutes, [r.get(k, np.nan) for r in val], "o-", label=k)
-        ax.set_xlabel("training minutes")
-        ax.set_ylabel("OKS")
-        ax.set_ylim(0, 1)
-        ax.legend()
-        ax.grid(alpha=0.3)
-        written.append(save_figure(fig, out_dir / "ap.png", tight_layout=True))
-    return written
