@@ -21,6 +21,7 @@ ImageRef = Union[str, np.ndarray]
 
 
 def load_rgb(ref: ImageRef) -> np.ndarray:
+    """The RGB uint8 image of a record: the array itself, or the file read."""
     if isinstance(ref, np.ndarray):
         return ref
     from pifhands._util.image_io import read_image
@@ -40,7 +41,7 @@ class PoseDataset(Dataset):
     def __len__(self) -> int:
         return len(self.records)
 
-    def __getitem__(self, key: int | tuple[int, int]):
+    def __getitem__(self, key: int | tuple[int, int]) -> tuple[torch.Tensor, dict[str, torch.Tensor], int]:
         index, item_seed = key if isinstance(key, tuple) else (key, key)
         ref, sample = self.records[index]
         rng = np.random.default_rng(item_seed)
@@ -72,7 +73,9 @@ class EpochSampler(Sampler):
         return max(0, self.n - self.start)
 
 
-def collate(batch):
+def collate(batch: Sequence[tuple[torch.Tensor, dict[str, torch.Tensor], int]]
+            ) -> tuple[torch.Tensor, dict[str, torch.Tensor], list[int]]:
+    """Stack the items' images and targets into a batch; the image ids as a list."""
     images = torch.stack([b[0] for b in batch])
     targets = {k: torch.stack([b[1][k] for b in batch]) for k in batch[0][1]}
     return images, targets, [b[2] for b in batch]

@@ -8,6 +8,8 @@ from torch import nn
 
 
 class WeightEMA:
+    """`state` = decay * state + (1 - decay) * weights after each `update`; integer buffers copied."""
+
     def __init__(self, net: nn.Module, decay: float) -> None:
         self.decay = decay
         self.state = {k: v.detach().clone() for k, v in net.state_dict().items()}

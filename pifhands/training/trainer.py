@@ -64,12 +64,14 @@ def prepare_process(config: Mapping[str, Any]) -> None:
 
 
 def pick_device(name: str) -> torch.device:
+    """`auto`: CUDA when available, else the CPU; any other name as torch reads it."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
 
 
 def build_optimizer(net: torch.nn.Module, optim: Mapping[str, Any]) -> torch.optim.Optimizer:
+    """SGD (Nesterov) or AdamW from the recipe's `optim` section; no weight decay on biases and norms."""
     decay, no_decay = [], []
     for name, p in net.named_parameters():
         (no_decay if p.ndim <= 1 else decay).append(p)
