@@ -10,7 +10,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from pifhands.masking.strategies import STRATEGIES
+from pifhands.masking import STRATEGIES
 from pifhands.errors import UserError
 
 LOG = logging.getLogger(__name__)
@@ -93,10 +93,12 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if args.resume is True and not (out / "last.pt").is_file():
         raise UserError(f"--resume: {out / 'last.pt'} does not exist")
-    train = dataset_records(config, "train", int(config["data"]["train_images"]))
-    val = dataset_records(config, "val", int(config["train"]["val_images"])) if config["train"]["val_images"] else []
+    progress = not args.no_progress
+    train = dataset_records(config, "train", int(config["data"]["train_images"]), progress=progress)
+    val = (dataset_records(config, "val", int(config["train"]["val_images"]), progress=progress)
+           if config["train"]["val_images"] else [])
     prepare_process(config)  # threads and global seeds, as the recipe says
-    trainer = Trainer(config, out, train, val, resume=args.resume, progress=not args.no_progress)
+    trainer = Trainer(config, out, train, val, resume=args.resume, progress=progress)
     try:
         stats = trainer.run()
     except TrainingDiverged as exc:

@@ -75,6 +75,11 @@ def save_checkpoint(path: str | Path, net: PoseNetwork, config: Mapping[str, Any
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """A checkpoint's contents (weights and self-describing meta), read with `weights_only=True`.
+
+    >>> data = read_checkpoint("run/last.pt")  # doctest: +SKIP
+    >>> data["meta"]["keypoint_model"], data["meta"]["network"]["backbone"]  # doctest: +SKIP
+    """
     p = Path(path)
     if not p.is_file():
         raise UserError(f"checkpoint {p} does not exist")

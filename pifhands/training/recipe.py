@@ -202,7 +202,7 @@ def default_config() -> dict[str, Any]:
         "model": "hand",
         "dataset": "synthetic",
         "data": {"root": "datasets", "synthetic_preset": "bench", "train_images": 2000, "val_images": 200,
-                 "synthetic_seed": None, "cache_dir": None,
+                 "synthetic_seed": None, "cache_dir": None, "synthetic_workers": None,
                  "strategy": "default", "dataset_weights": None, "mpii_folder": None},
         "network": NetworkSettings().to_dict(),
         "fields": FieldConfig().to_dict(),

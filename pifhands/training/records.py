@@ -64,8 +64,7 @@ def dataset_records(config: Mapping[str, Any], split: str, n: int | None = None,
     data = config["data"]
     strategy = data.get("strategy", "default")
     if "+" in dataset or strategy != "default":
-        from pifhands.masking.mixing import load_training_records
-        from pifhands.masking.strategies import MaskConfig
+        from pifhands.masking import MaskConfig, load_training_records
 
         return load_training_records(dataset, data.get("root", "datasets"), config["model"], split,
                                      strategy=strategy, weights=data.get("dataset_weights"),
