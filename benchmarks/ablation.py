@@ -104,9 +104,10 @@ def run_config(args, row: str, seed: int, steps: int) -> dict:
 
 def train_once(config: dict, out: Path, progress: bool):
     from pifhands.training.records import dataset_records
-    from pifhands.training.trainer import Trainer
+    from pifhands.training.trainer import Trainer, prepare_process
 
     train = dataset_records(config, "train")
+    prepare_process(config)  # threads and global seeds, as pifhands train sets them
     trainer = Trainer(config, out, train, [], progress=progress)
     trainer.run()
     return trainer

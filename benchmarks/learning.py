@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from pifhands.synthetic import scene as synthetic
     from pifhands.training.records import synthetic_records
-    from pifhands.training.trainer import Trainer
+    from pifhands.training.trainer import Trainer, prepare_process
 
     config = cfg.load_recipe(args.model)
     config["dataset"] = "synthetic"
@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     train = synthetic_records(config, "train", int(config["data"]["train_images"]))
     val = list(synthetic.iter_samples("bench", "val", args.val_images, args.model))
     t_gen = time.perf_counter() - t0
+    prepare_process(config)  # threads and global seeds, as pifhands train sets them
     trainer = Trainer(config, out, train, val, progress=not args.json)
     trainer.run()
     # final score on all val images, outside the budget
