@@ -45,7 +45,7 @@ def test_stride16_backbones_report_stride():
 
 
 def test_pretrained_error_is_clear(tmp_path):
-    with pytest.raises(UserError, match="--pretrained PATH"):
+    with pytest.raises(UserError, match="path of a weights file"):
         create_backbone("compact", pretrained=True)
     with pytest.raises(UserError, match="does not exist"):
         create_backbone("resnet18", pretrained=str(tmp_path / "missing.pth"))

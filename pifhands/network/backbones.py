@@ -120,7 +120,7 @@ def compact(pretrained: str | bool | None = None, width: int = 32, out_channels:
     if pretrained:
         if pretrained is True:
             raise UserError("backbone 'compact' has no ImageNet weights; train it from scratch "
-                            "or give a weights file with --pretrained PATH")
+                            "or give `pretrained` the path of a weights file")
         _load_local(net, pretrained)
     return net
 
@@ -180,7 +180,7 @@ def _torchvision_model(name: str, pretrained: str | bool | None) -> nn.Module:
         except Exception as exc:  # network errors come in many types
             raise UserError(
                 f"could not get torchvision's ImageNet weights for {name} ({type(exc).__name__}: {exc}). "
-                f"Without internet, download them elsewhere and give the file with --pretrained PATH, "
+                f"Without internet, download them elsewhere and give `pretrained` the file's path, "
                 f"or train from random initialisation (the default)") from None
     net = torchvision.models.get_model(name, weights=None)
     if pretrained:

@@ -74,11 +74,11 @@ def dataset_records(config: Mapping[str, Any], split: str, n: int | None = None,
     path = root / dataset
     if not path.exists():
         raise UserError(f"dataset {dataset!r} not found: {path} does not exist. Put the data there "
-                        f"(see datasets/README.md), point --data-root at it, or train on the generated "
-                        f"world with --dataset synthetic")
+                        f"(see datasets/README.md), set data.root to the folder that holds it, or train on "
+                        f"the generated world (dataset 'synthetic')")
     try:
         from pifhands.datasets import registry as sources  # noqa: F401  (the adapters of the real datasets)
         load = getattr(sources, "load_records")
     except (ImportError, AttributeError):
-        raise UserError(f"no adapter can read dataset {dataset!r} yet; use --dataset synthetic") from None
+        raise UserError(f"no adapter can read dataset {dataset!r} yet; train on dataset 'synthetic'") from None
     return list(load(dataset, path, config["model"], split))[: n or None]
