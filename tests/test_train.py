@@ -213,7 +213,7 @@ def test_missing_dataset_names_path_and_alternative(tmp_path):
     c = cfg.default_config()
     c["dataset"] = "mpii-nzl"
     c["data"]["root"] = str(tmp_path)
-    with pytest.raises(UserError, match="--dataset synthetic") as e:
+    with pytest.raises(UserError, match="dataset 'synthetic'") as e:
         dataset_records(c, "train")
     assert str(tmp_path / "mpii-nzl") in str(e.value)
 

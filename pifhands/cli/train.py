@@ -94,9 +94,12 @@ def run(args: argparse.Namespace) -> int:
     if args.resume is True and not (out / "last.pt").is_file():
         raise UserError(f"--resume: {out / 'last.pt'} does not exist")
     progress = not args.no_progress
-    train = dataset_records(config, "train", int(config["data"]["train_images"]), progress=progress)
-    val = (dataset_records(config, "val", int(config["train"]["val_images"]), progress=progress)
-           if config["train"]["val_images"] else [])
+    try:
+        train = dataset_records(config, "train", int(config["data"]["train_images"]), progress=progress)
+        val = (dataset_records(config, "val", int(config["train"]["val_images"]), progress=progress)
+               if config["train"]["val_images"] else [])
+    except UserError as exc:
+        raise UserError(f"{exc} (data.root is --data-root, the dataset --dataset)") from None
     prepare_process(config)  # threads and global seeds, as the recipe says
     trainer = Trainer(config, out, train, val, resume=args.resume, progress=progress)
     try:
