@@ -1,1 +1,10 @@
-"""TODO"""
+"""Training: recipes and their typed views, the records a run reads, augmentation, the torch
+dataset and sampler, the training loop, its log and its figures.
+
+    >>> from pifhands.training.recipe import load_recipe
+    >>> load_recipe("hand")["model"]
+    'hand'
+
+`pifhands train` is the usual way in; from code: `training.records.dataset_records(config, split)`
+→ `training.trainer.prepare_process(config)` → `Trainer(config, out_dir, train, val).run()`.
+"""
