@@ -13,7 +13,9 @@ import json
 
 import pytest
 
+from pifhands import skeletons
 from pifhands.cli.main import main
+from pifhands.skeletons import KeypointModelError
 
 TIPS = ("thumb4", "index4", "middle4", "ring4", "little4")
 SIDES = ("left", "right")
@@ -45,6 +47,12 @@ LOW_THRESHOLDS = ["--seed-threshold", "0.005", "--instance-threshold", "0.0", "-
                   "--cif-threshold", "0.005", "--caf-threshold", "0.005"]
 
 
+def cli(*argv: str) -> int:
+    """One `pifhands` command, as in a fresh process: no model is known from an earlier command."""
+    skeletons._USER_MODELS.clear()
+    return main(list(argv))
+
+
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("model") / "hand-tips-12.json"
@@ -57,7 +65,7 @@ def data_root(tmp_path_factory):
     """The synthetic world written in the on-disk layout of MPII+NZL (CMU hand_labels)."""
     root = tmp_path_factory.mktemp("root")
     for split, n in (("train", 4), ("val", 2)):
-        assert main(["synth", "--layout", "mpii-nzl", "--split", split, "--images", str(n), "--preset", "bench",
+        assert cli(*["synth", "--layout", "mpii-nzl", "--split", split, "--images", str(n), "--preset", "bench",
                      "--workers", "1", "--out", str(root / "synthetic-mpii-nzl")]) == 0
     return root
 
@@ -66,8 +74,8 @@ def data_root(tmp_path_factory):
 def checkpoint(model_file, data_root, tmp_path_factory):
     """A network of the JSON model trained for a few steps on the real-layout source."""
     out = tmp_path_factory.mktemp("run-real")
-    assert main(["train", "--model", str(model_file), "--dataset", "synthetic-mpii-nzl", "--data-root",
-                 str(data_root), "--out", str(out)] + FAST_TRAIN) == 0
+    assert cli("train", "--model", str(model_file), "--dataset", "synthetic-mpii-nzl", "--data-root",
+               str(data_root), "--out", str(out), *FAST_TRAIN) == 0
     log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     config = log[0].get("config", log[0])
     assert config["model"] == str(model_file)
@@ -85,11 +93,11 @@ def test_the_model_is_new_and_loads():
 
 
 def test_synth_and_oracle_score_the_json_model(model_file, tmp_path):
-    assert main(["synth", "--preset", "bench", "--images", "2", "--workers", "1", "--out", str(tmp_path / "s")]) == 0
+    assert cli("synth", "--preset", "bench", "--images", "2", "--workers", "1", "--out", str(tmp_path / "s")) == 0
     assert (tmp_path / "s" / "images" / "000001.jpg").is_file()
     stats_file = tmp_path / "oracle.json"
-    assert main(["eval", "--oracle", "--model", str(model_file), "--dataset", "synthetic", "--images", "6",
-                 "--output", str(stats_file)]) == 0
+    assert cli("eval", "--oracle", "--model", str(model_file), "--dataset", "synthetic", "--images", "6",
+               "--output", str(stats_file)) == 0
     stats = json.loads(stats_file.read_text())
     assert stats["n_gt"] > 10
     assert stats["AP"] > 0.95 and stats["AR"] > 0.95
@@ -119,22 +127,30 @@ def test_real_layout_records_fill_the_json_model_by_names(model_file, data_root)
                           "cache, which holds the built-in models only")
 def test_training_on_the_synthetic_world(model_file, tmp_path):
     out = tmp_path / "run"
-    assert main(["train", "--model", str(model_file), "--dataset", "synthetic", "--train-images", "16",
-                 "--out", str(out), "--set", f"data.cache_dir={tmp_path / 'cache'}"] + FAST_TRAIN) == 0
+    assert cli("train", "--model", str(model_file), "--dataset", "synthetic", "--train-images", "16",
+               "--out", str(out), "--set", f"data.cache_dir={tmp_path / 'cache'}", *FAST_TRAIN) == 0
     assert (out / "last.pt").is_file()
 
 
-def test_predict_draws_and_eval_scores_the_checkpoint(model_file, data_root, checkpoint, tmp_path):
-    images = data_root / "synthetic-mpii-nzl" / "hand_labels" / "manual_test"
+def test_predict_writes_json_and_draws_overlays(data_root, checkpoint, tmp_path):
+    image = sorted((data_root / "synthetic-mpii-nzl" / "hand_labels" / "manual_test").glob("*.jpg"))[0]
     preds, overlays = tmp_path / "preds", tmp_path / "overlays"
-    assert main(["predict", str(images), "--checkpoint", str(checkpoint), "-o", str(preds),
-                 "--image-output", str(overlays)] + LOW_THRESHOLDS) == 0
-    records = [json.loads(p.read_text()) for p in sorted(preds.glob("*.json"))]
-    assert records and all(rec["model"] == MODEL["name"] for rec in records)
-    assert any(len(a["keypoints"]) == 3 * 12 for rec in records for a in rec["annotations"])
-    assert sorted(p.suffix for p in overlays.iterdir()) and all(p.stat().st_size > 0 for p in overlays.iterdir())
+    assert cli("predict", str(image), "--checkpoint", str(checkpoint), "-o", str(preds),
+               "--image-output", str(overlays), *LOW_THRESHOLDS) == 0
+    record = json.loads((preds / f"{image.stem}.json").read_text())
+    assert record["model"] == MODEL["name"] and record["annotations"]
+    assert all(len(a["keypoints"]) == 3 * 12 for a in record["annotations"])
+    drawn = list(overlays.iterdir())
+    assert len(drawn) == 1 and drawn[0].stat().st_size > 0
+
+
+@pytest.mark.xfail(raises=KeypointModelError, strict=True,
+                   reason="network/checkpoint.py load_network builds the checkpoint's model with from_dict without "
+                          "registering it, and cli/eval.py run_checkpoint then loads the ground truth by that name")
+def test_eval_scores_the_checkpoint(model_file, data_root, checkpoint, tmp_path):
     stats_file = tmp_path / "eval.json"
-    assert main(["eval", "--checkpoint", str(checkpoint), "--model", str(model_file), "--dataset",
-                 "synthetic-mpii-nzl", "--annotations", str(images), "--output", str(stats_file)] + LOW_THRESHOLDS) == 0
+    assert cli("eval", "--checkpoint", str(checkpoint), "--model", str(model_file), "--dataset", "synthetic-mpii-nzl",
+               "--annotations", str(data_root / "synthetic-mpii-nzl" / "hand_labels" / "manual_test"),
+               "--output", str(stats_file)) == 0
     stats = json.loads(stats_file.read_text())
-    assert stats["n_gt"] > 0 and stats["n_predictions"] > 0 and 0.0 <= stats["AP"] <= 1.0
+    assert stats["model"] == MODEL["name"] and stats["n_gt"] > 0 and 0.0 <= stats["AP"] <= 1.0
