@@ -15,7 +15,6 @@ import pytest
 
 from pifhands import skeletons
 from pifhands.cli.main import main
-from pifhands.skeletons import KeypointModelError
 
 TIPS = ("thumb4", "index4", "middle4", "ring4", "little4")
 SIDES = ("left", "right")
@@ -49,7 +48,7 @@ LOW_THRESHOLDS = ["--seed-threshold", "0.005", "--instance-threshold", "0.0", "-
 
 def cli(*argv: str) -> int:
     """One `pifhands` command, as in a fresh process: no model is known from an earlier command."""
-    skeletons._USER_MODELS.clear()
+    skeletons.forget()
     return main(list(argv))
 
 
@@ -122,9 +121,6 @@ def test_real_layout_records_fill_the_json_model_by_names(model_file, data_root)
     assert n > 0
 
 
-@pytest.mark.xfail(raises=FileNotFoundError, strict=True,
-                   reason="training/records.py synthetic_records reads annotations/<model>.json from the synthetic "
-                          "cache, which holds the built-in models only")
 def test_training_on_the_synthetic_world(model_file, tmp_path):
     out = tmp_path / "run"
     assert cli("train", "--model", str(model_file), "--dataset", "synthetic", "--train-images", "16",
@@ -144,9 +140,6 @@ def test_predict_writes_json_and_draws_overlays(data_root, checkpoint, tmp_path)
     assert len(drawn) == 1 and drawn[0].stat().st_size > 0
 
 
-@pytest.mark.xfail(raises=KeypointModelError, strict=True,
-                   reason="network/checkpoint.py load_network builds the checkpoint's model with from_dict without "
-                          "registering it, and cli/eval.py run_checkpoint then loads the ground truth by that name")
 def test_eval_scores_the_checkpoint(model_file, data_root, checkpoint, tmp_path):
     stats_file = tmp_path / "eval.json"
     assert cli("eval", "--checkpoint", str(checkpoint), "--model", str(model_file), "--dataset", "synthetic-mpii-nzl",

@@ -103,8 +103,9 @@ def test_user_model_from_file(tmp_path):
 
 def test_a_model_read_from_a_file_is_found_by_its_name(tmp_path):
     """Samples and checkpoints name their model: a file's model is found by that name afterwards,
-    and a file read again replaces it (nothing stale is kept); built-in names stay built in."""
-    from pifhands.skeletons import register
+    a different definition under a name in use is refused until the name is forgotten; built-in
+    names stay built in."""
+    from pifhands.skeletons import forget, register
 
     data = {"name": "finger-by-name", "keypoints": ["base", "tip"], "bones": [["base", "tip"]],
             "sigmas": [0.02, 0.02], "pose": [[0, 0], [0, -1]]}
@@ -113,9 +114,16 @@ def test_a_model_read_from_a_file_is_found_by_its_name(tmp_path):
     with pytest.raises(KeypointModelError, match="unknown keypoint model"):
         get_model("finger-by-name")
     assert get_model(str(path)) is get_model("finger-by-name")
+    assert get_model(str(path)) is get_model("finger-by-name")  # the same file again: the same model
     path.write_text(json.dumps({**data, "sigmas": [0.05, 0.05]}))
-    get_model(str(path))
-    assert get_model("finger-by-name").sigmas == (0.05, 0.05)
+    with pytest.raises(KeypointModelError, match="already in use"):
+        get_model(str(path))
+    assert get_model("finger-by-name").sigmas == (0.02, 0.02)
+    forget("finger-by-name")
+    assert get_model(str(path)).sigmas == (0.05, 0.05)
+    forget()
+    with pytest.raises(KeypointModelError, match="unknown keypoint model"):
+        get_model("finger-by-name")
     assert register(get_model("hand")) is get_model("hand")
     with pytest.raises(KeypointModelError, match="built-in"):
         register(from_dict({**hand_model(), "sigmas": [0.05] * 21}))

@@ -24,6 +24,7 @@ from pifhands._util.atomic import write_atomic
 from pifhands import __version__
 from pifhands.errors import UserError
 from pifhands.skeletons import from_dict as model_from_dict
+from pifhands.skeletons import register as register_model
 from pifhands.network.model import NetworkConfig, PoseNetwork
 
 FORMAT = "pifhands-checkpoint"
@@ -98,7 +99,7 @@ def load_network(path_or_data: str | Path | Mapping[str, Any], use_ema: bool = T
     """Rebuild the network a checkpoint describes (keypoint model from its stored data) and load its weights."""
     data = path_or_data if isinstance(path_or_data, Mapping) else read_checkpoint(path_or_data)
     meta = data["meta"]
-    km = model_from_dict(meta["keypoint_model_data"])
+    km = register_model(model_from_dict(meta["keypoint_model_data"]))  # samples and outputs name it
     net = PoseNetwork(km, NetworkConfig.from_dict(meta["network"]))
     state = data.get("ema_state_dict") if use_ema and data.get("ema_state_dict") else data["state_dict"]
     net.load_state_dict(state)

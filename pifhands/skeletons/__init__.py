@@ -6,8 +6,10 @@
 
 A model read from a JSON file (`get_model("my_model.json")`) or handed to `register` is found by
 its name from then on, in this process: samples, annotations and checkpoints name their model,
-and whoever reads them looks the name up here. The built-in names cannot be taken by another
-definition; a file read again replaces what its name stood for (no stale copy is kept).
+and whoever reads them looks the name up here. A name stands for one definition: the built-in
+names cannot be taken by another, and a second, different definition under a name already in use
+is refused (two runs in one process can never silently swap a model under each other's samples);
+`forget(name)` releases a name.
 """
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from pathlib import Path
 from pifhands.skeletons.builtin import BUILTIN
 from pifhands.skeletons.model import KeypointModel, KeypointModelError, from_dict, load, validate
 
-__all__ = ["KeypointModel", "KeypointModelError", "get_model", "list_models", "register", "from_dict", "load",
+__all__ = ["KeypointModel", "KeypointModelError", "get_model", "list_models", "register", "forget", "from_dict", "load",
            "validate"]
 
 #: user models by name (read from files or registered), in this process
@@ -44,8 +46,19 @@ def register(model: KeypointModel) -> KeypointModel:
             raise KeypointModelError(f"keypoint model {model.name!r} differs from the built-in model of that "
                                      "name: give it a name of its own")
         return model
-    _USER_MODELS[model.name] = model
-    return model
+    known = _USER_MODELS.setdefault(model.name, model)
+    if known != model:
+        raise KeypointModelError(f"a different keypoint model named {model.name!r} is already in use in this "
+                                 "process: give this one a name of its own (or forget the other first)")
+    return known
+
+
+def forget(name: str | None = None) -> None:
+    """Release a registered user model's name (all of them with None); built-in models stay."""
+    if name is None:
+        _USER_MODELS.clear()
+    else:
+        _USER_MODELS.pop(name, None)
 
 
 def get_model(name_or_path: str | Path | KeypointModel) -> KeypointModel:

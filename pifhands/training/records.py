@@ -7,7 +7,9 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from pifhands.annotations.sample import Sample, samples_from_coco
+from pifhands.datasets.mapping import select_keypoints
 from pifhands.errors import UserError
+from pifhands.skeletons import get_model
 from pifhands.synthetic.config import GENERATOR_VERSION
 
 LOG = logging.getLogger(__name__)
@@ -52,8 +54,25 @@ def synthetic_records(config: Mapping[str, Any], split: str, n: int, workers: in
         LOG.info("rendering %d synthetic %s images (%s) to %s", n, split, preset, out)
         writer.write_synthetic(out, n_images=n, seed=seed, preset=preset, split=split, progress=progress,
                                workers=None if workers is None else int(workers))
-    samples = samples_from_coco(json.loads((out / "annotations" / f"{model}.json").read_text()), model=model)
+    written = written_model(model)
+    samples = samples_from_coco(json.loads((out / "annotations" / f"{written}.json").read_text()), model=written)
+    if written != get_model(model).name:
+        samples = select_keypoints(samples, model)
     return [(str(out / "images" / s.file_name), s) for s in samples]
+
+
+def written_model(model: str) -> str:
+    """The model among those the synthetic writer stores whose annotations serve `model`: itself, or
+    the first whose keypoint names include all of its names (cut down by `select_keypoints`)."""
+    from pifhands.synthetic.scene import MODELS
+
+    km = get_model(model)
+    if km.name in MODELS:
+        return km.name
+    for name in MODELS:
+        if set(km.keypoints) <= set(get_model(name).keypoints):
+            return name
+    raise UserError(f"the synthetic world has no annotations that hold every keypoint of model {km.name!r}")
 
 
 def dataset_records(config: Mapping[str, Any], split: str, n: int | None = None, *,
