@@ -19,3 +19,13 @@ def fixtures_dir() -> Path:
     if not FIXTURES.is_dir():
         pytest.skip("shared fixtures not present")
     return FIXTURES
+
+
+@pytest.fixture(autouse=True)
+def _fresh_model_names():
+    """Each test starts as a fresh process would: no user keypoint model registered by name."""
+    from pifhands import skeletons
+
+    skeletons.forget()
+    yield
+    skeletons.forget()
