@@ -34,8 +34,7 @@ Everything else lives in the sub-packages named after what they hold (docs/ARCHI
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pifhands._util.lazy import lazy_names
 
 __version__ = "0.1.0"
 
@@ -61,15 +60,4 @@ _PUBLIC = {
 
 __all__ = sorted(_PUBLIC) + ["__version__"]
 
-
-def __getattr__(name: str) -> Any:
-    """Import a public name on first use."""
-    if name in _PUBLIC:
-        value = getattr(importlib.import_module(_PUBLIC[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'pifhands' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_PUBLIC))
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, globals())

@@ -16,10 +16,10 @@ def test_every_public_name_resolves_and_has_a_docstring():
 
 
 def test_import_is_light():
-    """`import pifhands` loads neither torch nor the sub-packages."""
+    """`import pifhands` loads neither torch nor the sub-packages (only its lazy-import helper)."""
     code = "import sys, pifhands; print(sorted(m for m in sys.modules if m.startswith(('torch', 'pifhands.'))))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]", out
+    assert out.strip() == "['pifhands._util', 'pifhands._util.lazy']", out
 
 
 def test_the_module_examples_run():

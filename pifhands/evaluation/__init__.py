@@ -12,8 +12,7 @@ module (say `coco`) does not load the network code.
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pifhands._util.lazy import lazy_names
 
 #: public name -> the module that defines it
 _PUBLIC = {
@@ -27,15 +26,4 @@ _PUBLIC = {
 
 __all__ = sorted(_PUBLIC)
 
-
-def __getattr__(name: str) -> Any:
-    """Import a public name on first use."""
-    if name in _PUBLIC:
-        value = getattr(importlib.import_module(_PUBLIC[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'pifhands.evaluation' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_PUBLIC))
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, globals())
