@@ -15,16 +15,17 @@ in docs/datasets.md; `image_root=` overrides it.
 from __future__ import annotations
 
 import inspect
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import scipy.io as sio
 
 from pifhands.errors import UserError
 from pifhands.skeletons import KeypointModel
 from pifhands.annotations.sample import Sample
-from pifhands.datasets.readers import cmu_hands, coco, mpii, panoptic
+from pifhands.datasets.formats import FORMATS, FormatSpec, register_format  # noqa: F401  (re-exported)
+from pifhands.datasets import readers  # noqa: F401  (importing the readers registers their formats)
+from pifhands.datasets.readers import cmu_hands
 from pifhands.datasets.mapping import to_samples
 from pifhands.datasets.records import Coverage, RawHand, RawImage, RawPerson, hip_ankle_swapped, read_json_file
 
@@ -49,46 +50,6 @@ DATA_ROOT_DIRS = {
     **{name: (name,) for name in SYNTHETIC_NAMES},
 }
 
-
-@dataclass(frozen=True)
-class FormatSpec:
-    """One on-disk layout: its reader (path, **options) -> list[RawImage] and the datasets it serves."""
-
-    name: str
-    reader: Callable[..., list[RawImage]]
-    datasets: tuple[str, ...]
-    description: str
-    is_dir: bool = False
-
-
-FORMATS: dict[str, FormatSpec] = {}
-
-
-def register_format(name: str, datasets: tuple[str, ...], description: str, is_dir: bool = False
-                    ) -> Callable[[Callable[..., list[RawImage]]], Callable[..., list[RawImage]]]:
-    """Decorator adding a reader to `FORMATS`."""
-    def wrap(reader: Callable[..., list[RawImage]]) -> Callable[..., list[RawImage]]:
-        FORMATS[name] = FormatSpec(name, reader, datasets, description, is_dir)
-        return reader
-    return wrap
-
-
-register_format("mpii-mat", ("mpii",), "MPII RELEASE .mat (mpii_human_pose_v1_u12_1.mat)")(mpii.read_release)
-register_format("mpii-mat-val", ("mpii",), "MPII per-person validation .mat (annolist + RELEASE_img_index)")(
-    mpii.read_val_mat)
-register_format("mpii-mat-gtvalid", ("mpii",), "HRNet gt_valid.mat arrays (pos_gt_src, jnt_missing, headboxes_src)")(
-    mpii.read_gtvalid_mat)
-register_format("mpii-json", ("mpii",), "MPII JSON conversion (image, center, scale, joints, joints_vis)")(
-    mpii.read_json)
-register_format("cmu-hands", ("mpii-nzl",), "CMU hand_labels per-hand JSON tree", is_dir=True)(
-    cmu_hands.read_hand_tree)
-register_format("cmu-hands-coco", ("mpii-nzl",), "COCO-style conversion of CMU hand_labels (mmpose 'panoptic')")(
-    cmu_hands.read_hand_coco)
-register_format("panoptic-v143", ("panoptic",), "CMU Panoptic hands_v143_14817.json (right hands)")(
-    panoptic.read_hands_v143)
-register_format("coco-wholebody", ("coco-wholebody",), "COCO-WholeBody v1.0 JSON")(coco.read_wholebody)
-register_format("coco-hand", ("freihand", "onehand10k", "rhd"), "COCO-style 21-keypoint hand JSON")(
-    coco.read_hand_set)
 
 #: options a dataset name implies (overridable)
 _DATASET_DEFAULTS: dict[str, dict[str, Any]] = {"rhd": {"finger_order": "tip-first"}}

@@ -27,6 +27,7 @@ import numpy as np
 
 from pifhands.errors import UserError
 from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, head_box_flat, read_json_file, resolve_image_root)
+from pifhands.datasets.formats import register_format
 
 _MPII_NAME = re.compile(r"^(?P<image>.+)_(?P<person>\d{2})_(?P<side>[lr])$")
 _ONE_PERSON_NAME = re.compile(r"^(?P<image>.+)_(?P<side>[lr])$")
@@ -73,6 +74,7 @@ def _hand_dirs(path: Path, split: str | None) -> list[Path]:
     return subs or [path]
 
 
+@register_format("cmu-hands", ("mpii-nzl",), "CMU hand_labels per-hand JSON tree", is_dir=True)
 def read_hand_tree(path: Path, image_root: Path | str | None = None, split: str | None = None,
                    fix_order: bool = True) -> list[RawImage]:
     """The per-hand JSON tree: a `hand_labels` folder (both splits, or `split=`), one split folder or one file.
@@ -144,6 +146,7 @@ def _tree_person(person_key: str, entries: list[tuple[Path, dict[str, Any], str 
     return person, body is not None
 
 
+@register_format("cmu-hands-coco", ("mpii-nzl",), "COCO-style conversion of CMU hand_labels (mmpose 'panoptic')")
 def read_hand_coco(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
     """The COCO-style conversion of hand_labels (mmpose 'panoptic'): hands regrouped per image."""
     path = Path(path)

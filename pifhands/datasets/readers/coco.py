@@ -31,6 +31,7 @@ import numpy as np
 from pifhands.errors import UserError
 from pifhands.annotations.handbox import ARM_JOINTS, estimate_hand_box
 from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, read_json_file, resolve_image_root)
+from pifhands.datasets.formats import register_format
 
 #: COCO body joint index for each MPII joint (-1: COCO has no such joint)
 COCO_FOR_MPII = np.array([16, 14, 12, 11, 13, 15, -1, -1, -1, -1, 10, 8, 6, 5, 7, 9])
@@ -96,6 +97,7 @@ def _raw_image(im: dict[str, Any], persons: list[RawPerson], coverage: Coverage,
                     ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4), **fields)
 
 
+@register_format("coco-wholebody", ("coco-wholebody",), "COCO-WholeBody v1.0 JSON")
 def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
     """COCO-WholeBody keypoint file (v1.0)."""
     data, root = _open(path, data, image_root)
@@ -146,6 +148,7 @@ def reverse_fingers(kps: np.ndarray) -> np.ndarray:
     return kps[..., order, :]
 
 
+@register_format("coco-hand", ("freihand", "onehand10k", "rhd"), "COCO-style 21-keypoint hand JSON")
 def read_hand_set(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None,
                   finger_order: str = "base-first") -> list[RawImage]:
     """A COCO-style 21-keypoint hand file, one hand per annotation."""

@@ -21,6 +21,7 @@ from scipy.spatial import cKDTree
 
 from pifhands.errors import UserError
 from pifhands.datasets.records import (N_BODY, Coverage, RawImage, RawPerson, check_body_order, fill_sizes, pckh_head_size, read_json_file, resolve_image_root)
+from pifhands.datasets.formats import register_format
 
 FULL_BODY = Coverage(body=Coverage.full_body())
 
@@ -109,6 +110,7 @@ def _mpii_root(path: Path, image_root: Path | str | None, names: list[str]) -> P
 
 
 # ---- RELEASE ------------------------------------------------------------------------------------
+@register_format("mpii-mat", ("mpii",), "MPII RELEASE .mat (mpii_human_pose_v1_u12_1.mat)")
 def read_release(path: Path, image_root: Path | str | None = None, split: str = "train",
                  fix_order: bool = False) -> list[RawImage]:
     """The original `mpii_human_pose_v1_u12_1.mat` (variable RELEASE).
@@ -193,6 +195,7 @@ def _group_val(persons: list[RawPerson], img_index: np.ndarray, person_index: np
     return images
 
 
+@register_format("mpii-mat-val", ("mpii",), "MPII per-person validation .mat (annolist + RELEASE_img_index)")
 def read_val_mat(path: Path, image_root: Path | str | None = None, release: Path | str | None = None,
                  fix_order: bool = False) -> list[RawImage]:
     """The per-person validation layout (annolist(1xN).annorect + RELEASE_img_index/person_index).
@@ -215,6 +218,7 @@ def read_val_mat(path: Path, image_root: Path | str | None = None, release: Path
     return _group_val(persons, img_index, person_index, names, path, image_root, fix_order)
 
 
+@register_format("mpii-mat-gtvalid", ("mpii",), "HRNet gt_valid.mat arrays (pos_gt_src, jnt_missing, headboxes_src)")
 def read_gtvalid_mat(path: Path, image_root: Path | str | None = None, release: Path | str | None = None,
                      fix_order: bool = False) -> list[RawImage]:
     """HRNet's `gt_valid.mat` arrays: pos_gt_src (16, 2, N), jnt_missing (16, N), headboxes_src (2, 2, N).
@@ -272,6 +276,7 @@ class _HeadBoxIndex:
         return dict(self.extras[k]) if np.isfinite(dist) else {}
 
 
+@register_format("mpii-json", ("mpii",), "MPII JSON conversion (image, center, scale, joints, joints_vis)")
 def read_json(path: Path, image_root: Path | str | None = None, head_boxes: Path | str | None = None,
               fix_order: bool = False) -> list[RawImage]:
     """The HRNet/mmpose conversion: a list of {image, center, scale, joints (16x2), joints_vis (16)}.

@@ -15,10 +15,12 @@ from typing import Any
 
 from pifhands.errors import UserError
 from pifhands.datasets.records import (N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, fill_sizes, read_json_file, resolve_image_root)
+from pifhands.datasets.formats import register_format
 
 RIGHT_ONLY = Coverage(right_hand=True)
 
 
+@register_format("panoptic-v143", ("panoptic",), "CMU Panoptic hands_v143_14817.json (right hands)")
 def read_hands_v143(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None,
                     split: str | None = None) -> list[RawImage]:
     """Read a hands_v143 file; `split` 'train' / 'val' filters on isValidation where present."""
