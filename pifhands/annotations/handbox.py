@@ -1,6 +1,6 @@
 """Where a hand should be, from the arm that holds it: the estimated hand box.
 
-Used by privileged masking (`pifhands.masking.strategies`) for people a hand set leaves out, and by
+Used by privileged masking (`pifhands.masking.boxes`) for people a hand set leaves out, and by
 the COCO-WholeBody adapter for hands its annotators marked invalid (regions without loss in
 training: ignore boxes there, `Sample.unlabelled_boxes` here).
 The rule and its measured coverage are in docs/masking.md.
@@ -10,10 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-#: MPII wrist and elbow of each side (the person's own side; the order of `body-mpii`)
-ARM_JOINTS = {"left": (15, 14), "right": (10, 11)}
-
 
 @dataclass(frozen=True)
 class HandBoxRule:

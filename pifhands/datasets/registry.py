@@ -114,7 +114,7 @@ def _json_format(doc: JsonDocument) -> str:
                 return "coco-hand"
             raise UserError(f"{path}: a COCO keypoint file with {len(a.get('keypoints', [])) // 3} keypoints "
                             "per annotation; the adapters read COCO-WholeBody and 21-keypoint hand files")
-    raise UserError(f"cannot tell the format of {path}; name it with --format ({', '.join(FORMATS)})")
+    raise UserError(f"cannot tell the format of {path}; name the format: {', '.join(FORMATS)}")
 
 
 def detect_format(path: str | Path) -> str:
@@ -164,7 +164,7 @@ def load_raw(name: str, path: str | Path, fmt: str | None = None, **options: Any
         hint = ""
         if fmt == "cmu-hands-coco" and base == "panoptic":
             hint = (" (mmpose's 'panoptic' hand files hold CMU's MPII+NZSL hand_labels, not the Panoptic "
-                    "studio hands: use --dataset mpii-nzl)")
+                    "studio hands: read them as dataset mpii-nzl)")
         raise UserError(f"format {fmt} holds {'/'.join(spec.datasets)} data, not {name}{hint}")
     opts = dict(_DATASET_DEFAULTS.get(base, {}))
     opts.update({k: v for k, v in options.items() if v is not None})

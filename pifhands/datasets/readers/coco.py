@@ -29,9 +29,10 @@ from typing import Any
 import numpy as np
 
 from pifhands.errors import UserError
-from pifhands.annotations.handbox import ARM_JOINTS, estimate_hand_box
+from pifhands.annotations.handbox import estimate_hand_box
 from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, read_json_file, resolve_image_root)
 from pifhands.datasets.formats import register_format
+from pifhands.skeletons.builtin import BODY_MPII_NAMES
 
 #: COCO body joint index for each MPII joint (-1: COCO has no such joint)
 COCO_FOR_MPII = np.array([16, 14, 12, 11, 13, 15, -1, -1, -1, -1, 10, 8, 6, 5, 7, 9])
@@ -132,9 +133,13 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
     return images
 
 
+#: the record's body joints by name (the person's own side), as `datasets.mapping` reads them
+_BODY = BODY_MPII_NAMES
+
+
 def _arm_hand_box(body: np.ndarray, side: str, person_box) -> np.ndarray | None:
     """Where an unannotated hand is, from its labelled wrist (and elbow): `pifhands.annotations.handbox`."""
-    wj, ej = ARM_JOINTS[side]
+    wj, ej = _BODY.index(f"{side}_wrist"), _BODY.index(f"{side}_elbow")
     if body[wj, 2] <= 0:
         return None
     elbow = body[ej, :2] if body[ej, 2] > 0 else None
