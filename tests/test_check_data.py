@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 from pathlib import Path
 
@@ -14,8 +13,8 @@ from pifhands.cli import check_data
 from pifhands.datasets.checks import check_data_root, duplicate_groups
 from pifhands.datasets.layouts import (write_cmu_hands, write_mpii_json, write_mpii_release, write_panoptic_hands)
 from tests.test_layouts import make_images
+from tests.helpers import FIXTURES
 
-FIXTURES = Path(os.environ.get("PIFHANDS_FIXTURES", Path(__file__).resolve().parents[2] / "shared" / "fixtures"))
 
 
 def run_cli(argv: list[str]) -> int:

@@ -10,13 +10,12 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.helpers import FIXTURES
 
-FIXTURES = Path(os.environ.get("PIFHANDS_FIXTURES", Path(__file__).resolve().parents[2] / "shared" / "fixtures"))
 WHOLEBODY = FIXTURES / "mmpose_samples" / "coco" / "test_coco_wholebody.json"
 ONEHAND = FIXTURES / "mmpose_samples" / "onehand10k" / "test_onehand10k.json"
 needs_fixtures = pytest.mark.skipif(not (WHOLEBODY.is_file() and ONEHAND.is_file()),

@@ -329,9 +329,7 @@ def test_ap_by_size_agrees_with_evaluate_oks():
                      if lo <= v < hi)
         if got[label]["n_gt"] == 1:
             alone = evaluate_oks([s], {s.image_id: predictions[s.image_id]}, "hand")["AP"]
-            others = [o for o in samples if o is not s]
-            assert got[label]["AP"] is not None and 0.0 <= got[label]["AP"] <= 1.0
-            del alone, others
+            assert got[label]["AP"] == pytest.approx(alone, abs=1e-12)
 
 
 def test_shared_grid_matches_the_exact_grid_where_the_cap_cuts_fragments():

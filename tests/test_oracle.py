@@ -1,5 +1,4 @@
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -7,8 +6,8 @@ import pytest
 from pifhands.cli.main import main
 from pifhands.synthetic import scene as synthetic
 from pifhands.evaluation.oracle import run_oracle
+from tests.helpers import FIXTURES
 
-FIXTURES = Path(os.environ.get("PIFHANDS_FIXTURES", Path(__file__).resolve().parents[2] / "shared" / "fixtures"))
 
 
 @pytest.mark.parametrize("model", ["hand", "hand-body-nzl", "body-mpii"])

@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pifhands.annotations.sample import Annotation, Sample
+from tests.helpers import FIXTURES
 
-FIXTURES = Path(os.environ.get("PIFHANDS_FIXTURES", Path(__file__).resolve().parents[2] / "shared" / "fixtures"))
 VAL = FIXTURES / "mpii_val_mat"
 needs_mpii = pytest.mark.skipif(not ((VAL / "detections.mat").is_file() and (VAL / "detections_our_format.mat").is_file()),
                                 reason="shared fixtures not present")

@@ -14,8 +14,8 @@ from pifhands.datasets.checks import proximal_distal_ratio, render_overlay
 from pifhands.datasets.registry import (DATASET_NAMES, FORMATS, detect_format, hip_ankle_swapped, image_path, load_raw, load_source)
 from pifhands.errors import UserError
 from pifhands.skeletons import get_model
+from tests.helpers import FIXTURES
 
-FIXTURES = Path(os.environ.get("PIFHANDS_FIXTURES", Path(__file__).resolve().parents[2] / "shared" / "fixtures"))
 MMPOSE = FIXTURES / "mmpose_samples"
 VAL = FIXTURES / "mpii_val_mat"
 needs_fixtures = pytest.mark.skipif(not (MMPOSE.is_dir() and VAL.is_dir()), reason="shared fixtures not present")

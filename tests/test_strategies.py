@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,8 +22,8 @@ from pifhands.datasets.registry import load_raw, load_source
 from pifhands.errors import UserError
 
 from .helpers import posed_instance
+from tests.helpers import FIXTURES
 
-FIXTURES = Path(os.environ.get("PIFHANDS_FIXTURES", Path(__file__).resolve().parents[2] / "shared" / "fixtures"))
 MMPOSE = FIXTURES / "mmpose_samples"
 CMU = MMPOSE / "panoptic" / "test_panoptic.json"
 needs_fixtures = pytest.mark.skipif(not CMU.is_file(), reason="shared fixtures not present")
