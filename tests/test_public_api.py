@@ -25,3 +25,10 @@ def test_import_is_light():
 def test_the_module_examples_run():
     result = doctest.testmod(pifhands, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_the_command_line_starts_without_torch():
+    """Building the parser (every `pifhands ...` call, `--help` included) does not load torch."""
+    code = "import sys; from pifhands.cli.main import build_parser; build_parser(); print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"

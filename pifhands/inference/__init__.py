@@ -8,7 +8,14 @@ back to original pixels) that prediction, evaluation and the grid's field cache 
 Modules: `predictor` (the steps), `thresholds` (which decoder settings are in force),
 `outputs` (the per-image JSON record and atomic writes of `pifhands predict`).
 """
-from pifhands.inference.predictor import ImageFields, InputBatch, Prediction, Predictor
-from pifhands.inference.thresholds import resolve_decoder_config
+from __future__ import annotations
 
-__all__ = ["ImageFields", "InputBatch", "Prediction", "Predictor", "resolve_decoder_config"]
+from pifhands._util.lazy import lazy_names
+
+#: public name -> the module that defines it (imported on first use: the thresholds need no torch)
+_PUBLIC = {name: "pifhands.inference.predictor" for name in ("ImageFields", "InputBatch", "Prediction", "Predictor")}
+_PUBLIC["resolve_decoder_config"] = "pifhands.inference.thresholds"
+
+__all__ = sorted(_PUBLIC)
+
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, globals())

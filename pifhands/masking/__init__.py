@@ -22,14 +22,30 @@ never modified and what a strategy did is in `sample.extra['masking']`.
     >>> masked = apply_strategy("privileged", nzl, load_mpii_index("datasets/mpii"))       # doctest: +SKIP
     >>> masked[0].extra["masking"]["unannotated_people"]                                    # doctest: +SKIP
 """
-from pifhands.masking.config import PRIVILEGED_STRATEGIES, STRATEGIES, MaskConfig
-from pifhands.masking.inspection import ignored_pixels
-from pifhands.masking.inverse import OutsideBoxesMask
-from pifhands.masking.loading import load_training_records
-from pifhands.masking.mixing import FusedRecords, WeightedSourceSampler, fuse, parse_weights
-from pifhands.masking.mpii_index import MpiiIndex, MpiiPerson, load_mpii_index, mpii_index
-from pifhands.masking.strategies import apply_strategy, apply_to_records
+from __future__ import annotations
 
-__all__ = ["STRATEGIES", "PRIVILEGED_STRATEGIES", "MaskConfig", "apply_strategy", "apply_to_records",
-           "MpiiPerson", "MpiiIndex", "mpii_index", "load_mpii_index", "load_training_records", "fuse",
-           "FusedRecords", "WeightedSourceSampler", "parse_weights", "OutsideBoxesMask", "ignored_pixels"]
+from pifhands._util.lazy import lazy_names
+
+#: public name -> the module that defines it (imported on first use: mixing needs torch)
+_PUBLIC = {
+    "PRIVILEGED_STRATEGIES": "pifhands.masking.config",
+    "STRATEGIES": "pifhands.masking.config",
+    "MaskConfig": "pifhands.masking.config",
+    "ignored_pixels": "pifhands.masking.inspection",
+    "OutsideBoxesMask": "pifhands.masking.inverse",
+    "load_training_records": "pifhands.masking.loading",
+    "FusedRecords": "pifhands.masking.mixing",
+    "WeightedSourceSampler": "pifhands.masking.mixing",
+    "fuse": "pifhands.masking.mixing",
+    "parse_weights": "pifhands.masking.mixing",
+    "MpiiIndex": "pifhands.masking.mpii_index",
+    "MpiiPerson": "pifhands.masking.mpii_index",
+    "load_mpii_index": "pifhands.masking.mpii_index",
+    "mpii_index": "pifhands.masking.mpii_index",
+    "apply_strategy": "pifhands.masking.strategies",
+    "apply_to_records": "pifhands.masking.strategies",
+}
+
+__all__ = sorted(_PUBLIC)
+
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, globals())
