@@ -4,7 +4,7 @@ Run this with the PEER virtual environment's python (the one made by
 ``shared/peers/install_openpifpaf.sh``), not with the pifhands environment.
 It imports only numpy, torch, openpifpaf and the standard library::
 
-    /work/peers-work/v1/bin/python benchmarks/peer_pifpaf_decode.py FIELDS.npz --repeats 20
+    $PIFHANDS_PEER_PYTHON benchmarks/peer_pifpaf_decode.py FIELDS.npz --repeats 20
 
 It prints exactly ONE JSON line on stdout (all diagnostics go to stderr)::
 
