@@ -2,6 +2,7 @@
 from another folder, it finds its recipes and trains."""
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -22,8 +23,15 @@ def test_pyproject_lists_every_sub_package():
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
+    """The wheel built from a copy of the sources (a build/ folder left in the checkout would
+    otherwise put modules that no longer exist into it)."""
+    src, out = tmp_path_factory.mktemp("src"), tmp_path_factory.mktemp("wheel")
+    junk = shutil.ignore_patterns("__pycache__", "*.egg-info", "build")
+    for name in ("pifhands", "configs"):
+        shutil.copytree(ROOT / name, src / name, ignore=junk)
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy2(ROOT / name, src / name)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
                     "-q", "-w", str(out)], check=True, capture_output=True, timeout=300)
     (path,) = out.glob("pifhands-*.whl")
     return path
@@ -34,6 +42,8 @@ def test_wheel_ships_the_recipes(wheel):
     recipes = {p.name for p in (ROOT / "configs").glob("*.json")}
     assert recipes and {f"pifhands/configs/{r}" for r in recipes} <= names
     assert not any(n.startswith(("tests/", "benchmarks/")) for n in names)
+    modules = {n for n in names if n.startswith("pifhands/") and n.endswith(".py")}
+    assert modules == {str(p.relative_to(ROOT)) for p in (ROOT / "pifhands").rglob("*.py")}
 
 
 def test_installed_wheel_trains_from_another_folder(wheel, tmp_path):
