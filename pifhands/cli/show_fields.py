@@ -81,8 +81,7 @@ def load_training_sample(config: dict[str, Any], args: argparse.Namespace, model
     if dataset != "synthetic" and not dataset.startswith("synthetic"):
         raise UserError(f"name the annotations of dataset {dataset!r} with --annotations, or use --dataset synthetic")
     from pifhands.synthetic import scene as synthetic
-    from pifhands.synthetic import writer
-    from pifhands.training.records import synthetic_cache
+    from pifhands.training.records import complete_synthetic_cache
 
     preset = args.preset or config["data"].get("synthetic_preset", "bench")
     if preset not in synthetic.PRESETS:
@@ -90,10 +89,8 @@ def load_training_sample(config: dict[str, Any], args: argparse.Namespace, model
     n_train = int(config["data"].get("train_images") or 0)
     cache_cfg = json.loads(json.dumps(config))
     cache_cfg["data"]["synthetic_preset"] = preset
-    folder = synthetic_cache(cache_cfg, args.split, n_train) if args.split == "train" else None
-    seed = config["data"].get("synthetic_seed")
-    if folder is not None and index < n_train and writer.is_complete(
-            folder, n_train, seed=None if seed is None else int(seed), preset=preset, split=args.split):
+    folder = complete_synthetic_cache(cache_cfg, args.split, n_train) if args.split == "train" else None
+    if folder is not None and index < n_train:
         # the very JPEG that training read
         from pifhands.annotations.sample import samples_from_coco
         from pifhands._util.image_io import read_image

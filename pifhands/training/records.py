@@ -34,6 +34,17 @@ def synthetic_cache(config: Mapping[str, Any], split: str, n: int) -> Path:
                    f"-v{GENERATOR_VERSION}")
 
 
+def complete_synthetic_cache(config: Mapping[str, Any], split: str, n: int) -> Path | None:
+    """The cache folder of n synthetic images of a split when its set is complete, else None."""
+    from pifhands.synthetic import writer
+
+    data = config["data"]
+    out = synthetic_cache(config, split, n)
+    complete = writer.is_complete(out, n, seed=_synthetic_seed(data), preset=data.get("synthetic_preset", "bench"),
+                                  split=split)
+    return out if complete else None
+
+
 def synthetic_records(config: Mapping[str, Any], split: str, n: int, workers: int | None = None,
                       progress: bool = True) -> list[Record]:
     """Write (once, cached) and read back n synthetic images of the recipe's preset.
@@ -49,7 +60,7 @@ def synthetic_records(config: Mapping[str, Any], split: str, n: int, workers: in
     data = config["data"]
     preset, seed, model = data.get("synthetic_preset", "bench"), _synthetic_seed(data), config["model"]
     out = synthetic_cache(config, split, n)
-    if not writer.is_complete(out, n, seed=seed, preset=preset, split=split):
+    if complete_synthetic_cache(config, split, n) is None:
         workers = data.get("synthetic_workers") if workers is None else workers
         LOG.info("rendering %d synthetic %s images (%s) to %s", n, split, preset, out)
         writer.write_synthetic(out, n_images=n, seed=seed, preset=preset, split=split, progress=progress,
