@@ -14,7 +14,7 @@ def hop_distances(n: int, bones) -> np.ndarray:
     from scipy.sparse.csgraph import shortest_path
 
     b = np.asarray(bones, dtype=np.int64).reshape(-1, 2)
-    graph = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n, n))
+    graph = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n, n)).tocsr()  # dense graphs (cycles) take Floyd-Warshall, which needs CSR
     return shortest_path(graph, directed=False, unweighted=True)
 
 

@@ -12,7 +12,9 @@ Writes are atomic: the file is written next to its destination, then renamed ove
 """
 from __future__ import annotations
 
+import pickle
 import random
+import shutil
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -31,9 +33,28 @@ FORMAT = "pifhands-checkpoint"
 FORMAT_VERSION = 1
 
 
+def _free_mib(folder: Path) -> float | None:
+    try:
+        return shutil.disk_usage(folder).free / 2 ** 20
+    except OSError:
+        return None
+
+
 def atomic_torch_save(obj: Any, path: str | Path) -> None:
-    """torch.save to a temporary file, synced, then renamed into place."""
-    write_atomic(path, lambda fh: torch.save(obj, fh), mode="wb", sync=True)
+    """torch.save to a temporary file, synced, then renamed into place.
+
+    A failed write (a full disk gives OSError 28, or torch's "unexpected pos") leaves the previous
+    file as it was and no temporary file, and raises a UserError naming the file and the free space.
+    """
+    path = Path(path)
+    try:
+        write_atomic(path, lambda fh: torch.save(obj, fh), mode="wb", sync=True)
+    except (OSError, RuntimeError) as exc:
+        free = _free_mib(path.parent if path.parent.exists() else Path("."))
+        space = f"; {free:.0f} MiB free there" if free is not None else ""
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc).splitlines()[0][:200]
+        raise UserError(f"cannot write checkpoint {path}: {reason}{space}; free disk space or choose another "
+                        f"folder (the previous file, if any, is unchanged)") from None
 
 
 def rng_state() -> dict[str, Any]:
@@ -87,21 +108,87 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         data = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise UserError(f"cannot read checkpoint {p}: {type(exc).__name__}: {exc}") from None
+        if isinstance(exc, pickle.UnpicklingError):
+            reason = "it holds objects other than tensors and plain data, or is damaged (refused unread)"
+        else:
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+            reason = f"{type(exc).__name__}: {lines[0][:200] if lines else 'unreadable'}"
+        raise UserError(f"cannot read checkpoint {p}: {reason}; give a checkpoint written by pifhands train") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise UserError(f"{p} is not a pifhands checkpoint")
-    if int(data.get("format_version", 0)) > FORMAT_VERSION:
+    try:
+        version = int(data.get("format_version", 0))
+    except (TypeError, ValueError):
+        raise UserError(f"{p}: malformed checkpoint (format_version {data.get('format_version')!r})") from None
+    if version > FORMAT_VERSION:
         raise UserError(f"{p} has checkpoint format {data['format_version']}; this pifhands reads up to {FORMAT_VERSION}")
+    check_layout(data, p)
     return data
+
+
+def check_layout(data: Mapping[str, Any], source: str | Path) -> None:
+    """Raise a UserError naming the first missing or malformed part of a checkpoint's contents."""
+    meta = data.get("meta")
+    if not isinstance(meta, Mapping):
+        raise UserError(f"{source}: malformed checkpoint: 'meta' is {type(meta).__name__}, not a mapping")
+    for key in ("keypoint_model_data", "network"):
+        if not isinstance(meta.get(key), Mapping):
+            raise UserError(f"{source}: malformed checkpoint: meta[{key!r}] is missing or not a mapping")
+    if meta.get("config") is not None and not isinstance(meta.get("config"), Mapping):
+        raise UserError(f"{source}: malformed checkpoint: meta['config'] is not a mapping")
+    for key in ("state_dict", "ema_state_dict"):
+        state = data.get(key)
+        if key == "ema_state_dict" and state is None:
+            continue
+        if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+            raise UserError(f"{source}: malformed checkpoint: {key!r} is not a mapping of tensors")
+
+
+def load_weights(net: torch.nn.Module, state: Mapping[str, torch.Tensor], source: str | Path) -> None:
+    """`net.load_state_dict(state)`; weights of another network give a UserError naming the first mismatch."""
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as exc:
+        detail = next((ln.strip() for ln in str(exc).splitlines()[1:] if ln.strip()), str(exc)[:200])
+        raise UserError(f"{source}: the weights do not fit this network ({detail[:200]}); give a checkpoint "
+                        f"of the same keypoint model and backbone") from None
+
+
+def resolve_device(name: str) -> torch.device:
+    """The torch device `name`; a UserError naming the fix when it does not exist on this machine."""
+    try:
+        device = torch.device(name)
+    except RuntimeError as exc:
+        raise UserError(f"unknown device {name!r} ({exc}); use cpu, cuda or cuda:N") from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise UserError(f"device {name!r} asked for, but this machine has no usable CUDA GPU; use --device cpu")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise UserError(f"device {name!r}: this machine has {torch.cuda.device_count()} CUDA GPU(s)")
+    elif device.type == "mps" and not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
+        raise UserError(f"device {name!r} is not available here; use --device cpu")
+    return device
 
 
 def load_network(path_or_data: str | Path | Mapping[str, Any], use_ema: bool = True) -> PoseNetwork:
     """Rebuild the network a checkpoint describes (keypoint model from its stored data) and load its weights."""
     data = path_or_data if isinstance(path_or_data, Mapping) else read_checkpoint(path_or_data)
+    source = path_or_data if not isinstance(path_or_data, Mapping) else "checkpoint"
+    check_layout(data, source)
     meta = data["meta"]
-    km = register_model(model_from_dict(meta["keypoint_model_data"]))  # samples and outputs name it
-    net = PoseNetwork(km, NetworkConfig.from_dict(meta["network"]))
+    try:
+        km = model_from_dict(meta["keypoint_model_data"])
+        net_config = NetworkConfig.from_dict(meta["network"])
+    except UserError:
+        raise
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UserError(f"{source}: malformed checkpoint meta ({type(exc).__name__}: {exc})") from None
+    km = register_model(km)  # samples and outputs name it
+    try:
+        net = PoseNetwork(km, net_config)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UserError(f"{source}: the checkpoint describes a network this pifhands cannot build ({exc})") from None
     state = data.get("ema_state_dict") if use_ema and data.get("ema_state_dict") else data["state_dict"]
-    net.load_state_dict(state)
+    load_weights(net, state, source)
     net.eval()
     return net

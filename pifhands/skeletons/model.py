@@ -8,9 +8,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from pifhands.errors import UserError
 
-class KeypointModelError(ValueError):
-    """A keypoint model description is inconsistent."""
+
+class KeypointModelError(UserError, ValueError):
+    """A keypoint model description is inconsistent (the command line prints it as one line)."""
 
 
 @dataclass(frozen=True)
@@ -137,22 +139,61 @@ def validate(model: KeypointModel) -> None:
 
 
 def from_dict(data: Mapping[str, Any]) -> KeypointModel:
-    """Build a model from its plain-data form (names in bones, flip and parts; see to_dict)."""
+    """Build a model from its plain-data form (names in bones, flip and parts; see to_dict).
+
+    Anything malformed (a missing field, a bone that is not a pair, a value of the wrong type)
+    raises KeypointModelError naming it.
+    """
+    if not isinstance(data, Mapping):
+        raise KeypointModelError(f"a keypoint model description is a JSON object, not {type(data).__name__}")
+    name = str(data.get("name", "?"))
     try:
-        name = str(data["name"])
-        keypoints = tuple(str(k) for k in data["keypoints"])
+        return _from_dict(data)
+    except KeypointModelError:
+        raise
     except KeyError as exc:
-        raise KeypointModelError(f"keypoint model description lacks the field {exc.args[0]!r}") from None
+        raise KeypointModelError(f"keypoint model description {name!r} lacks the field {exc.args[0]!r}") from None
+    except (TypeError, ValueError, IndexError) as exc:
+        raise KeypointModelError(f"keypoint model {name!r}: malformed description ({exc})") from None
+
+
+def _list_field(data: Mapping[str, Any], key: str, default: Any = None) -> Any:
+    value = data.get(key, default)
+    if value is not None and (isinstance(value, (str, bytes)) or not hasattr(value, "__iter__")):
+        raise KeypointModelError(f"keypoint model {data.get('name', '?')!r}: {key!r} must be a list, "
+                                 f"got {type(value).__name__}")
+    return value
+
+
+def _from_dict(data: Mapping[str, Any]) -> KeypointModel:
+    name = str(data["name"])
+    raw = _list_field(data, "keypoints")
+    if raw is None:
+        raise KeyError("keypoints")
+    if any(not isinstance(k, str) or not k for k in raw):
+        raise KeypointModelError(f"keypoint model {name!r}: keypoint names must be non-empty strings")
+    keypoints = tuple(raw)
+    dup = sorted({k for k in keypoints if keypoints.count(k) > 1})
+    if dup:
+        raise KeypointModelError(f"keypoint model {name!r}: keypoint names must be unique; repeated: {', '.join(dup)}")
     index = {kp: i for i, kp in enumerate(keypoints)}
 
     def idx(kp: Any, where: str) -> int:
-        if isinstance(kp, int):
-            return kp
-        if kp not in index:
+        if isinstance(kp, (int, np.integer)) and not isinstance(kp, bool):
+            if not 0 <= int(kp) < len(keypoints):
+                raise KeypointModelError(f"keypoint model {name!r}: {where} refers to keypoint index {kp}, "
+                                         f"which does not exist (there are {len(keypoints)})")
+            return int(kp)
+        if not isinstance(kp, str) or kp not in index:
             raise KeypointModelError(f"keypoint model {name!r}: {where} names unknown keypoint {kp!r}")
         return index[kp]
 
-    bones = tuple((idx(a, "bones"), idx(b, "bones")) for a, b in data.get("bones", []))
+    bones = []
+    for i, bone in enumerate(_list_field(data, "bones", [])):
+        if isinstance(bone, (str, bytes)) or not hasattr(bone, "__len__") or len(bone) != 2:
+            raise KeypointModelError(f"keypoint model {name!r}: bone {i} must be a pair of keypoints, got {bone!r}")
+        bones.append((idx(bone[0], f"bone {i}"), idx(bone[1], f"bone {i}")))
+    bones = tuple(bones)
     flip_spec = data.get("flip", {})
     flip = list(range(len(keypoints)))
     if isinstance(flip_spec, Mapping):
@@ -190,6 +231,8 @@ def load(path: str | Path) -> KeypointModel:
         data = json.loads(path.read_text())
     except FileNotFoundError:
         raise KeypointModelError(f"keypoint model file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise KeypointModelError(f"cannot read keypoint model file {path}: {exc}") from None
     except json.JSONDecodeError as exc:
         raise KeypointModelError(f"keypoint model file {path} is not valid JSON: {exc}") from None
     return from_dict(data)
