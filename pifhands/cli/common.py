@@ -18,18 +18,95 @@ DECODER_FLAGS = ("seed_threshold", "instance_threshold", "keypoint_threshold", "
                  "force_complete", "reverse_match", "nms", "merge_fragments")
 
 
+# ---- argument types -------------------------------------------------------------------------------
+def _number(kind: type, text: str) -> float:
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
+    if kind is float and value != value:
+        raise argparse.ArgumentTypeError("NaN is not a value here")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer above 0 (argparse type)."""
+    value = _number(int, text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text} must be a positive integer")
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    """An integer of 0 or more (argparse type)."""
+    value = _number(int, text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text} must be 0 or more")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number above 0 (argparse type)."""
+    value = _number(float, text)
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"{text} must be a positive number")
+    return value
+
+
+def nonnegative_float(text: str) -> float:
+    """A finite number of 0 or more (argparse type)."""
+    value = _number(float, text)
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"{text} must be 0 or more")
+    return value
+
+
+def fraction(text: str) -> float:
+    """A number from 0 to 1 (argparse type): confidences and thresholds."""
+    value = _number(float, text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text} must lie between 0 and 1")
+    return value
+
+
+def device_name(text: str) -> str:
+    """A torch device this machine has (argparse type): cpu, auto, cuda, cuda:N, mps."""
+    name = text.strip().lower()
+    if name in ("cpu", "auto"):
+        return name
+    import torch
+
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a torch device; use cpu, auto or cuda[:N]") from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise argparse.ArgumentTypeError(f"{text}: no CUDA GPU is available on this machine; use --device cpu")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise argparse.ArgumentTypeError(f"{text}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    elif device.type == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
+        raise argparse.ArgumentTypeError(f"{text}: MPS is not available on this machine; use --device cpu")
+    return name
+
+
+def add_progress_argument(p: argparse.ArgumentParser) -> None:
+    """--no-progress, the same flag on every command with a long step."""
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
 # ---- decoder --------------------------------------------------------------------------------------
 def add_decoder_arguments(parser: argparse.ArgumentParser) -> None:
     """The decoder knobs a user tunes; unset flags keep the recipe's (or the default) values."""
     g = parser.add_argument_group("decoder")
-    g.add_argument("--seed-threshold", type=float, default=None,
+    g.add_argument("--seed-threshold", type=fraction, default=None,
                    help="minimum CIF evidence for a keypoint to start a new instance")
-    g.add_argument("--instance-threshold", type=float, default=None,
+    g.add_argument("--instance-threshold", type=fraction, default=None,
                    help="minimum instance score (weighted mean keypoint confidence) to keep an instance")
-    g.add_argument("--keypoint-threshold", type=float, default=None,
+    g.add_argument("--keypoint-threshold", type=fraction, default=None,
                    help="keypoint confidences below this are set to 0 (coordinates are kept)")
-    g.add_argument("--cif-threshold", type=float, default=None, help="CIF cells below this do not vote")
-    g.add_argument("--caf-threshold", type=float, default=None,
+    g.add_argument("--cif-threshold", type=fraction, default=None, help="CIF cells below this do not vote")
+    g.add_argument("--caf-threshold", type=fraction, default=None,
                    help="CAF cells below this are not used for association")
     g.add_argument("--force-complete", action="store_true", default=None,
                    help="place joints that were not found from the fitted reference pose (confidence 0)")
@@ -58,10 +135,11 @@ def decoder_config_from_args(args: argparse.Namespace, recipe: dict[str, Any] | 
 # ---- checkpoint -----------------------------------------------------------------------------------
 def add_checkpoint_arguments(p: argparse.ArgumentParser, required: bool = True) -> None:
     p.add_argument("--checkpoint", required=required, help="pifhands checkpoint (.pt)")
-    p.add_argument("--long-edge", type=int, help="resize images so that the longer side has this many pixels")
-    p.add_argument("--scale", type=float, help="resize factor (default: the recipe's augment.base_scale)")
-    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
-    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--long-edge", type=positive_int,
+                   help="resize images so that the longer side has this many pixels")
+    p.add_argument("--scale", type=positive_float, help="resize factor (default: the recipe's augment.base_scale)")
+    p.add_argument("--device", type=device_name, default="cpu", help="torch device (default: cpu)")
+    p.add_argument("--threads", type=positive_int, help="torch CPU threads")
 
 
 def checkpoint_meta(path: str) -> dict[str, Any]:
@@ -116,7 +194,7 @@ def add_data_arguments(p: argparse.ArgumentParser, images: int = 50, split: str 
                    help="dataset name (default: the synthetic world); also selects decoder.<dataset> of the recipe")
     g.add_argument("--preset", default="bench", help="synthetic preset (default: bench)")
     g.add_argument("--split", default=split, choices=("train", "val"), help=f"synthetic split (default: {split})")
-    g.add_argument("--images", type=int, default=images, help=f"number of images (default: {images})")
+    g.add_argument("--images", type=positive_int, default=images, help=f"number of images (default: {images})")
     g.add_argument("--annotations", help="ground-truth file or folder of a real dataset (see datasets/README.md)")
     g.add_argument("--format", help="format of --annotations (detected when omitted)")
 

@@ -8,10 +8,14 @@ from pathlib import Path
 from pifhands.errors import UserError
 from pifhands.evaluation.oracle import DEFAULT_NOISE
 from pifhands.fields.meta import FieldConfig
-from pifhands.cli.common import (add_decoder_arguments, checkpoint_meta, decoder_config_from_args, labelled_samples,
-                                  print_table, synthetic_world, write_json_atomic)
+from pifhands.cli.common import (add_decoder_arguments, add_progress_argument, checkpoint_meta,
+                                 decoder_config_from_args, device_name, labelled_samples, nonnegative_float,
+                                 positive_int, print_table, synthetic_world, write_json_atomic)
 
 LOG = logging.getLogger(__name__)
+
+#: synthetic images scored when --images is not given
+DEFAULT_IMAGES = 50
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,22 +25,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dataset", default="synthetic", help="dataset name (default: the synthetic world)")
     p.add_argument("--preset", default="bench", help="synthetic preset (default: bench)")
     p.add_argument("--split", default="val", choices=("train", "val"), help="synthetic split")
-    p.add_argument("--images", type=int, default=200, help="number of synthetic images")
+    p.add_argument("--images", type=positive_int, default=DEFAULT_IMAGES,
+                   help=f"number of synthetic images (default {DEFAULT_IMAGES}; the network takes about a second "
+                        f"per image on a CPU)")
     p.add_argument("--annotations", help="ground-truth file or folder of a real dataset (see datasets/README.md)")
     p.add_argument("--format", help="format of --annotations (detected when omitted)")
     p.add_argument("--oracle", action="store_true", help="encode the ground truth to fields and decode them")
     p.add_argument("--checkpoint", help="evaluate this trained checkpoint (runs the network on the images)")
     p.add_argument("--predictions", metavar="FILE_OR_DIR",
                    help="score saved predictions: a COCO results file, or `pifhands predict` JSON files")
-    p.add_argument("--long-edge", type=int, default=None, help="with --checkpoint: resize images to this long edge")
-    p.add_argument("--device", default="cpu", help="with --checkpoint: torch device")
-    p.add_argument("--oracle-noise", type=float, nargs="?", default=0.0, const=DEFAULT_NOISE, metavar="S",
+    p.add_argument("--long-edge", type=positive_int, default=None,
+                   help="with --checkpoint: resize images to this long edge")
+    p.add_argument("--device", type=device_name, default="cpu", help="with --checkpoint: torch device")
+    p.add_argument("--oracle-noise", type=nonnegative_float, nargs="?", default=0.0, const=DEFAULT_NOISE, metavar="S",
                    help=f"add noise of strength S to the oracle fields (S defaults to {DEFAULT_NOISE}): "
                         "confidence speckle, offset jitter and a low background level")
-    p.add_argument("--stride", type=int, default=8, help="field stride for the oracle")
+    p.add_argument("--stride", type=positive_int, default=8, help="field stride for the oracle")
     p.add_argument("--output", help="write the statistics as JSON to this file")
     p.add_argument("--plots", metavar="DIR", help="write PCK curves and per-joint bars (PNG) to this folder")
     add_decoder_arguments(p)
+    add_progress_argument(p)
     p.set_defaults(func=run)
 
 
@@ -104,12 +112,12 @@ def run(args: argparse.Namespace) -> int:
     from pifhands.evaluation.oracle import run_oracle
     from pifhands.skeletons import get_model
 
-    model = get_model(args.model).name if not args.model.endswith(".json") else args.model
     modes = [m for m in ("oracle", "checkpoint", "predictions") if getattr(args, m)]
     if len(modes) != 1:
         raise UserError("say what to evaluate, one of: --oracle, --checkpoint C, --predictions FILE_OR_DIR")
     if args.checkpoint:
         return run_checkpoint(args)
+    model = get_model(args.model).name if not args.model.endswith(".json") else args.model
     if args.predictions:
         return run_predictions(args, model)
     samples = load_eval_samples(args)
@@ -118,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     decoder_config = decoder_config_from_args(args)
     predictions: dict = {}
     stats = run_oracle(samples, model, FieldConfig(stride=args.stride), decoder_config, noise=args.oracle_noise,
-                       progress=lambda it: tqdm(it, desc="oracle", unit="img"), predictions_out=predictions)
+                       progress=lambda it: tqdm(it, desc="oracle", unit="img", disable=args.no_progress), predictions_out=predictions)
     stats.update({"dataset": args.dataset, "preset": args.preset, "split": args.split,
                   "decoder_config": decoder_config.to_dict()})
     print_table([(k, stats.get(k, "-")) for k in SUMMARY_KEYS + ("decoder_ms_median",)],
@@ -150,7 +158,7 @@ def run_checkpoint(args: argparse.Namespace) -> int:
     predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, device=args.device)
     model = predictor.model.name
     pairs = load_eval_samples(args, with_images=True)
-    done = predict_pairs(predictor, ((load(), sample) for load, sample in tqdm(pairs, desc="eval", unit="img")))
+    done = predict_pairs(predictor, ((load(), sample) for load, sample in tqdm(pairs, desc="eval", unit="img", disable=args.no_progress)))
     samples, predictions = done.samples, done.predictions
     n = max(1, len(samples))
     stats = dict(evaluate_oks(samples, predictions, model))

@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from pifhands.cli.common import (PairSource, add_checkpoint_arguments, add_data_arguments, checkpoint_meta,
-                                 pair_source, set_threads)
+from pifhands.cli.common import (PairSource, add_checkpoint_arguments, add_data_arguments, add_progress_argument,
+                                 checkpoint_meta, fraction, nonnegative_float, pair_source, positive_float,
+                                 set_threads)
 from pifhands.errors import UserError
 
 LOG = logging.getLogger(__name__)
@@ -22,27 +23,27 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "keypoint thresholds; write a CSV/JSON table (AP, AR, duplicate and miss "
                                    "rates), heatmaps, and the recommended combination.")
     add_checkpoint_arguments(p, required=False)
-    p.add_argument("--oracle", type=float, nargs="?", const=1.0, default=None, metavar="NOISE",
+    p.add_argument("--oracle", type=nonnegative_float, nargs="?", const=1.0, default=None, metavar="NOISE",
                    help="tune on the oracle's fields (ground truth encoded, with noise NOISE, default 1.0) "
                         "instead of a checkpoint's")
-    p.add_argument("--oracle-jitter", type=float, default=0.0, metavar="PX",
+    p.add_argument("--oracle-jitter", type=nonnegative_float, default=0.0, metavar="PX",
                    help="with --oracle: move every regressed position by Gaussian noise of PX pixels")
-    p.add_argument("--oracle-dim", type=float, default=1.0, metavar="LOW",
+    p.add_argument("--oracle-dim", type=fraction, default=1.0, metavar="LOW",
                    help="with --oracle: scale each image's confidences by a factor drawn log-uniformly from [LOW, 1]")
     p.add_argument("--model", help="keypoint model for --oracle (default: hand)")
     add_data_arguments(p)
     g = p.add_argument_group("grid")
-    g.add_argument("--seed-threshold", type=float, nargs="+", metavar="T", help="seed thresholds to try")
-    g.add_argument("--instance-threshold", type=float, nargs="+", metavar="T", help="instance thresholds to try")
-    g.add_argument("--keypoint-threshold", type=float, nargs="+", metavar="T",
+    g.add_argument("--seed-threshold", type=fraction, nargs="+", metavar="T", help="seed thresholds to try")
+    g.add_argument("--instance-threshold", type=fraction, nargs="+", metavar="T", help="instance thresholds to try")
+    g.add_argument("--keypoint-threshold", type=fraction, nargs="+", metavar="T",
                    help="keypoint thresholds to try (default: the recipe's one value)")
-    g.add_argument("--cif-threshold", type=float, help="fixed CIF vote threshold (default: the recipe's)")
-    g.add_argument("--caf-threshold", type=float, help="fixed CAF threshold (default: the recipe's)")
+    g.add_argument("--cif-threshold", type=fraction, help="fixed CIF vote threshold (default: the recipe's)")
+    g.add_argument("--caf-threshold", type=fraction, help="fixed CAF threshold (default: the recipe's)")
     g.add_argument("--exact", action="store_true",
                    help="decode every combination directly (slower; the default shares one decoding per "
                         "seed threshold between instance and keypoint thresholds, with the same result)")
     g.add_argument("--parts", action="store_true", help="also AP per part of the keypoint model")
-    g.add_argument("--tie-tolerance", type=float, default=None, metavar="AP",
+    g.add_argument("--tie-tolerance", type=nonnegative_float, default=None, metavar="AP",
                    help="AP difference that counts as a tie for the recommendation (default 0.001)")
     g.add_argument("--no-baseline", action="store_true",
                    help="do not time one plain evaluation for comparison")
@@ -52,10 +53,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     c = p.add_argument_group("field cache")
     c.add_argument("--cache-dir", help="keep the fields in this folder and reuse them on the next run")
     c.add_argument("--cache-precision", choices=("float16", "float32"), default="float16")
-    c.add_argument("--memory-limit-mb", type=float, default=512.0,
+    c.add_argument("--memory-limit-mb", type=positive_float, default=512.0,
                    help="fields kept in memory before they go to a temporary folder (default 512)")
     p.add_argument("--out", help="output folder (default: grid-<model>-<dataset>)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_progress_argument(p)
     p.set_defaults(func=run)
 
 

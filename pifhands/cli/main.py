@@ -8,7 +8,7 @@ import os
 import sys
 
 from pifhands import __version__
-from pifhands.errors import UserError
+from pifhands.errors import RunFailure, UserError
 
 #: one module per subcommand under pifhands/cli, each with register(subparsers)
 COMMAND_MODULES = (
@@ -43,16 +43,40 @@ def requested_command(argv: list[str]) -> str | None:
     return next((a for a in argv if not a.startswith("-")), None)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line naming the help to read (exit status 2)."""
+
+    def error(self, message: str):  # noqa: D102 (argparse's hook)
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="pifhands",
         description="Bottom-up multi-person hand and body pose estimation with composite fields.")
     parser.add_argument("--version", action="version", version=f"pifhands {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the full traceback of an error (default: one line naming the fix)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f"pifhands.cli.{name}").register(sub)
     return parser
+
+
+def describe_error(exc: BaseException) -> tuple[str, int]:
+    """The one-line message of an error and the exit status: 2 for a usage error, 1 for a failure."""
+    from pifhands.skeletons.model import KeypointModelError
+
+    if isinstance(exc, RunFailure):
+        return str(exc), 1
+    if isinstance(exc, (UserError, KeypointModelError)):
+        return str(exc), 2
+    if isinstance(exc, OSError) and exc.strerror:
+        where = f" {exc.filename}" if exc.filename else ""
+        return f"{exc.strerror}{where} (check the path, its permissions and the free disk space)", 1
+    text = " ".join(str(exc).split()) or "no message"
+    return f"{type(exc).__name__}: {text[:300]} (this looks like a bug; rerun with --debug for the traceback)", 1
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,9 +95,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except UserError as exc:
-        print(f"pifhands {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    except Exception as exc:  # every error is one line; --debug shows the traceback
+        if args.debug:
+            raise
+        message, status = describe_error(exc)
+        message = next((line.strip() for line in message.splitlines() if line.strip()), message)[:500]
+        print(f"pifhands {args.command}: error: {message}", file=sys.stderr)
+        return status
     return int(result or 0)
 
 

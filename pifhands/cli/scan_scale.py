@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pifhands.errors import UserError
 from pifhands.cli.common import (add_data_arguments, add_decoder_arguments, checkpoint_meta, decoder_config_from_args,
-                                  pair_source, set_threads)
+                                 add_progress_argument, device_name, pair_source, positive_float, positive_int, set_threads)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,16 +14,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Evaluate a checkpoint with the images resized to each --long-edge; plot OKS AP "
                                    "against the input size and against the hand size at the network input.")
     p.add_argument("--checkpoint", required=True, help="pifhands checkpoint (.pt)")
-    p.add_argument("--long-edge", type=int, nargs="+", required=True, metavar="PX",
+    p.add_argument("--long-edge", type=positive_int, nargs="+", required=True, metavar="PX",
                    help="input long edges to evaluate, e.g. 161 241 321 481 641")
-    p.add_argument("--bins", type=float, nargs="+", default=None, metavar="PX",
+    p.add_argument("--bins", type=positive_float, nargs="+", default=None, metavar="PX",
                    help="inner edges of the hand size bins in input pixels (default: 24 32 48 96)")
-    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
-    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--device", type=device_name, default="cpu", help="torch device (default: cpu)")
+    p.add_argument("--threads", type=positive_int, help="torch CPU threads")
     add_data_arguments(p, images=50)
     add_decoder_arguments(p)
     p.add_argument("--out", default=None, help="output folder for scale.json and scale.png (default: scale-<model>)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_progress_argument(p)
     p.set_defaults(func=run)
 
 

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from pifhands.cli.common import device_name, nonnegative_int, positive_int
 from pifhands.errors import UserError
 
 LOG = logging.getLogger(__name__)
@@ -24,33 +25,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dataset", default=None, help="dataset (default: the checkpoint's training dataset)")
     p.add_argument("--preset", default=None, help="synthetic preset (default: the checkpoint's)")
     p.add_argument("--split", default="train", choices=("train", "val"), help="split (default: train)")
-    p.add_argument("--index", type=int, default=0, help="sample index in the split (default 0)")
+    p.add_argument("--index", type=nonnegative_int, default=0, help="sample index in the split (default 0)")
     p.add_argument("--annotations", help="ground-truth file or folder of a real dataset")
     p.add_argument("--format", help="format of --annotations")
     g = p.add_argument_group("augmentation")
     g.add_argument("--aug-seed", type=int, default=None, help="seed of the augmentation draw (default: the index)")
-    g.add_argument("--epoch", type=int, default=None,
+    g.add_argument("--epoch", type=nonnegative_int, default=None,
                    help="use the draw that training made for this sample in this epoch (recipe seed and size)")
     g.add_argument("--no-augment", action="store_true", help="evaluation-mode rescale only (no random augmentation)")
     s = p.add_argument_group("panels")
     s.add_argument("--types", nargs="+", default=None, metavar="K",
-                   help="keypoint types (names or indices) for detail panels; 'none' for none (default: all)")
+                   help="keypoint types (names or indices) for detail panels, or 'all' (default: none; "
+                        "the overviews show every type)")
     s.add_argument("--bones", nargs="+", default=None, metavar="B",
-                   help="bones (indices or 'a-b' names) for detail panels; 'none' for none (default: all)")
+                   help="bones (indices or 'a-b' names) for detail panels, or 'all' (default: none)")
     s.add_argument("--no-overview", action="store_true", help="skip the overview panels")
-    s.add_argument("--dpi", type=int, default=80)
+    s.add_argument("--dpi", type=positive_int, default=80)
     p.add_argument("--no-ema", action="store_true", help="use the raw weights even when the checkpoint has EMA weights")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--device", type=device_name, default="cpu")
+    p.add_argument("--threads", type=positive_int, help="torch CPU threads")
     p.add_argument("--out", default=None, help="output folder (default: fields-<model>-<index>)")
     p.set_defaults(func=run)
 
 
 def _pick(values: list[str] | None, names: list[str], what: str) -> list[int] | None:
-    if values is None:
-        return None
-    if [v.lower() for v in values] == ["none"]:
+    """Indices of the named (or numbered) entries; [] when none are asked for, None for 'all'."""
+    if values is None or [v.lower() for v in values] == ["none"]:
         return []
+    if [v.lower() for v in values] == ["all"]:
+        return None
     out = []
     for v in values:
         if v.isdigit() and int(v) < len(names):

@@ -7,10 +7,11 @@ from pathlib import Path
 from typing import Any
 
 from pifhands.synthetic.config import DEFAULT_UNANNOTATED_SHARE, LAYOUTS, PRESETS
+from pifhands.cli.common import add_progress_argument
 from pifhands.errors import UserError
 
 HELP = "write synthetic multi-person images with hand and body ground truth"
-DESCRIPTION = ("Render synthetic scenes (articulated people, two hands each) and write images/%%06d.jpg, "
+DESCRIPTION = ("Render synthetic scenes (articulated people, two hands each) and write images/%06d.jpg, "
                "annotations/{hand,hand-body-nzl,body-mpii}.json (COCO style) and scene_info.json, or (--layout) "
                "the same scenes in the on-disk layout of MPII+NZL, MPII or Panoptic. Same arguments give "
                "byte-identical files, whatever the number of workers.")
@@ -32,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="render processes (default: one per CPU for sets of 16 images or more a worker; "
                         "1: render in this process)")
     _add_layout_arguments(p)
+    add_progress_argument(p)
     p.set_defaults(func=run)
 
 
@@ -65,7 +67,7 @@ def _checked_share(args: argparse.Namespace, layout: str) -> float:
 
 def _write(args: argparse.Namespace, layout: str, share: float) -> dict[str, Any]:
     common = dict(seed=args.seed, preset=args.preset, split=args.split, draw=min(args.draw, args.images),
-                  progress=True, workers=getattr(args, "workers", None))
+                  progress=not getattr(args, "no_progress", False), workers=getattr(args, "workers", None))
     try:
         if layout == "coco":
             from pifhands.synthetic.writer import write_synthetic

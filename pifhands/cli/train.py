@@ -10,6 +10,8 @@ import argparse
 import logging
 from pathlib import Path
 
+from pifhands.cli.common import (add_progress_argument, device_name, fraction, nonnegative_float, nonnegative_int,
+                                 positive_float, positive_int)
 from pifhands.masking import STRATEGIES
 from pifhands.errors import UserError
 
@@ -46,30 +48,30 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "privileged-random is the ablation's control)")
     p.add_argument("--dataset-weights", help="shares of the '+'-joined --dataset sources, e.g. 0.7,0.3")
     p.add_argument("--preset", help="synthetic world preset (default bench)")
-    p.add_argument("--train-images", type=int, help="synthetic training images to generate")
-    p.add_argument("--val-images", type=int, help="validation images scored each epoch")
+    p.add_argument("--train-images", type=positive_int, help="synthetic training images to generate")
+    p.add_argument("--val-images", type=nonnegative_int, help="validation images scored each epoch")
     p.add_argument("--backbone", help="backbone name (compact, resnet18, resnet50, shufflenetv2, mobilenetv3)")
     p.add_argument("--pretrained", nargs="?", const=True, default=None, metavar="WEIGHTS",
                    help="ImageNet weights from torchvision (needs internet), or a local weights file")
-    p.add_argument("--epochs", type=int)
-    p.add_argument("--max-minutes", type=float, help="stop cleanly (with a checkpoint) after this much training")
-    p.add_argument("--batch-size", type=int)
-    p.add_argument("--lr", type=float)
+    p.add_argument("--epochs", type=positive_int)
+    p.add_argument("--max-minutes", type=positive_float, help="stop cleanly (with a checkpoint) after this much training")
+    p.add_argument("--batch-size", type=positive_int)
+    p.add_argument("--lr", type=positive_float)
     p.add_argument("--optimizer", choices=("sgd", "adamw"))
     p.add_argument("--schedule", choices=("cosine", "step", "constant"))
-    p.add_argument("--warmup-steps", type=int)
-    p.add_argument("--ema", type=float, metavar="DECAY", help="keep an EMA of the weights (e.g. 0.999)")
-    p.add_argument("--clip-grad-norm", type=float)
-    p.add_argument("--crop-size", type=int)
-    p.add_argument("--base-scale", type=float, help="train (and evaluate) at this fraction of the image size")
-    p.add_argument("--workers", type=int, help="data loading worker processes")
-    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--warmup-steps", type=nonnegative_int)
+    p.add_argument("--ema", type=fraction, metavar="DECAY", help="keep an EMA of the weights (e.g. 0.999)")
+    p.add_argument("--clip-grad-norm", type=nonnegative_float)
+    p.add_argument("--crop-size", type=positive_int)
+    p.add_argument("--base-scale", type=positive_float, help="train (and evaluate) at this fraction of the image size")
+    p.add_argument("--workers", type=nonnegative_int, help="data loading worker processes")
+    p.add_argument("--threads", type=positive_int, help="torch CPU threads")
     p.add_argument("--seed", type=int)
-    p.add_argument("--device", help="auto, cpu, cuda, cuda:1 ...")
-    p.add_argument("--checkpoint-every", type=int, metavar="STEPS", help="also checkpoint every N steps")
+    p.add_argument("--device", type=device_name, help="auto, cpu, cuda, cuda:1 ...")
+    p.add_argument("--checkpoint-every", type=nonnegative_int, metavar="STEPS", help="also checkpoint every N steps")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override any recipe value, e.g. --set loss.focal_gamma=2 (repeatable)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_argument(p)
     p.set_defaults(func=run)
 
 

@@ -290,8 +290,13 @@ def evaluate_oks(samples: Iterable[Sample], predictions: Mapping[int, Sequence[A
     n_gt = sum(1 for a in gt.dataset["annotations"] if a["num_keypoints"] > 0)
     if n_gt == 0:
         raise ValueError("the ground truth has no labelled keypoints to evaluate against")
-    if not dts:
+    if not dts:  # nothing predicted: the figures COCOeval gives, 0 where there is ground truth, -1 where none
         result = {k: 0.0 for k in ("AP", "AP50", "AP75", "AR", "AR50", "AR75")}
+        areas = [a["area"] for a in gt.dataset["annotations"] if a["num_keypoints"] > 0 and not a["iscrowd"]]
+        for label, (lo, hi) in SIZE_BINS.items():
+            if label != "all":
+                value = 0.0 if any(lo <= x <= hi for x in areas) else -1.0
+                result[f"AP_{label}"] = result[f"AR_{label}"] = value
         result.update({"n_gt": n_gt, "n_predictions": 0})
         return result
     with contextlib.redirect_stdout(io.StringIO()):
