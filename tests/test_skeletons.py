@@ -8,7 +8,7 @@ from pifhands.skeletons.builtin import HAND_NAMES, hand_model
 
 
 def test_builtin_models_have_the_documented_layout():
-    assert list_models() == ["body-mpii", "hand", "hand-body-nzl"]
+    assert list_models() == ["body-mpii", "hand", "hand-body-nzl", "wholebody"]
     hand = get_model("hand")
     assert hand.n_keypoints == 21 and hand.n_bones == 20
     assert hand.keypoints[0] == "wrist" and hand.keypoints[1:5] == ("thumb1", "thumb2", "thumb3", "thumb4")

@@ -147,3 +147,152 @@ BUILTIN = {
     "hand-body-nzl": hand_body_nzl_model,
     "body-mpii": body_mpii_model,
 }
+
+
+# ---- wholebody: COCO-WholeBody's 133 keypoints ----------------------------------------------------
+#: COCO's 17 body joints in COCO's order (COCO-WholeBody `keypoints`)
+COCO_BODY_NAMES = (
+    "nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
+    "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip",
+    "left_knee", "right_knee", "left_ankle", "right_ankle",
+)
+#: COCO-WholeBody `foot_kpts`, in its order
+WHOLEBODY_FOOT_NAMES = ("left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel")
+#: COCO-WholeBody `face_kpts`: the 68 points of the 300W (iBUG) layout
+WHOLEBODY_FACE_NAMES = tuple(f"face_{i}" for i in range(68))
+
+
+def wholebody_hand_names(side: str) -> tuple[str, ...]:
+    """A COCO-WholeBody hand (`lefthand_kpts` / `righthand_kpts`): its root, then our finger names."""
+    return (f"{side}_hand_root",) + tuple(f"{side}_{n}" for n in HAND_NAMES[1:])
+
+
+#: the official OKS sigmas of COCO-WholeBody, part by part (its evaluation code and paper)
+COCO_BODY_SIGMAS = (0.026, 0.025, 0.025, 0.035, 0.035, 0.079, 0.079, 0.072, 0.072, 0.062, 0.062,
+                    0.107, 0.107, 0.087, 0.087, 0.089, 0.089)
+WHOLEBODY_FOOT_SIGMAS = (0.068, 0.066, 0.066, 0.092, 0.094, 0.094)
+WHOLEBODY_FACE_SIGMAS = (
+    0.042, 0.043, 0.044, 0.043, 0.040, 0.035, 0.031, 0.025, 0.020, 0.023, 0.029, 0.032, 0.037, 0.038, 0.043,
+    0.041, 0.045, 0.013, 0.012, 0.011, 0.011, 0.012, 0.012, 0.011, 0.011, 0.013, 0.015, 0.009, 0.007, 0.007,
+    0.007, 0.012, 0.009, 0.008, 0.016, 0.010, 0.017, 0.011, 0.009, 0.011, 0.009, 0.007, 0.013, 0.008, 0.011,
+    0.012, 0.010, 0.034, 0.008, 0.008, 0.009, 0.008, 0.008, 0.007, 0.010, 0.008, 0.009, 0.009, 0.009, 0.007,
+    0.007, 0.008, 0.011, 0.008, 0.008, 0.008, 0.010, 0.008,
+)
+
+#: the 300W face layout's mirror pairs (0-based; the other points lie on the mid line)
+FACE_MIRROR_PAIRS = (
+    *((i, 16 - i) for i in range(8)), (17, 26), (18, 25), (19, 24), (20, 23), (21, 22), (31, 35), (32, 34),
+    (36, 45), (37, 44), (38, 43), (39, 42), (40, 47), (41, 46), (48, 54), (49, 53), (50, 52), (55, 59),
+    (56, 58), (60, 64), (61, 63), (65, 67),
+)
+
+#: a tree over the face (pairs of face point numbers), closed under the mirror pairs: nose bridge
+#: and base, brows and jaw from the bridge top, eyes from their inner corners, the mouth from the
+#: nose base and the chin from the lower lip
+FACE_BONES = (
+    (30, 29), (29, 28), (28, 27), (30, 33), (33, 32), (32, 31), (33, 34), (34, 35),
+    (27, 21), (21, 20), (20, 19), (19, 18), (18, 17), (27, 22), (22, 23), (23, 24), (24, 25), (25, 26),
+    (17, 0), (0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 7),
+    (26, 16), (16, 15), (15, 14), (14, 13), (13, 12), (12, 11), (11, 10), (10, 9),
+    (27, 39), (39, 38), (38, 37), (37, 36), (39, 40), (40, 41),
+    (27, 42), (42, 43), (43, 44), (44, 45), (42, 47), (47, 46),
+    (33, 51), (51, 50), (50, 49), (49, 48), (51, 52), (52, 53), (53, 54),
+    (51, 62), (62, 61), (61, 60), (62, 63), (63, 64), (62, 66), (66, 65), (66, 67),
+    (66, 57), (57, 56), (56, 55), (57, 58), (58, 59), (57, 8),
+)
+
+#: the body as a tree (by name): face to ears to shoulders, arms, torso sides, legs, feet, hands
+WHOLEBODY_BODY_BONES = (
+    ("nose", "left_eye"), ("nose", "right_eye"), ("left_eye", "left_ear"), ("right_eye", "right_ear"),
+    ("left_ear", "left_shoulder"), ("right_ear", "right_shoulder"),
+    ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"), ("right_shoulder", "right_elbow"),
+    ("right_elbow", "right_wrist"), ("left_shoulder", "left_hip"), ("right_shoulder", "right_hip"),
+    ("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_hip", "right_knee"), ("right_knee", "right_ankle"),
+    ("left_ankle", "left_big_toe"), ("left_ankle", "left_small_toe"), ("left_ankle", "left_heel"),
+    ("right_ankle", "right_big_toe"), ("right_ankle", "right_small_toe"), ("right_ankle", "right_heel"),
+    ("left_wrist", "left_hand_root"), ("right_wrist", "right_hand_root"), ("nose", "face_30"),
+)
+
+#: upright person facing the camera (its right side on the image's left), height ~ 1.7, y down
+_COCO_BODY_POSE = (
+    (0.0, -0.05), (0.04, -0.09), (-0.04, -0.09), (0.09, -0.06), (-0.09, -0.06), (0.20, 0.18), (-0.20, 0.18),
+    (0.28, 0.50), (-0.28, 0.50), (0.30, 0.80), (-0.30, 0.80), (0.12, 0.78), (-0.12, 0.78),
+    (0.12, 1.22), (-0.12, 1.22), (0.12, 1.70), (-0.12, 1.70),
+)
+_FOOT_POSE = ((0.16, 1.78), (0.20, 1.76), (0.11, 1.73), (-0.16, 1.78), (-0.20, 1.76), (-0.11, 1.73))
+
+
+def _face_pose() -> list[tuple[float, float]]:
+    """A schematic 300W face about 0.2 wide around the nose; the person's right on the image's left.
+
+    The points of the person's right half and of the mid line are placed, the others mirrored.
+    """
+    import math
+
+    pts: dict[int, tuple[float, float]] = {}
+    for i in range(9):  # jaw, from the right ear (0) round to the chin (8)
+        a = math.pi * i / 16.0
+        pts[i] = (-0.09 * math.cos(a), -0.07 + 0.1 * math.sin(a))
+    for j in range(5):  # right brow, outer (17) to inner (21)
+        t = j / 4.0
+        pts[17 + j] = (-0.075 + 0.055 * t, -0.105 - 0.01 * math.sin(math.pi * t))
+    for j in range(4):  # nose bridge, top (27) to tip (30)
+        pts[27 + j] = (0.0, -0.09 + 0.013 * j)
+    pts[31], pts[32], pts[33] = (-0.02, -0.03), (-0.01, -0.033), (0.0, -0.035)
+    eye = ((-0.058, -0.075), (-0.046, -0.082), (-0.034, -0.082), (-0.022, -0.075), (-0.034, -0.069), (-0.046, -0.069))
+    pts.update({36 + j: xy for j, xy in enumerate(eye)})  # right eye: outer corner, top, inner corner, bottom
+    outer = ((-0.03, -0.005), (-0.02, -0.013), (-0.008, -0.017), (0.0, -0.015))  # 48-51: corner to top middle
+    pts.update({48 + j: xy for j, xy in enumerate(outer)})
+    pts[57], pts[58], pts[59] = (0.0, 0.01), (-0.012, 0.008), (-0.022, 0.003)  # bottom middle to corner
+    pts[60], pts[61], pts[62] = (-0.02, -0.005), (-0.01, -0.008), (0.0, -0.009)
+    pts[66], pts[67] = (0.0, -0.001), (-0.01, -0.002)
+    for a, b in FACE_MIRROR_PAIRS:
+        have, other = (a, b) if a in pts else (b, a)
+        pts[other] = (-pts[have][0], pts[have][1])
+    return [(x, y - 0.02) for x, y in (pts[i] for i in range(68))]
+
+
+def wholebody_model() -> dict[str, Any]:
+    """COCO-WholeBody: body (0-16), feet (17-22), face (23-90), left hand (91-111), right hand (112-132)."""
+    left, right = wholebody_hand_names("left"), wholebody_hand_names("right")
+    names = list(COCO_BODY_NAMES + WHOLEBODY_FOOT_NAMES + WHOLEBODY_FACE_NAMES + left + right)
+    index = {n: i for i, n in enumerate(names)}
+    face0, hand0 = index["face_0"], {"left": index[left[0]], "right": index[right[0]]}
+    bones = [(index[a], index[b]) for a, b in WHOLEBODY_BODY_BONES]
+    bones += [(face0 + a, face0 + b) for a, b in FACE_BONES]
+    bones += hand_bones(hand0["left"]) + hand_bones(hand0["right"])
+
+    def mirror(n: str) -> str:
+        if n.startswith("left_"):
+            return "right_" + n[5:]
+        if n.startswith("right_"):
+            return "left_" + n[6:]
+        return n
+
+    flip = {n: mirror(n) for n in names if mirror(n) != n}
+    for a, b in FACE_MIRROR_PAIRS:
+        flip[f"face_{a}"], flip[f"face_{b}"] = f"face_{b}", f"face_{a}"
+    hand_scale = 0.12
+    hand_pose = {side: [(sign * 0.30 - sign * x * hand_scale, 0.83 + y * hand_scale) for x, y in HAND_POSE]
+                 for side, sign in (("left", 1.0), ("right", -1.0))}
+    pose = list(_COCO_BODY_POSE) + list(_FOOT_POSE) + _face_pose() + hand_pose["left"] + hand_pose["right"]
+    colors = (["#f0d040" if not n.startswith(("left", "right")) else "#40a0ff" if n.startswith("left") else "#ff6040"
+               for n in COCO_BODY_NAMES + WHOLEBODY_FOOT_NAMES]
+              + ["#f0f0f0"] * 68 + _hand_colors() + _hand_colors())
+    return {
+        "name": "wholebody",
+        "description": "COCO-WholeBody's 133 keypoints: 17 body, 6 foot, 68 face, 21 per hand, with its sigmas",
+        "keypoints": names,
+        "bones": [[names[a], names[b]] for a, b in bones],
+        "sigmas": list(COCO_BODY_SIGMAS + WHOLEBODY_FOOT_SIGMAS + WHOLEBODY_FACE_SIGMAS + HAND_SIGMAS + HAND_SIGMAS),
+        "flip": flip,
+        "pose": [list(p) for p in pose],
+        "score_weights": [1.0] * len(names),
+        "keypoint_colors": colors,
+        "bone_colors": [colors[b] for _, b in bones],
+        "parts": {"body": list(COCO_BODY_NAMES), "foot": list(WHOLEBODY_FOOT_NAMES), "face": list(WHOLEBODY_FACE_NAMES),
+                  "left_hand": list(left), "right_hand": list(right)},
+    }
+
+
+BUILTIN["wholebody"] = wholebody_model
