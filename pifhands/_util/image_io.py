@@ -1,17 +1,20 @@
 """Robust image reading: any mode or bit depth to 8-bit RGB, EXIF orientation applied.
 
 `read_image(path)` returns an (H, W, 3) uint8 array or raises `ImageReadError` with a reason
-(missing, not an image, truncated, empty). Grayscale is replicated to three channels, alpha is
+(missing, not a regular file, not an image, truncated, empty, above `MAX_PIXELS`). Grayscale is replicated to three channels, alpha is
 composited over mid-grey, 16-bit and float images are rescaled to 0..255.
 """
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm", ".gif")
 ALPHA_BACKGROUND = 128
+#: larger images are refused before they are decoded (a 10000 x 10000 RGB image takes 300 MB)
+MAX_PIXELS = 64 * 2 ** 20
 PAD_VALUE = (124, 116, 104)  # about the ImageNet mean: padding beyond an image looks like "nothing"
 
 
@@ -41,9 +44,18 @@ def read_image(path: str | Path) -> np.ndarray:
 
     p = Path(path)
     if not p.is_file():
-        raise ImageReadError(f"{p}: no such file")
+        reason = "not a regular file" if p.exists() else "no such file"
+        raise ImageReadError(f"{p}: {reason}")
     try:
-        with Image.open(p) as im:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # the size is checked below
+            im_file = Image.open(p)
+        with im_file as im:
+            if im.width * im.height > MAX_PIXELS:
+                raise ImageReadError(f"{p}: {im.width} x {im.height} pixels is above the limit of "
+                                     f"{MAX_PIXELS / 1e6:.0f} megapixels; downscale it first")
+            if getattr(im, "n_frames", 1) > 1:
+                im.seek(0)  # animations: the first frame
             im.load()  # decode now: truncated files fail here
             try:
                 im = ImageOps.exif_transpose(im)
@@ -67,6 +79,8 @@ def read_image(path: str | Path) -> np.ndarray:
         raise ImageReadError(f"{p}: {exc}") from None
     except Image.DecompressionBombError as exc:
         raise ImageReadError(f"{p}: {exc}") from None
+    except MemoryError:
+        raise ImageReadError(f"{p}: not enough memory to decode it; downscale it first") from None
     arr = np.asarray(arr)
     if arr.ndim == 2:
         arr = np.repeat(arr[:, :, None], 3, axis=2)

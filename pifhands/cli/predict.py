@@ -2,17 +2,26 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import glob
 import json
 import logging
+import os
+import re
 import sys
+import time
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable
 
 from pifhands.errors import UserError
-from pifhands.cli.common import add_decoder_arguments, checkpoint_recipe, decoder_config_from_args
+from pifhands.cli.common import add_decoder_arguments, checkpoint_recipe, decoder_config_from_args, print_table
 
 LOG = logging.getLogger(__name__)
+
+#: the suffix of the overlays this command writes; such files are never taken as input
+OVERLAY_SUFFIX = ".overlay.jpg"
+#: errors of a write that stop the run: the next writes would fail the same way
+_FATAL_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "status is 1 when anything was skipped.")
     p.add_argument("paths", nargs="+", help="image files, folders (searched recursively) or glob patterns")
     p.add_argument("--checkpoint", required=True, help="a pifhands checkpoint")
-    p.add_argument("--json-output", "-o", default="predictions", help="folder for the JSON files")
+    p.add_argument("--json-output", "-o", default="predictions",
+                   help="folder for the JSON files (default: ./predictions); its files are never read as input")
     p.add_argument("--image-output", nargs="?", const=True, default=None, metavar="DIR",
                    help="also write overlays (default folder: the JSON folder)")
     p.add_argument("--long-edge", type=int, help="resize so that the longer side has this many pixels")
@@ -30,89 +40,258 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=1)
     p.add_argument("--device", default="cpu")
     p.add_argument("--dataset", default=None, help="use the recipe's decoder thresholds for this dataset")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_decoder_arguments(p)
     p.set_defaults(func=run)
 
 
-def expand_paths(items: list[str]) -> Iterator[Path]:
+# ---- inputs -------------------------------------------------------------------------------------
+def _inside(path: Path, folders: Iterable[Path]) -> bool:
+    return any(path == f or path.is_relative_to(f) for f in folders)
+
+
+def _walk(root: Path, problems: list[tuple[Path, str]]) -> list[Path]:
+    """Image files below `root`, following symlinked folders once each (a symlink loop is reported)."""
     from pifhands._util.image_io import IMAGE_SUFFIXES
 
+    found: list[Path] = []
+    seen: set[tuple[int, int]] = set()
+
+    def visit(folder: Path) -> None:
+        try:
+            st = folder.stat()
+        except OSError as exc:
+            problems.append((folder, f"cannot read folder: {exc.strerror or exc}"))
+            return
+        if (st.st_dev, st.st_ino) in seen:
+            problems.append((folder, "symlink loop or repeated folder, not searched again"))
+            return
+        seen.add((st.st_dev, st.st_ino))
+        try:
+            entries = sorted(os.scandir(folder), key=lambda e: e.name)
+        except OSError as exc:
+            problems.append((folder, f"cannot read folder: {exc.strerror or exc}"))
+            return
+        for e in entries:
+            p = Path(e.path)
+            try:
+                is_dir = e.is_dir()
+                is_file = e.is_file()
+            except OSError:
+                is_dir = is_file = False
+            if is_dir:
+                visit(p)
+            elif p.suffix.lower() in IMAGE_SUFFIXES:
+                if is_file:
+                    found.append(p)
+                elif e.is_symlink() and not p.exists():
+                    problems.append((p, "broken symlink"))
+                else:
+                    problems.append((p, "not a regular file (a FIFO, socket or device?)"))
+
+    visit(root)
+    return found
+
+
+def collect_inputs(items: list[str], exclude: Iterable[Path] = ()) -> tuple[list[Path], list[tuple[Path, str]]]:
+    """The image files named by `items` (files, folders searched recursively, glob patterns), and
+    the (path, reason) of everything named that cannot be an input.
+
+    Overlays this command wrote (`*.overlay.jpg`) and, below a folder given as input, files in
+    the `exclude` folders (the outputs) are left out, so that a second run does not predict its
+    own outputs. Each file is listed once.
+    """
+    exclude = [Path(e).resolve() for e in exclude]
+    paths: list[Path] = []
+    problems: list[tuple[Path, str]] = []
     seen: set[Path] = set()
     for item in items:
         p = Path(item)
         if p.is_dir():
-            found = sorted(q for q in p.rglob("*") if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES)
-        elif p.exists():
+            root = p.resolve()
+            skip = [e for e in exclude if e != root and _inside(e, [root])]
+            found = [q for q in _walk(p, problems) if not _inside(q.resolve().parent, skip)]
+        elif p.exists() or p.is_symlink():
+            if not p.is_file():
+                problems.append((p, "not a regular file (a FIFO, socket, device or broken link?)"))
+                continue
             found = [p]
         else:
             found = sorted(Path(q) for q in glob.glob(item, recursive=True) if Path(q).is_file())
             if not found:
-                found = [p]  # reported as missing
+                problems.append((p, "no such file"))
+                continue
         for q in found:
-            if q not in seen:
-                seen.add(q)
-                yield q
+            key = q.resolve()
+            if q.name.lower().endswith(OVERLAY_SUFFIX) or key in seen:
+                continue
+            seen.add(key)
+            paths.append(q)
+    return paths, problems
+
+
+def expand_paths(items: list[str]) -> list[Path]:
+    """The image files `collect_inputs` finds (problems left out)."""
+    return collect_inputs(items)[0]
+
+
+# ---- output names -------------------------------------------------------------------------------
+_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
+
+
+def _safe_part(part: str) -> str:
+    """A path component usable inside one file name: no separators, no leading dots ('..', hidden)."""
+    return _UNSAFE.sub("_", part).lstrip(".") or "_"
 
 
 def output_names(paths: list[Path]) -> dict[Path, str]:
-    """Unique output stems: the file stem, or its path with '/' -> '__' when stems collide."""
-    stems: dict[str, int] = {}
+    """A unique, safe output stem per input: the file stem; where stems collide, as many of the
+    last folder names as make them unique, joined with '__' (never a path: no '/', no '..')."""
+    groups: dict[str, list[Path]] = {}
     for p in paths:
-        stems[p.stem] = stems.get(p.stem, 0) + 1
-    out = {}
+        groups.setdefault(_safe_part(p.stem), []).append(p)
+    out: dict[Path, str] = {}
+    for stem, members in groups.items():
+        if len(members) == 1:
+            out[members[0]] = stem
+            continue
+        parts = {p: [_safe_part(x) for x in p.resolve().parent.parts[1:]] for p in members}
+        depth = 1
+        while True:
+            names = {p: "__".join(parts[p][-depth:] + [stem]) if depth <= len(parts[p]) else None for p in members}
+            if all(names.values()) and len(set(names.values())) == len(members):
+                break
+            if depth > max(len(v) for v in parts.values()):
+                names = {p: "__".join(parts[p] + [stem]) for p in members}
+                break
+            depth += 1
+        for p in members:
+            out[p] = names[p]
+    # the same folders and stem but another suffix (a.jpg, a.png), or names equal once made safe
+    taken: dict[str, int] = {}
     for p in paths:
-        if stems[p.stem] == 1:
-            out[p] = p.stem
-        else:
-            out[p] = "__".join(p.with_suffix("").parts[-4:]).replace(" ", "_")
+        name = out[p]
+        if name in taken:
+            base = f"{name}_{_safe_part(p.suffix[1:])}" if p.suffix else name
+            name, k = base, 2
+            while name in taken:
+                name, k = f"{base}_{k}", k + 1
+            out[p] = name
+        taken[name] = 1
     return out
 
 
 def _output_folders(args: argparse.Namespace) -> tuple[Path, Path | None]:
-    """The JSON folder and the overlay folder (None: no overlays)."""
+    """The JSON folder and the overlay folder (None: no overlays), created; a UserError if either is a file."""
     json_dir = Path(args.json_output)
-    if not args.image_output:
-        return json_dir, None
-    return json_dir, json_dir if args.image_output is True else Path(args.image_output)
+    image_dir = None if not args.image_output else (json_dir if args.image_output is True else Path(args.image_output))
+    for flag, d in (("-o/--json-output", json_dir), ("--image-output", image_dir)):
+        if d is None:
+            continue
+        if d.exists() and not d.is_dir():
+            raise UserError(f"{flag} {d} is a file, not a folder; name a folder for the outputs")
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create the output folder {d}: {exc.strerror or exc}; name another with {flag}") from None
+    return json_dir, image_dir
 
 
-def _write_overlay(path: Path, pred, model, target: Path) -> None:
-    """The annotations drawn over the image; a failure is reported, not raised."""
+def _target(folder: Path, name: str, suffix: str) -> Path:
+    """folder/name+suffix, checked to lie directly in `folder`."""
+    target = folder / f"{name}{suffix}"
+    if target.resolve().parent != folder.resolve():
+        raise UserError(f"refusing to write {target}: outside the output folder {folder}")
+    return target
+
+
+class _WriteStopped(Exception):
+    """A write failed in a way that the next writes would repeat (disk full, read-only)."""
+
+    def __init__(self, target: Path, exc: OSError) -> None:
+        super().__init__(f"cannot write {target}: {exc.strerror or exc}")
+        self.target, self.exc = target, exc
+
+
+def _write_outputs(pred, model, names: dict[Path, str], json_dir: Path, image_dir: Path | None) -> None:
+    """The JSON (and overlay) of one prediction; a failing overlay is reported, a full disk stops the run."""
     from pifhands._util.image_io import read_image
-    from pifhands.inference.outputs import atomic_write_image
-    from pifhands.viz.draw import draw_annotations
+    from pifhands.inference.outputs import atomic_write_image, atomic_write_text, prediction_record
+    from pifhands.viz.draw import draw_predictions
 
+    path = Path(pred.source)
+    if image_dir is not None:
+        target = _target(image_dir, names[path], OVERLAY_SUFFIX)
+        try:
+            atomic_write_image(target, draw_predictions(read_image(path), pred.annotations, model))
+        except OSError as exc:
+            if exc.errno in _FATAL_WRITE_ERRNOS:
+                raise _WriteStopped(target, exc) from None
+            print(f"no overlay for {path}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        except Exception as exc:
+            print(f"no overlay for {path}: {type(exc).__name__}: {exc}", file=sys.stderr)
+    target = _target(json_dir, names[path], ".json")
     try:
-        atomic_write_image(target, draw_annotations(read_image(path), pred.annotations, model))
-    except Exception as exc:
-        print(f"no overlay for {path}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        atomic_write_text(target, json.dumps(prediction_record(pred, model.name, model.keypoints)))
+    except OSError as exc:
+        raise _WriteStopped(target, exc) from None
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 def run(args: argparse.Namespace) -> int:
-    from pifhands.inference.outputs import atomic_write_text, prediction_record
-    from pifhands.inference.predictor import Predictor
+    from tqdm import tqdm
 
+    from pifhands.inference.predictor import Predictor
+    from pifhands.network.checkpoint import resolve_device
+
+    # everything the user can get wrong is checked before the network is loaded
+    device = resolve_device(args.device)
+    json_dir, image_dir = _output_folders(args)
+    paths, problems = collect_inputs(args.paths, exclude=[d for d in (json_dir, image_dir) if d is not None])
+    for path, reason in problems:
+        print(f"skipped {path}: {reason}", file=sys.stderr)
+    if not paths:
+        raise UserError(f"no images found in {' '.join(args.paths)}")
+    names = output_names(paths)
     # thresholds: the command line, then the checkpoint's recipe for --dataset
     decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
     predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
-                          batch_size=args.batch_size, device=args.device)
-    paths = list(expand_paths(args.paths))
-    if not paths:
-        raise UserError("no images found")
-    names = output_names(paths)
-    json_dir, image_dir = _output_folders(args)
+                          batch_size=args.batch_size, device=str(device))
     model = predictor.model
-    done = skipped = 0
-    for pred in predictor.predict_paths(paths):
-        path = Path(pred.source)
-        if pred.error:
-            skipped += 1
-            print(f"skipped {path}: {pred.error}", file=sys.stderr)
-            continue
-        if image_dir is not None:
-            _write_overlay(path, pred, model, image_dir / f"{names[path]}.overlay.jpg")
-        atomic_write_text(json_dir / f"{names[path]}.json", json.dumps(prediction_record(pred, model.name, model.keypoints)))
-        done += 1
-        LOG.info("%s: %d instances", path, len(pred.annotations))
-    print(f"predicted {done} images, skipped {skipped}; JSON in {json_dir}")
-    return 1 if skipped else 0
+    done = skipped = instances = 0
+    stopped: _WriteStopped | None = None
+    start = time.perf_counter()
+    bar = tqdm(total=len(paths), desc="predict", unit="img", disable=args.no_progress, dynamic_ncols=True)
+    try:
+        for pred in predictor.predict_paths(paths):
+            bar.update(1)
+            if pred.error:
+                skipped += 1
+                bar.write(f"skipped {pred.source}: {pred.error}", file=sys.stderr)
+                continue
+            _write_outputs(pred, model, names, json_dir, image_dir)
+            done += 1
+            instances += len(pred.annotations)
+            bar.set_postfix(instances=instances, refresh=False)
+            LOG.debug("%s: %d instances", pred.source, len(pred.annotations))
+    except _WriteStopped as exc:
+        stopped = exc
+    finally:
+        bar.close()
+    seconds = time.perf_counter() - start
+    rows = [("images predicted", done), ("skipped (unreadable)", skipped + len(problems)),
+            ("instances found", instances), ("JSON folder", str(json_dir))]
+    if image_dir is not None:
+        rows.append(("overlay folder", str(image_dir)))
+    if stopped is not None:
+        rows.append(("not predicted", len(paths) - done - skipped))
+    rows.append(("seconds per image", seconds / max(1, done + skipped)))
+    print_table(rows, title=f"predict: {_plural(done, 'image')} of {len(paths)}")
+    if stopped is not None:
+        print(f"pifhands predict: error: {stopped}; the {_plural(done, 'file')} written before are whole; "
+              f"free disk space (or choose another -o) and run again", file=sys.stderr)
+        return 1
+    return 1 if skipped or problems else 0

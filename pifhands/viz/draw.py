@@ -16,6 +16,7 @@ from pifhands.skeletons.model import hex_to_bgr
 
 _SHIFT = 4
 _FIX = float(1 << _SHIFT)
+_FAR = 1e6
 
 
 def _rgb(color: str) -> tuple[int, int, int]:
@@ -53,7 +54,8 @@ def draw_annotations(image_rgb: np.ndarray, annotations: Sequence[Annotation],
         if len(kps) != km.n_keypoints:
             raise ValueError(f"annotation has {len(kps)} keypoints, model {km.name!r} has {km.n_keypoints}")
         known = ann.known if ann.known is not None else np.ones(len(kps), bool)
-        ok = (kps[:, 2] > keypoint_threshold) & known & np.isfinite(kps[:, :2]).all(axis=1)
+        # points beyond _FAR px are not drawn: OpenCV's fixed-point coordinates are 32-bit
+        ok = (kps[:, 2] > keypoint_threshold) & known & (np.abs(kps[:, :2]) < _FAR).all(axis=1)
         if not ok.any():
             continue
         xy = kps[ok, :2]
@@ -72,7 +74,10 @@ def draw_annotations(image_rgb: np.ndarray, annotations: Sequence[Annotation],
                 cv2.circle(out, centre, int(r * _FIX), color, -1, cv2.LINE_AA, _SHIFT)
                 cv2.circle(out, centre, int(r * _FIX), (0, 0, 0), 1, cv2.LINE_AA, _SHIFT)
         if show_boxes or show_scores:
-            x, y, bw, bh = (float(v) for v in ann.box())
+            box = np.asarray(ann.box(), dtype=np.float64)
+            if not ((np.abs(box) < _FAR).all()):
+                box = np.r_[xy.min(axis=0), xy.max(axis=0) - xy.min(axis=0)]
+            x, y, bw, bh = (float(v) for v in box)
             if show_boxes:
                 cv2.rectangle(out, _pt((x, y)), _pt((x + bw, y + bh)), (255, 255, 255), 1, cv2.LINE_AA, _SHIFT)
             if show_scores:
@@ -81,3 +86,26 @@ def draw_annotations(image_rgb: np.ndarray, annotations: Sequence[Annotation],
                 cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * base, (0, 0, 0), 3 * base, cv2.LINE_AA)
                 cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * base, (255, 255, 255), base, cv2.LINE_AA)
     return out
+
+
+def draw_caption(image_rgb: np.ndarray, text: str) -> np.ndarray:
+    """A copy of `image_rgb` with `text` in white on a dark band at its top-left corner."""
+    out = np.ascontiguousarray(image_rgb, dtype=np.uint8).copy()
+    h, w = out.shape[:2]
+    base = max(1, int(round(min(h, w) / 400)))
+    scale = 0.45 * base
+    (tw, th), baseline = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, base)
+    pad = 3 * base
+    x2, y2 = min(w, tw + 2 * pad), min(h, th + baseline + 2 * pad)
+    out[:y2, :x2] = (out[:y2, :x2].astype(np.float32) * 0.35).astype(np.uint8)
+    cv2.putText(out, text, (pad, pad + th), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), base, cv2.LINE_AA)
+    return out
+
+
+def draw_predictions(image_rgb: np.ndarray, annotations: Sequence[Annotation],
+                     model: str | KeypointModel | None = None) -> np.ndarray:
+    """The overlay `pifhands predict` writes: skeletons with their scores, and the instance count
+    in the corner ("0 instances" when nothing was found, so an empty result is not the bare image)."""
+    out = draw_annotations(image_rgb, annotations, model, show_scores=True)
+    n = len(annotations)
+    return draw_caption(out, f"{n} instance{'' if n == 1 else 's'}")
