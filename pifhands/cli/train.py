@@ -7,6 +7,7 @@ then torch's thread count and the global seeds (`pifhands.training.trainer.prepa
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 from pathlib import Path
 
@@ -17,6 +18,8 @@ from pifhands.errors import UserError
 
 LOG = logging.getLogger(__name__)
 
+#: the built-in keypoint model of a new run without --model
+DEFAULT_MODEL = "hand-body-nzl"
 #: flag name -> dotted recipe key
 FLAG_KEYS = {
     "dataset": "dataset", "data_root": "data.root", "preset": "data.synthetic_preset",
@@ -36,11 +39,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train a network",
                        description="Train a composite-field network. The recipe configs/<model>.json gives "
                                    "every default; flags and --set KEY=VALUE override it.")
-    p.add_argument("--model", default="hand-body-nzl", help="keypoint model (hand, hand-body-nzl, body-mpii)")
+    p.add_argument("--model", default=None,
+                   help=f"keypoint model (hand, hand-body-nzl, body-mpii; default {DEFAULT_MODEL}, or the resumed run's)")
     p.add_argument("--recipe", help="recipe name in configs/ or JSON path (default: the model's)")
     p.add_argument("--out", required=True, help="output folder: checkpoints, log.jsonl, loss.png, ap.png")
     p.add_argument("--resume", nargs="?", const=True, default=None, metavar="CHECKPOINT",
-                   help="continue a run (default checkpoint: OUT/last.pt)")
+                   help="continue a run (default checkpoint: OUT/last.pt) with its saved recipe; flags given "
+                        "again override it, each change named in a warning")
+    p.add_argument("--force", action="store_true",
+                   help="delete the checkpoints, log and plots of a previous run in --out and start afresh")
     p.add_argument("--dataset", help="dataset name; 'synthetic' trains on the generated world")
     p.add_argument("--data-root", help="folder holding the datasets (default datasets/)")
     p.add_argument("--strategy", choices=STRATEGIES,
@@ -75,44 +82,118 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+#: recipe keys a resumed run cannot change (the checkpoint's weights are of this network)
+FIXED_ON_RESUME = ("model", "network.backbone")
+def flag_values(args: argparse.Namespace) -> dict[str, object]:
+    """Recipe key -> value of every flag given on the command line (the model included)."""
+    given = {key: getattr(args, flag) for flag, key in FLAG_KEYS.items() if getattr(args, flag, None) is not None}
+    if args.model is not None:
+        given["model"] = args.model
+    return given
+
+
 def build_config(args: argparse.Namespace) -> dict:
+    """A new run's recipe: the model's recipe file (or --recipe), then the flags, then --set."""
     from pifhands.training import recipe as cfg
 
-    config = cfg.load_recipe(args.recipe or args.model)
-    config["model"] = args.model
-    for flag, key in FLAG_KEYS.items():
-        value = getattr(args, flag, None)
-        if value is not None:
-            cfg.set_path(config, key, value)
+    config = cfg.load_recipe(args.recipe or args.model or DEFAULT_MODEL)
+    config["model"] = args.model or DEFAULT_MODEL
+    for key, value in flag_values(args).items():
+        cfg.set_path(config, key, value)
     return cfg.apply_overrides(config, args.overrides)
 
 
+def resume_checkpoint(args: argparse.Namespace) -> Path:
+    """The checkpoint --resume continues: the one named, else OUT/last.pt."""
+    path = Path(args.out) / "last.pt" if args.resume is True else Path(args.resume)
+    if not path.is_file():
+        raise UserError(f"--resume: {path} does not exist; train without --resume to start a run there")
+    return path
+
+
+def _get(config: dict, dotted: str) -> object:
+    node: object = config
+    for k in dotted.split("."):
+        node = node.get(k) if isinstance(node, dict) else None
+    return node
+
+
+def resumed_config(args: argparse.Namespace, saved: dict) -> tuple[dict, dict[str, tuple[object, object]]]:
+    """The saved run's recipe with the flags and --set given again applied; the changed values
+    (key -> (saved, new)). Changing the network (model, backbone) is refused."""
+    import copy
+
+    from pifhands.training import recipe as cfg
+
+    if args.recipe:
+        raise UserError("--resume restores the run's own recipe; change single values with flags or --set, "
+                        "or start a new --out with --recipe")
+    saved = cfg.deep_merge(cfg.default_config(), saved)  # keys added since the run was saved
+    config = copy.deepcopy(saved)
+    for key, value in flag_values(args).items():
+        cfg.set_path(config, key, value)
+    cfg.apply_overrides(config, args.overrides)
+    changed = {}
+    for key in sorted(set(_leaves(saved)) | set(_leaves(config))):
+        old, new = _get(saved, key), _get(config, key)
+        if old != new:
+            changed[key] = (old, new)
+    for key in FIXED_ON_RESUME:
+        if key in changed:
+            raise UserError(f"--resume: the run was trained with {key} {changed[key][0]!r}, not {changed[key][1]!r}; "
+                            f"drop that flag, or train the other network into a new --out")
+    return config, changed
+
+
+def _leaves(config: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k, v in config.items():
+        key = f"{prefix}{k}"
+        out += _leaves(v, key + ".") if isinstance(v, dict) and v else [key]
+    return out
+
+
+def run_config(args: argparse.Namespace) -> dict:
+    """The recipe of this run: a new one, or (--resume) the saved run's with the flags given again."""
+    if not args.resume:
+        return build_config(args)
+    from pifhands.network.checkpoint import read_checkpoint
+
+    path = resume_checkpoint(args)
+    saved = read_checkpoint(path)["meta"].get("config")
+    if not isinstance(saved, dict) or "train" not in saved:
+        raise UserError(f"--resume: {path} stores no training recipe; start a new run")
+    config, changed = resumed_config(args, saved)
+    for key, (old, new) in changed.items():
+        LOG.warning("--resume: %s changed from %s to %s (given again on the command line)",
+                    key, json.dumps(old), json.dumps(new))
+    return config
+
+
 def run(args: argparse.Namespace) -> int:
+    from pifhands.cli.common import print_table
     from pifhands.training.records import dataset_records
+    from pifhands.training.run_folder import RunFolder
     from pifhands.training.trainer import Trainer, TrainingDiverged, prepare_process
 
-    config = build_config(args)
+    config = run_config(args)
     out = Path(args.out)
-    if args.resume is True and not (out / "last.pt").is_file():
-        raise UserError(f"--resume: {out / 'last.pt'} does not exist")
     progress = not args.no_progress
-    try:
-        train = dataset_records(config, "train", int(config["data"]["train_images"]), progress=progress)
-        val = (dataset_records(config, "val", int(config["train"]["val_images"]), progress=progress)
-               if config["train"]["val_images"] else [])
-    except UserError as exc:
-        raise UserError(f"{exc} (data.root is --data-root, the dataset --dataset)") from None
-    prepare_process(config)  # threads and global seeds, as the recipe says
-    trainer = Trainer(config, out, train, val, resume=args.resume, progress=progress)
-    try:
-        stats = trainer.run()
-    except TrainingDiverged as exc:
-        trainer.write_plots()
-        raise UserError(f"{exc} (--resume)") from None
-    if stats:
-        print(f"finished: epoch {trainer.epoch}, {trainer.images_seen} images, "
-              f"AP {stats.get('AP', float('nan')):.3f}, AR {stats.get('AR', float('nan')):.3f}; "
-              f"checkpoint {out / 'last.pt'}")
-    else:
-        print(f"finished: epoch {trainer.epoch}, {trainer.images_seen} images; checkpoint {out / 'last.pt'}")
+    with RunFolder(out, resume=bool(args.resume), force=args.force) as folder:
+        if folder.removed:
+            LOG.info("removed %d files of a previous run or of killed writes in %s", len(folder.removed), out)
+        try:
+            train = dataset_records(config, "train", int(config["data"]["train_images"]), progress=progress)
+            val = (dataset_records(config, "val", int(config["train"]["val_images"]), progress=progress)
+                   if config["train"]["val_images"] else [])
+        except UserError as exc:
+            raise UserError(f"{exc} (data.root is --data-root, the dataset --dataset)") from None
+        prepare_process(config)  # threads and global seeds, as the recipe says
+        trainer = Trainer(config, out, train, val, resume=args.resume and resume_checkpoint(args), progress=progress)
+        try:
+            trainer.run()
+        except TrainingDiverged:
+            trainer.write_plots()
+            raise
+    print_table(trainer.summary(), title=f"finished {out}")
     return 0

@@ -33,6 +33,28 @@ def append_record(path: str | Path, record: Mapping[str, Any]) -> None:
         fh.write(json.dumps(record) + "\n")
 
 
+def drop_records_after(path: str | Path, step: int) -> bool:
+    """Remove the `train` and `val` records past `step` (a resumed run does those steps again), and
+    lines a killed write cut off; the log is rewritten atomically. Returns whether the log holds records."""
+    from pifhands._util.atomic import write_text_atomic
+
+    p = Path(path)
+    if not p.is_file():
+        return False
+    records, bad = read_log_records(p)
+    kept = [r for r in records if r.get("type") not in ("train", "val") or _step(r) <= step]
+    if bad or len(kept) != len(records):
+        write_text_atomic(p, "".join(json.dumps(r) + "\n" for r in kept))
+    return bool(kept)
+
+
+def _step(record: Mapping[str, Any]) -> float:
+    try:
+        return float(record.get("step", 0))
+    except (TypeError, ValueError):
+        return math.inf
+
+
 class LossWindow:
     """Sums of the named loss parts over the steps since the last `train` record."""
 

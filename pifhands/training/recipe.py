@@ -201,7 +201,7 @@ def default_config() -> dict[str, Any]:
     return {
         "model": "hand",
         "dataset": "synthetic",
-        "data": {"root": "datasets", "synthetic_preset": "bench", "train_images": 2000, "val_images": 200,
+        "data": {"root": "datasets", "synthetic_preset": "bench", "train_images": 2000,
                  "synthetic_seed": None, "cache_dir": None, "synthetic_workers": None,
                  "strategy": "default", "dataset_weights": None, "mpii_folder": None},
         "network": NetworkSettings().to_dict(),

@@ -25,20 +25,20 @@ import torch
 from torch.utils.data import DataLoader
 
 from pifhands.training.datasets import EpochSampler, PoseDataset, collate, load_rgb, to_float
-from pifhands.errors import UserError
+from pifhands.errors import RunFailure, UserError
 from pifhands.network.checkpoint import read_checkpoint, rng_state, save_checkpoint, set_rng_state
 from pifhands.network.losses import composite_loss
 from pifhands.network.model import NetworkConfig, PoseNetwork
 from pifhands.training import recipe as cfg
 from pifhands.training.ema import WeightEMA
-from pifhands.training.log import LossWindow, append_record, write_plots
+from pifhands.training.log import LossWindow, append_record, drop_records_after, write_plots
 from pifhands.training.schedule import lr_factor
 
 LOG = logging.getLogger(__name__)
 
 
-class TrainingDiverged(UserError):
-    """The loss became NaN or infinite."""
+class TrainingDiverged(RunFailure):
+    """The loss, the gradients or the weights became NaN or infinite."""
 
 
 def seed_everything(seed: int) -> None:
@@ -130,11 +130,18 @@ class Trainer:
         self.history: list[dict[str, Any]] = []
         self._rng_to_restore: Mapping[str, Any] | None = None
         self.dataset = PoseDataset(self.train_records, cfg.augment_config(self.config), cfg.field_config(self.config))
+        self._probe: tuple[torch.Tensor, dict[str, torch.Tensor]] | None = None  # the last batch, for checks
+        self.saved_step: int | None = None  # the step of the newest checkpoint this run wrote or resumed from
+        record = {"type": "config", "config": self.config, "resumed_from": str(resume) if resume else None,
+                  "n_train": len(self.train_records), "n_val": len(self.val_records),
+                  "steps_per_epoch": self.steps_per_epoch, "device": str(self.device)}
         if resume:
             self._resume(self.out / "last.pt" if resume is True else Path(resume))
-        self._log({"type": "config", "config": self.config, "resumed_from": str(resume) if resume else None,
-                   "n_train": len(self.train_records), "n_val": len(self.val_records),
-                   "steps_per_epoch": self.steps_per_epoch, "device": str(self.device)})
+            # records written after the checkpoint belong to steps this run does again
+            if drop_records_after(self.log_path, self.step):
+                record["type"] = "resume"  # the log's first line stays the run's config
+                record["step"] = self.step
+        self._log(record)
 
     def _build_model(self) -> None:
         """The network (initial weights drawn from `train.seed`), its optimiser, EMA and AMP scaler."""
@@ -160,8 +167,40 @@ class Trainer:
                 "rng": rng_state(), "history": self.history}
 
     def save(self, path: Path) -> None:
+        """Checkpoint the run; refuses (TrainingDiverged) weights that are not finite or give non-finite
+        fields, so that `last.pt` always holds the last good state."""
+        self._check_healthy()
         save_checkpoint(path, self.net, self.config, ema_state=self.ema.state if self.ema else None,
                         train_state=self.train_state(), epoch=self.epoch, step=self.step)
+        self.saved_step = self.step
+
+    def _diverged(self, what: str) -> TrainingDiverged:
+        last = self.out / "last.pt"
+        if self.saved_step is not None and last.is_file():
+            kept = f"the last good checkpoint {last} (step {self.saved_step}) is untouched; resume from it with a lower optim.lr (--lr) or check the data"
+        else:
+            kept = "no checkpoint was written; lower optim.lr (--lr) or check the data"
+        return TrainingDiverged(f"{what} at epoch {self.epoch + 1} step {self.step}; stopping. {kept}")
+
+    def _check_healthy(self) -> None:
+        """Raise TrainingDiverged unless every weight, buffer and EMA weight is finite and the last
+        batch, run in evaluation mode, gives a finite loss."""
+        tensors = list(self.net.state_dict().items()) + list((self.ema.state if self.ema else {}).items())
+        for name, v in tensors:
+            if v.is_floating_point() and not bool(torch.isfinite(v).all()):
+                raise self._diverged(f"weight {name} is not finite")
+        if self._probe is None:
+            return
+        x, tg = self._probe
+        was_training = self.net.training
+        self.net.eval()
+        try:
+            with torch.no_grad():
+                _, parts = composite_loss(self.net(x), tg, self.net.config.head, cfg.loss_config(self.config))
+        finally:
+            self.net.train(was_training)
+        if not math.isfinite(parts["total"]):
+            raise self._diverged(f"the weights give a loss of {parts['total']}")
 
     def _resume(self, path: Path) -> None:
         data = read_checkpoint(path)
@@ -179,14 +218,20 @@ class Trainer:
         self.train_seconds = float(ts["train_seconds"])
         self.history = list(ts.get("history", []))
         self._rng_to_restore = ts["rng"]  # global generators: set when the run continues, not here
+        self.saved_step = self.step
         LOG.info("resumed from %s at epoch %d step %d", path, self.epoch, self.step)
 
     def _log(self, record: dict[str, Any]) -> None:
         append_record(self.log_path, record)
 
+    @property
+    def epoch_number(self) -> int:
+        """The epoch as logs and bars count it, from 1: the one in progress, else the last one finished."""
+        return self.epoch + (1 if self.epoch_step else 0)
+
     def _log_train(self, loss: Mapping[str, float]) -> None:
         """A `train` record: the mean loss parts of the steps since the previous one."""
-        self._log({"type": "train", "epoch": self.epoch, "step": self.step, "images_seen": self.images_seen,
+        self._log({"type": "train", "epoch": self.epoch_number, "step": self.step, "images_seen": self.images_seen,
                    "train_seconds": round(self.train_seconds, 2), "loss": dict(loss)})
 
     # ---- loop ------------------------------------------------------------
@@ -230,10 +275,8 @@ class Trainer:
             raw = self.net(x)
         total, parts = composite_loss(raw, tg, self.net.config.head, cfg.loss_config(self.config))
         if not math.isfinite(parts["total"]):
-            raise TrainingDiverged(
-                f"loss became {parts['total']} at epoch {self.epoch} step {self.step} ({parts}); stopping. "
-                f"The last good checkpoint {self.out / 'last.pt'} is untouched; lower optim.lr or "
-                f"check the data, then resume from it")
+            raise self._diverged(f"loss became {parts['total']}")
+        self._probe = (x, tg)
         self.optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(total).backward()
         self._clip_gradients(parts)
@@ -253,8 +296,7 @@ class Trainer:
         norm = torch.nn.utils.clip_grad_norm_(self.net.parameters(), clip)
         parts["grad_norm"] = float(norm)
         if not math.isfinite(parts["grad_norm"]) and not self.use_amp:
-            raise TrainingDiverged(f"gradient norm became {parts['grad_norm']} at step {self.step}; stopping. "
-                                   f"The last good checkpoint {self.out / 'last.pt'} is untouched")
+            raise self._diverged(f"gradient norm became {parts['grad_norm']}")
 
     def run(self) -> dict[str, Any]:
         """Train until `train.epochs`, `train.max_minutes` or `train.max_steps`; returns the last validation."""
@@ -280,8 +322,10 @@ class Trainer:
         t = self.config["train"]
         log_every = max(1, int(t.get("log_every", 10)))
         ckpt_every = int(t.get("checkpoint_every", 0) or 0)
-        bar = tqdm(total=self.steps_per_epoch, initial=self.epoch_step, desc=f"epoch {self.epoch}",
-                   disable=not self.progress, leave=False, dynamic_ncols=True)
+        epochs = int(t["epochs"])
+        bar = tqdm(total=self.steps_per_epoch, initial=self.epoch_step, desc=f"epoch {self.epoch + 1}/{epochs}",
+                   unit="step", disable=not self.progress, leave=False, dynamic_ncols=True)
+        steps_before, seconds_before = self.step, self.train_seconds
         window = LossWindow()
         stopped = False
         t_last = time.perf_counter()
@@ -295,7 +339,9 @@ class Trainer:
             self.images_seen += len(images)
             window.add(parts)
             bar.update(1)
-            bar.set_postfix(loss=f"{parts['total']:.3f}", lr=f"{parts['lr']:.2g}")
+            bar.set_postfix_str(f"loss {parts['total']:.3f}, lr {parts['lr']:.2g}, "
+                                f"{self.eta_text(self.step - steps_before, self.train_seconds - seconds_before)}",
+                                refresh=False)
             if self.step % log_every == 0:
                 self._log_train(window.take_mean())
             if ckpt_every and self.step % ckpt_every == 0:
@@ -308,6 +354,43 @@ class Trainer:
         if window:  # the tail of the epoch that did not fill a logging window
             self._log_train(window.take_mean())
         return stopped
+
+    def eta_text(self, steps: int, seconds: float) -> str:
+        """The run's remaining time at the pace of `steps` in `seconds`, bounded by `train.max_minutes`."""
+        t = self.config["train"]
+        left_steps = self.total_steps - self.step
+        if t.get("max_steps"):
+            left_steps = min(left_steps, int(t["max_steps"]) - self.step)
+        left = max(0, left_steps) * seconds / max(1, steps)
+        text = ""
+        if t.get("max_minutes"):
+            budget = 60.0 * float(t["max_minutes"])
+            left = min(left, max(0.0, budget - self.train_seconds))
+            text = f" (budget {self.train_seconds / 60:.1f}/{budget / 60:.1f} min)"
+        return f"run ends in {int(left // 60)}:{int(left % 60):02d}{text}"
+
+    def summary(self) -> list[tuple[str, Any]]:
+        """Rows of the end-of-run table: length, stop reason, best and last validation."""
+        t = self.config["train"]
+        if self.epoch >= int(t["epochs"]):
+            reason = f"all {t['epochs']} epochs"
+        elif t.get("max_minutes") and self.train_seconds >= 60.0 * float(t["max_minutes"]):
+            reason = f"time budget ({t['max_minutes']} min)"
+        else:
+            reason = "step budget" if t.get("max_steps") else "stopped"
+        rows: list[tuple[str, Any]] = [
+            ("epochs", f"{self.epoch_number}/{t['epochs']}"), ("steps", self.step), ("images seen", self.images_seen),
+            ("training minutes", f"{self.train_seconds / 60.0:.2f}"), ("ended by", reason)]
+        scored = [h for h in self.history if isinstance(h.get("AP"), (int, float))]
+        if scored:
+            best = max(scored, key=lambda h: h["AP"])
+            rows.append(("best AP", f"{best['AP']:.3f} (epoch {best.get('epoch')}, step {best.get('step')})"))
+            rows.append(("last AP / AR", f"{scored[-1]['AP']:.3f} / {scored[-1].get('AR', float('nan')):.3f}"))
+        losses = [h["val_loss"] for h in self.history if isinstance(h.get("val_loss"), (int, float))]
+        if losses:
+            rows.append(("last val loss", round(losses[-1], 4)))
+        rows.append(("checkpoint", str(self.out / "last.pt")))
+        return rows
 
     def _close_epoch(self, stopped: bool) -> None:
         """Count a finished epoch and checkpoint (`last.pt`; `epoch<N>.pt` unless the budget stopped it)."""
@@ -343,7 +426,7 @@ class Trainer:
             stats = dict(self.validate_fn(net))
         else:
             stats = self._default_validation(net)
-        stats.update({"type": "val", "epoch": self.epoch, "step": self.step, "images_seen": self.images_seen,
+        stats.update({"type": "val", "epoch": self.epoch_number, "step": self.step, "images_seen": self.images_seen,
                       "train_seconds": round(self.train_seconds, 2),
                       "val_seconds": round(time.perf_counter() - t0, 2)})
         self.history.append({k: v for k, v in stats.items() if isinstance(v, (int, float, str))})
