@@ -43,6 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stride", type=positive_int, default=8, help="field stride for the oracle")
     p.add_argument("--output", help="write the statistics as JSON to this file")
     p.add_argument("--plots", metavar="DIR", help="write PCK curves and per-joint bars (PNG) to this folder")
+    p.add_argument("--protocol", choices=("coco-wholebody", "coco", "mpii-pckh", "hand-pck", "oks-handbox"),
+                   help="evaluation protocol (docs/evaluation.md; default: the one the dataset's authors publish with)")
     add_decoder_arguments(p)
     add_progress_argument(p)
     p.set_defaults(func=run)
@@ -76,7 +78,7 @@ def read_predictions(path: str, model: str, ids_by_name: dict[str, int] | None =
     """
     import json
 
-    from pifhands.annotations.sample import Annotation
+    from pifhands.inference.outputs import detection_annotations
 
     root = Path(path)
     if not root.exists():
@@ -97,8 +99,8 @@ def read_predictions(path: str, model: str, ids_by_name: dict[str, int] | None =
             for d in detections:
                 if not isinstance(d, dict) or "keypoints" not in d or (d.get("image_id") is None and named is None):
                     raise UserError(f"{f}: not a COCO results entry (needs image_id, keypoints, score): {str(d)[:80]}")
-                out.setdefault(named if named is not None else int(d["image_id"]), []).append(
-                    Annotation(model, d["keypoints"], score=float(d.get("score", 1.0))))
+                out.setdefault(named if named is not None else int(d["image_id"]), []).extend(
+                    detection_annotations(d, model, source=str(f)))  # NaN/inf and wrong lengths checked
             if named is not None:
                 out.setdefault(named, [])
             elif isinstance(rec, dict) and "annotations" in rec and rec.get("image_id") is not None:
@@ -118,6 +120,14 @@ def run(args: argparse.Namespace) -> int:
     if args.checkpoint:
         return run_checkpoint(args)
     model = get_model(args.model).name if not args.model.endswith(".json") else args.model
+    if args.predictions and args.annotations and args.protocol in (None, "coco-wholebody", "coco"):
+        from pifhands.evaluation.protocols import format_protocol, score_results_file
+        from pifhands.evaluation.protocols.wholebody import is_official_results
+        if is_official_results(args.predictions, args.protocol):
+            stats = score_results_file(args.annotations, args.predictions, args.protocol)  # official format
+            print(format_protocol(stats))
+            _write(args, stats)
+            return 0
     if args.predictions:
         return run_predictions(args, model)
     samples = load_eval_samples(args)
@@ -209,10 +219,13 @@ def _write(args: argparse.Namespace, stats: dict) -> None:
 
 def report_metrics(args: argparse.Namespace, samples, predictions, model, timings=None) -> dict:
     """The per-dataset metric set (pifhands.evaluation.report) of predictions: printed, plotted with --plots."""
+    from pifhands.evaluation.protocols import evaluate_protocol, format_protocol
     from pifhands.evaluation.report import format_report, save_plots, score_predictions
 
     metrics = score_predictions(samples, predictions, model, args.dataset, timings=timings)
     print(format_report(metrics))
+    metrics["protocol"] = evaluate_protocol(getattr(args, "protocol", None), samples, predictions, model, args.dataset)
+    print(format_protocol(metrics["protocol"]))
     if getattr(args, "plots", None):
         for path in save_plots(metrics, args.plots):
             print(f"wrote {path}")

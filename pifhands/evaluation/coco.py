@@ -10,8 +10,13 @@ Area rule (the OKS scale), stated per part and source (see `oks_area`, docs/eval
   enlarged by KEYPOINT_BOX_ENLARGE per side about its centre (CMU hand_labels tree, Panoptic,
   the synthetic world, and every hand part of `hand-body-nzl`, whose instances keep no hand box);
 - any other instance or part (bodies, whole `hand-body-nzl` instances, the arms part): the
-  instance's stated `area`, else its `bbox` area, else the tight box of its labelled keypoints
-  (COCO-WholeBody likewise scores its body part with the person's area).
+  instance's stated `area`, else the person's area where the source states one
+  (`extra['person_area']`, kept by the COCO-WholeBody reader), else its `bbox` area, else the
+  tight box of its labelled keypoints (MPII, Panoptic, the synthetic world).
+
+These rules are the `oks-handbox` protocol (`pifhands.evaluation.protocols`): the hand OKS
+scaled by the hand's own box departs from the official COCO-WholeBody evaluation, which scales
+every part by the person's area (the `coco-wholebody` protocol).
 
 Sides shorter than 1 px count as 1 px. The same area decides the size bins: "small" is area <
 32² (instance size, the square root of the area, below 32 px), "large" the rest.
@@ -101,6 +106,9 @@ def oks_area(a: Annotation, model: KeypointModel | str, keypoints: Sequence[int]
     """The area that scales OKS for instance `a` (or its part `keypoints`); see the module docstring."""
     km = get_model(model)
     if not is_hand_part(km, keypoints):
+        person = a.extra.get("person_area")
+        if (a.area is None or a.area <= 0) and person is not None and float(person) > 0:
+            return float(person)  # the person's area where the source states one (COCO-WholeBody)
         return a.instance_area(min_side)
     whole = keypoints is None or len(keypoints) == km.n_keypoints
     if whole and a.area is not None and a.area > 0:

@@ -11,7 +11,11 @@ official evaluation. Body joints go to MPII's order where MPII has them (ankles,
 wrists, elbows, shoulders); pelvis and thorax are the midpoints of the hips and of the
 shoulders where both are labelled (so that legs and arms stay connected through MPII's
 skeleton); upper neck and head top are not annotated.
-Crowd annotations become ignore boxes.
+Crowd annotations become ignore boxes. Each person keeps its box and area (`person_bbox`,
+`person_area` in its extra: the OKS area of the arms part of `hand-body-nzl` and of whole
+instances), and each image keeps its annotations as the file states them (`OFFICIAL_GT` in its
+extra, crowds and people without keypoints included) for the official protocols
+(`pifhands.evaluation.protocols`).
 
 Hand sets: one hand per annotation (`keypoints` flat or nested 21 x 3), side unknown, so they
 serve the `hand` model only. RHD ships its fingers tip-first (0 wrist, 1 thumb tip .. 4 thumb
@@ -30,7 +34,7 @@ import numpy as np
 
 from pifhands.errors import UserError
 from pifhands.annotations.handbox import estimate_hand_box
-from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, read_json_file, resolve_image_root)
+from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, check_unique_ids, fill_sizes, read_json_file, resolve_image_root)
 from pifhands.datasets.formats import register_format
 from pifhands.skeletons.builtin import BODY_MPII_NAMES
 
@@ -77,6 +81,7 @@ def _images(data: dict[str, Any]) -> list[dict[str, Any]]:
 
 def _annotated_images(data: dict[str, Any]):
     """For every image of a COCO dict: (image entry, its non-crowd annotations, its crowd boxes)."""
+    check_unique_ids(_images(data))
     by_image: dict[int, list[dict[str, Any]]] = {}
     for a in data.get("annotations", []):
         by_image.setdefault(int(a["image_id"]), []).append(a)
@@ -98,10 +103,26 @@ def _raw_image(im: dict[str, Any], persons: list[RawPerson], coverage: Coverage,
                     ignore_boxes=np.asarray(crowd, dtype=np.float64).reshape(-1, 4), **fields)
 
 
+#: the key of `RawImage.extra` (and so `Sample.extra`) under which the image's ground truth is kept
+#: as the file states it, crowds and people without keypoints included (the official protocols read it)
+OFFICIAL_GT = "coco_wholebody_gt"
+#: the per-person fields the official COCO / COCO-WholeBody evaluations read
+OFFICIAL_FIELDS = ("id", "bbox", "area", "iscrowd", "num_keypoints", "keypoints", "foot_kpts", "face_kpts",
+                   "lefthand_kpts", "righthand_kpts")
+
+
+def official_entries(annotations: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The fields of an image's annotations that the official evaluations read (absent ones left out)."""
+    return [{k: a[k] for k in OFFICIAL_FIELDS if k in a} for a in annotations]
+
+
 @register_format("coco-wholebody", ("coco-wholebody",), "COCO-WholeBody v1.0 JSON")
 def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
     """COCO-WholeBody keypoint file (v1.0)."""
     data, root = _open(path, data, image_root)
+    by_image: dict[int, list[dict[str, Any]]] = {}
+    for a in data.get("annotations", []):
+        by_image.setdefault(int(a["image_id"]), []).append(a)
     images = []
     for im, anns, crowd in _annotated_images(data):
         persons = []
@@ -125,10 +146,12 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
                 extra = {"fractional_flags": True} if ((flags > 0) & (flags < 1)).any() else {}
                 hands.append(RawHand(kps, side=side, box=box, extra=extra))
             persons.append(RawPerson(body=body, hands=hands, bbox=np.asarray(a["bbox"], dtype=np.float64),
-                                     area=a.get("area"), extra={"coco_id": a.get("id")}))
+                                     area=a.get("area"), extra={"coco_id": a.get("id"), "person_area": a.get("area"),
+                                                                "person_bbox": a.get("bbox")}))
         check_body_order(persons, fix=False)
         images.append(_raw_image(im, persons, WHOLEBODY, root, crowd,
-                                 unlabelled_boxes=np.asarray(unsure, dtype=np.float64).reshape(-1, 4)))
+                                 unlabelled_boxes=np.asarray(unsure, dtype=np.float64).reshape(-1, 4),
+                                 extra={OFFICIAL_GT: official_entries(by_image.get(int(im["id"]), []))}))
     fill_sizes(images)
     return images
 
