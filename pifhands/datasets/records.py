@@ -11,6 +11,7 @@ follows COCO: 0 not labelled, 1 labelled but occluded, 2 labelled and visible.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -114,6 +115,78 @@ class RawImage:
         return Path(self.image_root) / self.file_name
 
 
+# ---- what a reader hands over is checked in one place --------------------------------------------
+@dataclass
+class SanityReport:
+    """What `sanitize_images` changed: keypoints taken as not labelled, images dropped, and why."""
+
+    nonfinite: int = 0
+    far: int = 0
+    outside_root: list[str] = field(default_factory=list)
+
+    def messages(self, source: str) -> list[str]:
+        out = []
+        if self.nonfinite:
+            out.append(f"{source}: {self.nonfinite} labelled keypoints with NaN/inf coordinates taken as not labelled")
+        if self.far:
+            out.append(f"{source}: {self.far} labelled keypoints more than an image side outside their image "
+                       "taken as not labelled")
+        if self.outside_root:
+            out.append(f"{source}: {len(self.outside_root)} images skipped whose file name leaves the dataset "
+                       f"folders (absolute or with '..'), first: {self.outside_root[0]!r}")
+        return out
+
+
+def _clean_points(kps: np.ndarray, width: int, height: int, report: SanityReport) -> np.ndarray:
+    """`kps` (K, 3) with labelled points that are not finite, or far outside a known image size, unlabelled."""
+    kps = np.array(kps, dtype=np.float64, copy=True)
+    vis = np.nan_to_num(kps[:, 2], nan=0.0, posinf=0.0, neginf=0.0)
+    kps[:, 2] = vis
+    labelled = vis > 0
+    finite = np.isfinite(kps[:, :2]).all(axis=1)
+    bad = labelled & ~finite
+    report.nonfinite += int(bad.sum())
+    if width > 0 and height > 0:
+        reach = float(max(width, height))
+        with np.errstate(invalid="ignore"):
+            far = labelled & finite & ((kps[:, 0] < -reach) | (kps[:, 0] > width + reach)
+                                       | (kps[:, 1] < -reach) | (kps[:, 1] > height + reach))
+        report.far += int(far.sum())
+        bad |= far
+    kps[bad] = 0.0
+    kps[~labelled & ~finite, :2] = 0.0
+    return kps
+
+
+def inside_roots(file_name: str, roots: Sequence[str | Path]) -> bool:
+    """Whether a relative `file_name` stays inside one of `roots` once joined (lexically: symlinks allowed)."""
+    if not file_name:
+        return True
+    for root in roots:
+        base = os.path.normpath(os.path.abspath(root))
+        joined = os.path.normpath(os.path.join(base, file_name))
+        if joined == base or joined.startswith(base.rstrip(os.sep) + os.sep):
+            return True
+    return False
+
+
+def sanitize_images(images: list[RawImage], roots: Sequence[str | Path]) -> tuple[list[RawImage], SanityReport]:
+    """The images whose files lie inside `roots` (and their own image root), with broken keypoints
+    (NaN/inf, or more than an image side outside the image) taken as not labelled, and a report."""
+    report = SanityReport()
+    kept = []
+    for im in images:
+        if not inside_roots(im.file_name, [im.image_root or "."] + list(roots)) or "\0" in im.file_name:
+            report.outside_root.append(im.file_name)
+            continue
+        for person in im.persons:
+            person.body = _clean_points(person.body, im.width, im.height, report)
+            for hand in person.hands:
+                hand.keypoints = _clean_points(hand.keypoints, im.width, im.height, report)
+        kept.append(im)
+    return kept, report
+
+
 # ---- small helpers shared by the adapters --------------------------------------------------------
 def read_json_file(path: Path | str, what: str = "") -> Any:
     """The parsed content of a JSON file; an error naming the file (as `what` + path) if it cannot be read."""
@@ -122,6 +195,17 @@ def read_json_file(path: Path | str, what: str = "") -> Any:
         return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise UserError(f"cannot read {what}{path}: {exc}") from None
+
+
+def check_unique_ids(entries: Sequence[dict[str, Any]], what: str = "image") -> None:
+    """A UserError naming the first repeated `id` among COCO entries (their annotations would be ambiguous)."""
+    seen: set[int] = set()
+    for e in entries:
+        i = int(e["id"])
+        if i in seen:
+            raise UserError(f"{what} id {i} appears more than once; ids must be unique (which {what} do its "
+                            f"annotations belong to?)")
+        seen.add(i)
 
 
 def as_points(data: Any, n: int, flag_map: str = "label") -> np.ndarray:

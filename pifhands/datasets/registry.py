@@ -15,10 +15,12 @@ in docs/datasets.md; `image_root=` overrides it.
 from __future__ import annotations
 
 import inspect
+import logging
 from pathlib import Path
 from typing import Any
 
 import scipy.io as sio
+from scipy.io.matlab import MatReadError
 
 from pifhands.errors import UserError
 from pifhands.skeletons import KeypointModel
@@ -27,7 +29,10 @@ from pifhands.datasets.formats import FORMATS, FormatSpec, register_format  # no
 from pifhands.datasets import readers  # noqa: F401  (importing the readers registers their formats)
 from pifhands.datasets.readers import cmu_hands
 from pifhands.datasets.mapping import to_samples
-from pifhands.datasets.records import Coverage, RawHand, RawImage, RawPerson, hip_ankle_swapped, read_json_file
+from pifhands.datasets.records import (Coverage, RawHand, RawImage, RawPerson, hip_ankle_swapped, read_json_file,
+                                       sanitize_images)
+
+LOG = logging.getLogger(__name__)
 
 __all__ = ["DATASET_NAMES", "SYNTHETIC_NAMES", "FORMATS", "DATA_ROOT_DIRS", "FormatSpec", "detect_format",
            "load_raw", "load_source", "load_records", "split_annotations", "image_path", "find_annotations", "register_format", "base_dataset",
@@ -86,8 +91,11 @@ class JsonDocument:
 def _json_format(doc: JsonDocument) -> str:
     """The format of a JSON file: from its first 64 KiB where they tell, else from its parsed content."""
     path = doc.path
-    with open(path, "rb") as fh:
-        head = fh.read(1 << 16).decode("utf-8", errors="ignore").lstrip()
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(1 << 16).decode("utf-8", errors="ignore").lstrip()
+    except OSError as exc:
+        raise UserError(f"cannot read {path}: {exc.strerror or exc}") from None
     if head.startswith("["):
         if '"joints_vis"' in head or '"joints"' in head:
             return "mpii-json"
@@ -105,14 +113,16 @@ def _json_format(doc: JsonDocument) -> str:
             return "panoptic-v143"
         anns = data.get("annotations")
         if isinstance(anns, list) and anns:
-            a = anns[0]
+            a = anns[0] if isinstance(anns[0], dict) else {}
+            kps = a.get("keypoints")
+            n_values = len(kps) if isinstance(kps, list) else 0
             if "lefthand_kpts" in a or "righthand_kpts" in a:
                 return "coco-wholebody"
             if "head_size" in a or a.get("dataset") in ("mpii", "nzsl"):
                 return "cmu-hands-coco"
-            if len(a.get("keypoints", [])) in (21, 63):
+            if n_values in (21, 63):
                 return "coco-hand"
-            raise UserError(f"{path}: a COCO keypoint file with {len(a.get('keypoints', [])) // 3} keypoints "
+            raise UserError(f"{path}: a COCO keypoint file with {n_values // 3} keypoints (first annotation) "
                             "per annotation; the adapters read COCO-WholeBody and 21-keypoint hand files")
     raise UserError(f"cannot tell the format of {path}; name the format: {', '.join(FORMATS)}")
 
@@ -136,8 +146,8 @@ def _detect(path: Path, doc: JsonDocument | None) -> str:
     if path.suffix.lower() == ".mat":
         try:
             names = {w[0] for w in sio.whosmat(str(path))}
-        except (ValueError, OSError, NotImplementedError) as exc:
-            raise UserError(f"cannot read {path} as a MATLAB file: {exc}") from None
+        except (ValueError, OSError, NotImplementedError, MatReadError, TypeError, IndexError) as exc:
+            raise UserError(f"cannot read {path} as a MATLAB file: {exc or type(exc).__name__}") from None
         if "RELEASE" in names:
             return "mpii-mat"
         if "pos_gt_src" in names:
@@ -174,7 +184,19 @@ def load_raw(name: str, path: str | Path, fmt: str | None = None, **options: Any
         raise UserError(f"format {fmt} takes no option {', '.join(unknown)}")
     if "data" in accepted and path.suffix == ".json":
         opts["data"] = doc.data()
-    images = spec.reader(path, **opts)
+    try:
+        images = spec.reader(path, **opts)
+    except UserError:
+        raise
+    except KeyError as exc:
+        raise UserError(f"{path}: malformed {fmt} file: an entry lacks the field {exc.args[0]!r}") from None
+    except (TypeError, ValueError, IndexError, AttributeError) as exc:
+        detail = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise UserError(f"{path}: malformed {fmt} file (wrong lengths, null or text where numbers belong?): "
+                        f"{detail}") from None
+    images, report = sanitize_images(images, [path if path.is_dir() else path.parent])
+    for message in report.messages(str(path)):
+        LOG.warning(message)
     for im in images:
         im.extra.setdefault("format", fmt)
     return images

@@ -13,10 +13,12 @@ Rules, applied in this order:
    type belongs to the nearest keypoint (CIF) or the nearest bone line (CAF).
 
 Bones end at labelled joints and at joints known to be out of frame (`Annotation.outside`).
+Joints more than one image side outside the image, or not finite, are taken as not labelled
+(`usable_points`): broken data must not cost memory or poison the scales.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields as dc_fields
+from dataclasses import dataclass, fields as dc_fields, replace
 from typing import Sequence
 
 import numpy as np
@@ -62,17 +64,33 @@ def _nearest_per_cell(keys: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return order[first]
 
 
-def _instance_arrays(annotations: Sequence[Annotation], model: KeypointModel, min_scale: float):
-    """Stacked keypoints (N, K, 3), labelled and bone-end masks (N, K), per-keypoint scales (N, K)."""
+def usable_points(xy: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(..., ) bool: finite points no farther outside the image than one image side (`xy` (..., 2)).
+
+    Joints beyond that are broken data (1e7 px would cost gigabytes to rasterise along a bone);
+    the encoder treats them as not labelled.
+    """
+    reach = float(max(width, height, 1))
+    with np.errstate(invalid="ignore"):
+        return (np.isfinite(xy).all(axis=-1) & (xy[..., 0] >= -reach) & (xy[..., 0] <= width + reach)
+                & (xy[..., 1] >= -reach) & (xy[..., 1] <= height + reach))
+
+
+def _instance_arrays(annotations: Sequence[Annotation], model: KeypointModel, min_scale: float,
+                     width: int, height: int):
+    """Stacked keypoints (N, K, 3), labelled and bone-end masks (N, K), per-keypoint scales (N, K);
+    joints that are not `usable_points` are neither labelled nor bone ends, nor count for the scale."""
     k = model.n_keypoints
     if not annotations:
         empty = np.zeros((0, k), dtype=bool)
         return np.zeros((0, k, 3)), empty, empty, np.zeros((0, k))
     kps = np.stack([a.keypoints for a in annotations])
-    finite = np.isfinite(kps[:, :, :2]).all(axis=2)
-    labelled = np.stack([a.visible for a in annotations]) & finite
-    ends = np.stack([a.bone_ends for a in annotations]) & finite
-    scales = np.stack([keypoint_scales(model, a.scale(), min_scale) for a in annotations])
+    usable = usable_points(kps[:, :, :2], width, height)
+    labelled = np.stack([a.visible for a in annotations]) & usable
+    ends = np.stack([a.bone_ends for a in annotations]) & usable
+    sized = [a if usable[i].all() or a.area or a.bbox is not None
+             else replace(a, keypoints=np.where(usable[i][:, None], a.keypoints, 0.0)) for i, a in enumerate(annotations)]
+    scales = np.stack([keypoint_scales(model, a.scale(), min_scale) for a in sized])
     return kps, labelled, ends, scales
 
 
@@ -177,7 +195,7 @@ def encode_annotations(annotations: Sequence[Annotation], model: KeypointModel |
     known = np.ones(km.n_keypoints, dtype=bool) if known_types is None else np.asarray(known_types, dtype=bool)
     bones = np.asarray(km.bones, dtype=np.int64).reshape(-1, 2)
     annotations = [a for a in annotations if not a.iscrowd]
-    kps, labelled, ends, scales = _instance_arrays(annotations, km, config.min_scale)
+    kps, labelled, ends, scales = _instance_arrays(annotations, km, config.min_scale, width, height)
     labelled &= known[None, :]
     ends &= known[None, :]
 

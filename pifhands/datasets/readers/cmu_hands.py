@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from pifhands.errors import UserError
-from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, fill_sizes, head_box_flat, read_json_file, resolve_image_root)
+from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, check_unique_ids, fill_sizes, head_box_flat, read_json_file, resolve_image_root)
 from pifhands.datasets.formats import register_format
 
 _MPII_NAME = re.compile(r"^(?P<image>.+)_(?P<person>\d{2})_(?P<side>[lr])$")
@@ -152,6 +152,7 @@ def read_hand_coco(path: Path, image_root: Path | str | None = None, data: dict[
     path = Path(path)
     if data is None:
         data = read_json_file(path)
+    check_unique_ids(data.get("images", []))
     images_by_id = {int(im["id"]): im for im in data.get("images", [])}
     groups: dict[str, dict[str, list[tuple[dict[str, Any], dict[str, Any], str | None]]]] = {}
     for ann in data.get("annotations", []):

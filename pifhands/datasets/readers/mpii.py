@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import scipy.io as sio
+from scipy.io.matlab import MatReadError
 from scipy.spatial import cKDTree
 
 from pifhands.errors import UserError
@@ -69,8 +70,8 @@ def _visibility(flag: Any) -> float:
 def _loadmat(path: Path) -> dict[str, Any]:
     try:
         return sio.loadmat(str(path), struct_as_record=False, squeeze_me=True)
-    except (ValueError, OSError, NotImplementedError) as exc:
-        raise UserError(f"cannot read {path} as a MATLAB file: {exc}") from None
+    except (ValueError, OSError, NotImplementedError, MatReadError, TypeError, IndexError) as exc:
+        raise UserError(f"cannot read {path} as a MATLAB file: {exc or type(exc).__name__}") from None
 
 
 def _rect_person(r: Any, image_name: str, j: int) -> RawPerson:
@@ -237,7 +238,10 @@ def read_gtvalid_mat(path: Path, image_root: Path | str | None = None, release: 
     img_index, person_index = np.arange(1, n + 1), np.ones(n, dtype=np.int64)
     sibling = path.parent / "detections.mat"
     if sibling.is_file() and sibling != path:
-        s = sio.loadmat(str(sibling), variable_names=["RELEASE_img_index", "RELEASE_person_index"], squeeze_me=True)
+        try:
+            s = sio.loadmat(str(sibling), variable_names=["RELEASE_img_index", "RELEASE_person_index"], squeeze_me=True)
+        except (ValueError, OSError, NotImplementedError, MatReadError) as exc:
+            raise UserError(f"cannot read {sibling} as a MATLAB file: {exc or type(exc).__name__}") from None
         if "RELEASE_img_index" in s and np.size(s["RELEASE_img_index"]) == n:
             img_index = np.asarray(s["RELEASE_img_index"], dtype=np.int64).reshape(-1)
             person_index = np.asarray(s["RELEASE_person_index"], dtype=np.int64).reshape(-1)
@@ -263,7 +267,10 @@ class _HeadBoxIndex:
     """Head boxes of a validation .mat (either layout), looked up by joint positions (0.05 px)."""
 
     def __init__(self, mat: Path) -> None:
-        names = {w[0] for w in sio.whosmat(str(mat))}
+        try:
+            names = {w[0] for w in sio.whosmat(str(mat))}
+        except (ValueError, OSError, NotImplementedError, MatReadError) as exc:
+            raise UserError(f"cannot read head boxes {mat} as a MATLAB file: {exc or type(exc).__name__}") from None
         reader = read_gtvalid_mat if "pos_gt_src" in names else read_val_mat
         persons = [p for im in reader(mat) for p in im.persons if "head_box" in p.extra]
         self.extras = [{"head_box": p.extra["head_box"], "head_size": p.extra["head_size"]} for p in persons]
