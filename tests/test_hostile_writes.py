@@ -126,3 +126,33 @@ def test_two_processes_writing_one_folder(tmp_path):
     for p in tmp_path.iterdir():
         data = json.loads(p.read_text())
         assert data["writer"] in ("A", "B")
+
+
+@pytest.mark.parametrize("damage", ["cut in half", "zero-filled tail", "emptied", "old marker, cut"])
+def test_damaged_synthetic_cache_is_rendered_again(tmp_path, damage):
+    """Point 15: an annotation file of a finished cache cut off later made every train fail with
+    JSONDecodeError and was never rebuilt; now the set counts as incomplete and is rendered again."""
+    from pifhands.synthetic import writer
+    from pifhands.training import records
+
+    config = {"model": "hand", "dataset": "synthetic",
+              "data": {"cache_dir": str(tmp_path / "cache"), "synthetic_preset": "bench", "synthetic_seed": None}}
+    first = records.synthetic_records(config, "val", 2, workers=1, progress=False)
+    folder = records.synthetic_cache(config, "val", 2)
+    target = folder / "annotations" / "hand.json"
+    whole = target.read_bytes()
+    if damage == "cut in half":
+        target.write_bytes(whole[: len(whole) // 2])
+    elif damage == "zero-filled tail":
+        target.write_bytes(whole[:-100] + b"\x00" * 100)
+    elif damage == "emptied":
+        target.write_bytes(b"")
+    else:  # a marker written before sizes were recorded
+        info = json.loads((folder / writer.INFO_FILE).read_text())
+        info.pop("annotation_bytes")
+        (folder / writer.INFO_FILE).write_text(json.dumps(info))
+        target.write_bytes(whole[:-7])
+    assert not writer.is_complete(folder, 2, preset="bench", split="val")
+    again = records.synthetic_records(config, "val", 2, workers=1, progress=False)
+    assert target.read_bytes() == whole
+    assert [(p, len(s.annotations)) for p, s in again] == [(p, len(s.annotations)) for p, s in first]

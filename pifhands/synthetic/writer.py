@@ -2,7 +2,8 @@
 
 Images are rendered in worker processes (`pifhands.synthetic.parallel`) and every file is
 written atomically; `scene_info.json` is written last and is the set's completion marker
-(`is_complete`): a set whose writing was interrupted has none and is never taken as complete.
+(`is_complete`): a set whose writing was interrupted has none and is never taken as complete,
+and one whose annotation files were cut off later (their sizes are in the marker) is not either.
 """
 from __future__ import annotations
 
@@ -98,14 +99,16 @@ def _prepare_folder(out: Path, draw: int) -> None:
     (out / INFO_FILE).unlink(missing_ok=True)
 
 
-def _write_annotations(out: Path, results: list[_ImageResult]) -> dict[str, int]:
-    """annotations/<model>.json for every model (atomically); the instance count of each."""
-    counts = {}
+def _write_annotations(out: Path, results: list[_ImageResult]) -> tuple[dict[str, int], dict[str, int]]:
+    """annotations/<model>.json for every model (atomically); the instance count and byte size of each."""
+    counts, sizes = {}, {}
     for m in MODELS:
         data = samples_to_coco([r.samples[m] for r in results], m)
-        write_text_atomic(out / "annotations" / f"{m}.json", json.dumps(data, separators=(",", ":")))
+        text = json.dumps(data, separators=(",", ":"))
+        write_text_atomic(out / "annotations" / f"{m}.json", text)
         counts[m] = len(data["annotations"])
-    return counts
+        sizes[m] = len(text.encode("utf-8"))
+    return counts, sizes
 
 
 def write_synthetic(out_dir: str | Path, n_images: int, seed: int | None = None,
@@ -126,7 +129,7 @@ def write_synthetic(out_dir: str | Path, n_images: int, seed: int | None = None,
     _prepare_folder(out, draw)
     tasks = [_ImageTask(cfg, base, i, str(out), i < draw) for i in range(n_images)]
     results = list(render_map(_render_image, tasks, workers, progress=progress, desc="synth"))
-    counts = _write_annotations(out, results)
+    counts, sizes = _write_annotations(out, results)
     info = {
         "generator_version": GENERATOR_VERSION,
         "layout": "coco",
@@ -136,6 +139,7 @@ def write_synthetic(out_dir: str | Path, n_images: int, seed: int | None = None,
         "seed": base,
         "images": n_images,
         "instances": counts,
+        "annotation_bytes": sizes,
         "stats": overlap_stats(r.people for r in results),
     }
     write_text_atomic(out / INFO_FILE, json.dumps(info, indent=1, sort_keys=True))
@@ -147,7 +151,8 @@ def is_complete(out_dir: str | Path, n_images: int, seed: int | None = None,
     """Whether `out_dir` holds the finished set `write_synthetic` writes for these arguments.
 
     True only when its completion marker (`scene_info.json`) names this generator version,
-    world, split, seed and image count, and every annotation file is there.
+    world, split, seed and image count, and every annotation file is there and whole (the size
+    the marker records): a cut-off or damaged file makes the set incomplete, so it is rendered again.
     """
     out = Path(out_dir)
     try:
@@ -159,4 +164,24 @@ def is_complete(out_dir: str | Path, n_images: int, seed: int | None = None,
               "split": split, "seed": cfg.split_seed(split) if seed is None else int(seed), "images": n_images}
     if any(info.get(k) != v for k, v in wanted.items()):
         return False
-    return all((out / "annotations" / f"{m}.json").is_file() for m in MODELS)
+    return all(_annotation_file_whole(out / "annotations" / f"{m}.json", (info.get("annotation_bytes") or {}).get(m))
+               for m in MODELS)
+
+
+def _annotation_file_whole(path: Path, size: int | None) -> bool:
+    """Whether an annotation file is there and whole: its recorded size, or (sets written before
+    sizes were recorded) it parses as JSON. A file cut off or damaged after the set was written fails."""
+    try:
+        if size is not None:
+            return path.stat().st_size == int(size) and _ends_like_json(path)
+        json.loads(path.read_text())
+        return True
+    except (OSError, ValueError, TypeError):
+        return False
+
+
+def _ends_like_json(path: Path) -> bool:
+    """The file's last byte closes a JSON object (a cheap check against zero-filled tails)."""
+    with open(path, "rb") as fh:
+        fh.seek(-1, 2)
+        return fh.read(1) == b"}"
