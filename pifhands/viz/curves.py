@@ -32,20 +32,31 @@ def moving_average(values: np.ndarray, window: int) -> np.ndarray:
         return np.where(den > 0, num / den, np.nan)
 
 
+#: what the validation loss is measured on (it is not comparable with the training loss of crops)
+VAL_LOSS_LABEL = "validation loss (whole images, no augmentation)"
+
+
 def plot_training_loss(steps: Sequence[float], terms: Mapping[str, Sequence[float]], path: str | Path,
                        val_steps: Sequence[float] = (), val_loss: Sequence[float] | None = None) -> Path:
-    """One panel: every loss term per step (`total` thick), the validation loss per epoch (black dots)."""
-    fig = new_figure(8, 5)
-    ax = fig.subplots()
+    """Every training loss term per step (`total` thick; augmented crops) and, in a panel of its
+    own, the validation loss per epoch (whole images: another scale, so never on the same axes)."""
+    fig = new_figure(12 if val_loss is not None else 8, 5)
+    axes = fig.subplots(1, 2 if val_loss is not None else 1, squeeze=False).reshape(-1)
+    ax = axes[0]
     for k, values in terms.items():
         ax.plot(steps, values, label=k, lw=2 if k == "total" else 1)
-    if val_loss is not None:
-        ax.plot(val_steps, val_loss, "ko-", label="val total")
     ax.set_yscale("symlog")
     ax.set_xlabel("step")
-    ax.set_ylabel("loss (per image)")
+    ax.set_ylabel("training loss (per image, augmented crops)")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
+    if val_loss is not None:
+        vax = axes[1]
+        vax.plot(val_steps, val_loss, "ko-", label="val total")
+        vax.set_xlabel("step")
+        vax.set_ylabel(VAL_LOSS_LABEL)
+        vax.set_title(VAL_LOSS_LABEL, fontsize=9)
+        vax.grid(alpha=0.3)
     return save_figure(fig, path, tight_layout=True)
 
 
@@ -103,13 +114,18 @@ def _term_panel(ax, term: str, x: np.ndarray, y: np.ndarray, val_x: np.ndarray, 
     ax.plot(x, y, color="#7aa6d6", linewidth=0.7, label="train")
     if window > 1:
         ax.plot(x, moving_average(y, window), color="#1f4e8c", linewidth=1.8, label=f"train, mean of {window}")
-    if val_y is not None and np.isfinite(val_y).any():
-        ax.plot(val_x, val_y, "ko", markersize=4, label="validation")
     finite = y[np.isfinite(y)]
     if log_scale and len(finite) and finite.min() > 0:
         ax.set_yscale("log")
     ax.set_title(term, fontsize=9)
-    ax.legend(fontsize=6)
+    handles, labels = ax.get_legend_handles_labels()
+    if val_y is not None and np.isfinite(val_y).any():
+        vax = ax.twinx()  # whole images, not crops: its own scale, on the right
+        vax.plot(val_x, val_y, "ko", markersize=4, label="validation (whole images, right axis)")
+        vax.tick_params(labelsize=7)
+        h, lab = vax.get_legend_handles_labels()
+        handles, labels = handles + h, labels + lab
+    ax.legend(handles, labels, fontsize=6)
 
 
 def _extra_panel(ax, name: str, x: np.ndarray, y: np.ndarray) -> None:
