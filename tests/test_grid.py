@@ -252,16 +252,14 @@ def test_write_config_changes_only_the_dataset_entry(tmp_path):
 
 # ---- commands --------------------------------------------------------------------------------------------
 def test_grid_command_end_to_end(tmp_path, checkpoint, capsys):
-    recipe = tmp_path / "recipe.json"
-    shutil.copy(ROOT / "configs" / "hand.json", recipe)
     out = tmp_path / "grid"
     rc = main(["grid", "--checkpoint", str(checkpoint), "--dataset", "synthetic", "--images", "2",
                "--long-edge", "97", "--seed-threshold", "0.005", "0.05", "--instance-threshold", "0.001", "0.1",
-               "--cif-threshold", "0.005", "--out", str(out), "--no-progress", "--write-config",
-               "--recipe-file", str(recipe), "--cache-dir", str(tmp_path / "cache")])
+               "--cif-threshold", "0.005", "--out", str(out), "--no-progress",
+               "--cache-dir", str(tmp_path / "cache")])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "ratio" in text and "recommended:" in text and "one plain evaluation" in text
+    assert "ratio" in text and "recommended" in text and "one plain evaluation" in text
     result = json.loads((out / "grid.json").read_text())
     assert len(result["rows"]) == 4 and result["timing"]["grid_over_evaluation"] > 0
     assert {"AP", "AR", "duplicate_rate", "miss_rate"} <= set(result["rows"][0])
@@ -269,10 +267,8 @@ def test_grid_command_end_to_end(tmp_path, checkpoint, capsys):
     assert header[:3] == ["seed_threshold", "instance_threshold", "keypoint_threshold"]
     for metric in HEATMAP_METRICS:
         assert (out / f"grid_{metric}.png").stat().st_size > 1000
-    rec = result["recommended"]
-    written = json.loads(recipe.read_text())["decoder"]["synthetic"]
-    assert written["seed_threshold"] == rec["seed_threshold"]
-    assert written["instance_threshold"] == rec["instance_threshold"]
+    # the untrained network finds nothing: no recommendation (--write-config: tests/test_grid_nothing_found.py)
+    assert result["recommended"] is None and all(r["AP"] == 0 for r in result["rows"])
     assert (tmp_path / "cache" / "manifest.json").is_file()
     # a second run reuses the cached fields
     rc = main(["grid", "--checkpoint", str(checkpoint), "--images", "2", "--long-edge", "97",

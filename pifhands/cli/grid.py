@@ -12,7 +12,7 @@ import numpy as np
 from pifhands.cli.common import (PairSource, add_checkpoint_arguments, add_data_arguments, add_progress_argument,
                                  checkpoint_meta, fraction, nonnegative_float, pair_source, positive_float,
                                  set_threads)
-from pifhands.errors import UserError
+from pifhands.errors import RunFailure, UserError
 
 LOG = logging.getLogger(__name__)
 
@@ -190,8 +190,11 @@ def _print_summary(result: dict[str, Any], baseline: dict[str, Any] | None) -> N
 
     recommended = result["recommended"]
     print(format_grid(result["rows"], recommended))
-    print(f"recommended: seed {recommended['seed_threshold']:g}, instance {recommended['instance_threshold']:g}, "
-          f"keypoint {recommended['keypoint_threshold']:g} (AP {recommended['AP']:.3f}); rule: {result['rule']}")
+    if recommended is None:
+        print(NOTHING_FOUND)
+    else:
+        print(f"recommended: seed {recommended['seed_threshold']:g}, instance {recommended['instance_threshold']:g}, "
+              f"keypoint {recommended['keypoint_threshold']:g} (AP {recommended['AP']:.3f}); rule: {result['rule']}")
     tr = result["tradeoff"]
     print(f"duplicates {100 * tr['lowest']['duplicate_rate']:.1f}% at the lowest thresholds, "
           f"{100 * tr['highest']['duplicate_rate']:.1f}% at the highest; misses "
@@ -205,8 +208,14 @@ def _print_summary(result: dict[str, Any], baseline: dict[str, Any] | None) -> N
     print(line)
 
 
-def _write_config(args: argparse.Namespace, model_name: str, recommended: dict[str, Any]) -> None:
+NOTHING_FOUND = ("nothing recommended: every combination scored AP 0 (the network finds no instance at any of these "
+                 "thresholds); train longer, or try lower --seed-threshold values")
+
+
+def _write_config(args: argparse.Namespace, model_name: str, recommended: dict[str, Any] | None) -> None:
     """Store the recommended thresholds in the recipe under decoder.<dataset> (--write-config)."""
+    if recommended is None:
+        raise RunFailure(f"--write-config: {NOTHING_FOUND}; the recipe was not changed")
     from pifhands.evaluation.grid import THRESHOLD_KEYS
     from pifhands.training.recipe import recipe_file
     from pifhands.training.recipe_writer import write_recipe_decoder

@@ -16,11 +16,22 @@ HEATMAP_METRICS = {"AP": True, "AR": True, "duplicate_rate": False, "miss_rate":
 _Key = tuple[float, float, float]
 
 
-def _percent_or_decimals(percent: bool):
-    """A colour bar formatter: percent for rates, two decimals otherwise (never an offset)."""
+def tick_decimals(span: float, ticks: int = 5) -> int:
+    """Decimals that tell `ticks` evenly spaced values over `span` apart (at least 2 for values in 0..1)."""
+    step = span / max(1, ticks) if span > 0 else 0.01
+    return max(0, math.ceil(-math.log10(step)))
+
+
+def _percent_or_decimals(percent: bool, vmin: float = 0.0, vmax: float = 1.0):
+    """A colour bar formatter: percent for rates, decimals otherwise, as many as the range needs
+    for distinct ticks (never an offset)."""
     from matplotlib.ticker import FuncFormatter
 
-    return FuncFormatter((lambda v, _: f"{100 * v:.0f}") if percent else (lambda v, _: f"{v:.2f}"))
+    if percent:
+        d = tick_decimals(100.0 * (vmax - vmin))
+        return FuncFormatter(lambda v, _: f"{100 * v:.{d}f}")
+    d = max(2, tick_decimals(vmax - vmin))
+    return FuncFormatter(lambda v, _: f"{v:.{d}f}")
 
 
 def _colour_range(values: Sequence[Any]) -> tuple[float, float]:
@@ -90,7 +101,7 @@ def plot_heatmaps(rows: Sequence[Mapping[str, Any]], folder: str | Path, prefix:
         axes[0].set_ylabel("seed threshold", fontsize=8)
         label = f"{metric} (%)" if metric.endswith("rate") else metric
         bar = fig.colorbar(image, ax=list(axes), shrink=0.9)
-        bar.formatter = _percent_or_decimals(metric.endswith("rate"))
+        bar.formatter = _percent_or_decimals(metric.endswith("rate"), vmin, vmax)
         bar.update_ticks()
         bar.set_label(label, fontsize=8)
         bar.ax.tick_params(labelsize=7)

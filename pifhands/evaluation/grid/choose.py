@@ -11,12 +11,16 @@ def _thresholds(row: Mapping[str, Any]) -> tuple[float, ...]:
     return tuple(float(row[k]) for k in THRESHOLD_KEYS)
 
 
-def recommend(rows: Sequence[Mapping[str, Any]], metric: str = "AP", tolerance: float = TIE_TOLERANCE) -> dict[str, Any]:
-    """The recommended row by the stated rule (`recommendation_rule`)."""
+def recommend(rows: Sequence[Mapping[str, Any]], metric: str = "AP",
+              tolerance: float = TIE_TOLERANCE) -> dict[str, Any] | None:
+    """The recommended row by the stated rule (`recommendation_rule`); None when no combination
+    scores above 0 (the fields find nothing at any threshold: no setting is better than another)."""
     valid = [r for r in rows if r.get(metric) is not None and math.isfinite(float(r[metric]))]
     if not valid:
         raise ValueError(f"no combination has a {metric}")
     best = max(float(r[metric]) for r in valid)
+    if best <= 0.0:
+        return None
     ties = [r for r in valid if float(r[metric]) >= best - tolerance]
     return dict(max(ties, key=_thresholds))
 
