@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+from pifhands.cli.common import nonnegative_float, nonnegative_int
 from pifhands.errors import UserError
 
 HELP = "count images, persons, hands and problems of the datasets under a data root"
@@ -22,13 +23,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="check only this dataset (repeatable; default: all found)")
     p.add_argument("--no-hash", dest="hash_files", action="store_false",
                    help="skip the duplicate-file search (hashes every image that shares a size)")
-    p.add_argument("--outside-tolerance", type=float, default=None, metavar="PX",
+    p.add_argument("--outside-tolerance", type=nonnegative_float, default=None, metavar="PX",
                    help="pixels a keypoint may lie outside the image (default: 2%% of the longer side + 1)")
-    p.add_argument("--examples", type=int, default=5, help="problems listed per kind and source")
+    p.add_argument("--examples", type=nonnegative_int, default=5, help="problems listed per kind and source")
     p.add_argument("--json", dest="json_output", default=None, metavar="FILE", help="also write the report as JSON")
     p.add_argument("--overlays", default=None, metavar="DIR",
                    help="draw the first images of each source with their keypoints into DIR")
-    p.add_argument("--overlay-count", type=int, default=2, help="overlays per source")
+    p.add_argument("--overlay-count", type=nonnegative_int, default=2, help="overlays per source")
     p.add_argument("--strict", action="store_true", help="warnings count as errors for the exit status")
     p.set_defaults(func=run)
 
@@ -41,8 +42,8 @@ def run(args: argparse.Namespace) -> int:
     reports = checks.check_data_root(root, args.dataset, hash_files=args.hash_files,
                                      outside_tolerance=args.outside_tolerance)
     if not reports:
-        raise UserError(f"no dataset folder found under {root} (expected some of: "
-                        f"{', '.join(d[0] for d in checks.DATA_ROOT_DIRS.values())}; see datasets/README.md)")
+        raise UserError(f"no dataset folder found under {root}: expected folders named {checks.expected_folders()} "
+                        f"(see datasets/README.md), or name a dataset with --dataset")
     print(checks.format_table(reports, root, args.examples))
     if args.json_output:
         Path(args.json_output).write_text(json.dumps(checks.summary(reports), indent=1, default=str))

@@ -21,7 +21,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from pifhands.errors import UserError
-from pifhands.datasets.registry import (DATA_ROOT_DIRS, DATASET_NAMES, SYNTHETIC_NAMES, RawImage, find_annotations, load_raw)
+from pifhands.datasets.registry import (DATA_ROOT_DIRS, DATASET_NAMES, FORMATS, SYNTHETIC_NAMES, RawImage, base_dataset,
+                                        detect_format, find_annotations, load_raw)
 
 ERROR, WARNING = "error", "warning"
 KINDS = ("unreadable", "missing-image", "outside", "duplicate", "joint-order", "finger-order", "same-keypoints",
@@ -225,6 +226,29 @@ def dataset_folders(root: str | Path, datasets: Iterable[str] | None = None) -> 
     return out
 
 
+def missing_annotations_message(name: str, folder: Path, max_files: int = 4) -> str:
+    """Why no annotation file of dataset `name` was found in `folder`: the formats looked for, and
+    what the annotation-like files there are instead."""
+    base = base_dataset(name)
+    formats = [f"{f} ({spec.description})" for f, spec in FORMATS.items() if base in spec.datasets]
+    candidates = sorted(p for pattern in ("*.json", "*.mat", "*/*.json", "*/*.mat") for p in folder.glob(pattern))
+    seen = []
+    for p in candidates[:max_files]:
+        try:
+            fmt = detect_format(p)
+            seen.append(f"{p.relative_to(folder)} is {fmt}, a format of {', '.join(FORMATS[fmt].datasets)}")
+        except UserError:
+            seen.append(f"{p.relative_to(folder)} is in no known format")
+    files = ("; " + "; ".join(seen)) if seen else "; no .json or .mat file is there"
+    return (f"no {name} annotation file found in this folder: looked for .json/.mat files here and in its "
+            f"subfolders in the formats {'; '.join(formats) or '(none registered)'}{files} (see datasets/README.md)")
+
+
+def expected_folders() -> str:
+    """The documented folder names of the datasets under a data root."""
+    return ", ".join(list(DATASET_NAMES) + list(SYNTHETIC_NAMES))
+
+
 def check_data_root(root: str | Path, datasets: Iterable[str] | None = None, hash_files: bool = True,
                     outside_tolerance: float | None = None) -> list[SourceReport]:
     """Reports for every annotation file of every dataset found under `root`."""
@@ -233,7 +257,7 @@ def check_data_root(root: str | Path, datasets: Iterable[str] | None = None, has
         found = find_annotations(name, folder)
         if not found:
             rep = SourceReport(name, str(folder), "-")
-            rep.problems.append(Problem(ERROR, "unreadable", str(folder), "no annotation file found in this folder"))
+            rep.problems.append(Problem(ERROR, "unreadable", str(folder), missing_annotations_message(name, folder)))
             reports.append(rep)
             continue
         for path, fmt in found:
