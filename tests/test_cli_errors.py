@@ -123,3 +123,12 @@ def test_synth_help_shows_the_file_pattern_once(capsys):
         main(["synth", "--help"])
     out = " ".join(capsys.readouterr().out.split())
     assert "images/%06d.jpg" in out and "%%" not in out
+
+
+@pytest.mark.parametrize("flag", [["--long-edge", "0"], ["--long-edge", "-5"], ["--scale", "0"],
+                                  ["--batch-size", "0"]])
+def test_predict_refuses_sizes_that_make_no_image(flag, hand_checkpoint, tmp_path, capsys):
+    assert _status(["predict", str(tmp_path), "--checkpoint", str(hand_checkpoint), "-o", str(tmp_path / "o"),
+                    *flag]) == 2
+    assert "must be a positive" in _one_line_error(capsys)
+    assert not (tmp_path / "o").exists()

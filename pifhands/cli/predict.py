@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Iterable
 
 from pifhands.errors import UserError
-from pifhands.cli.common import add_decoder_arguments, checkpoint_recipe, decoder_config_from_args, print_table
+from pifhands.cli.common import (add_decoder_arguments, checkpoint_recipe, decoder_config_from_args, positive_float,
+                                 positive_int, print_table)
 
 LOG = logging.getLogger(__name__)
 
@@ -35,9 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="folder for the JSON files (default: ./predictions); its files are never read as input")
     p.add_argument("--image-output", nargs="?", const=True, default=None, metavar="DIR",
                    help="also write overlays (default folder: the JSON folder)")
-    p.add_argument("--long-edge", type=int, help="resize so that the longer side has this many pixels")
-    p.add_argument("--scale", type=float, help="resize factor (default: the recipe's training resolution)")
-    p.add_argument("--batch-size", type=int, default=1)
+    p.add_argument("--long-edge", type=positive_int, help="resize so that the longer side has this many pixels")
+    p.add_argument("--scale", type=positive_float, help="resize factor (default: the recipe's training resolution)")
+    p.add_argument("--batch-size", type=positive_int, default=1)
     p.add_argument("--device", default="cpu")
     p.add_argument("--dataset", default=None, help="use the recipe's decoder thresholds for this dataset")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
