@@ -35,6 +35,7 @@ def test_resume_restores_the_run_and_names_each_changed_value(tmp_path, caplog):
     config = resumed[0]["config"]
     assert (config["dataset"], config["model"], config["data"]["train_images"], config["train"]["val_images"]) == \
         ("synthetic", "hand", 4, 2)
+    assert "val_images" not in config["data"]  # one validation count in the saved recipe: train.val_images
     assert torch.load(out / "last.pt", weights_only=True)["train_state"]["step"] == 4
 
 
