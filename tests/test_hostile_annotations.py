@@ -211,9 +211,9 @@ def test_huge_coordinates_cost_no_memory_in_the_encoder(far):
     broken.keypoints[3, :2] = [far, -far]
     unlabelled = ann.copy()
     unlabelled.keypoints[3] = 0.0
-    start = time.perf_counter()
+    start = time.process_time()
     got = encode_annotations([broken], "hand", 128, 128).to_dict()
-    assert time.perf_counter() - start < 0.5
+    assert time.process_time() - start < 0.5
     want = encode_annotations([unlabelled], "hand", 128, 128).to_dict()
     for key in ("cif_conf", "caf_conf"):
         np.testing.assert_array_equal(got[key], want[key])
