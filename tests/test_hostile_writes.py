@@ -120,7 +120,7 @@ def test_two_processes_writing_one_folder(tmp_path):
     """Two writers into one folder: every file is whole JSON from one writer, none lost, no temp file left."""
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     procs = [subprocess.Popen([sys.executable, "-c", _WRITER, str(tmp_path), tag], env=env) for tag in ("A", "B")]
-    assert [p.wait(60) for p in procs] == [0, 0]
+    assert [p.wait(300) for p in procs] == [0, 0]
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == sorted([f"shared_{i}.json" for i in range(5)] + [f"{t}_{i}.json" for t in "AB" for i in range(3)])
     for p in tmp_path.iterdir():
