@@ -15,7 +15,7 @@ from pifhands.annotations.sample import Annotation, Sample
 from pifhands.evaluation.coco import evaluate_oks, evaluate_oks_parts
 from pifhands.inference.predictor import Predictor
 
-__all__ = ["PredictedSet", "Predictor", "evaluate_checkpoint", "evaluate_predictor", "predict_pairs"]
+__all__ = ["PredictedSet", "Predictor", "evaluate_checkpoint", "evaluate_predictor", "predict_pairs", "score_predicted"]
 
 
 @dataclass
@@ -27,6 +27,7 @@ class PredictedSet:
     sizes: dict[int, tuple[int, int]] = field(default_factory=dict)   # image id -> original (width, height)
     network_seconds: float = 0.0
     decoder_seconds: float = 0.0
+    zoom_seconds: float = 0.0
 
     def per_image(self, seconds: float) -> float:
         return seconds / max(1, len(self.samples))
@@ -45,6 +46,7 @@ def predict_pairs(predictor: Predictor, pairs: Iterable[tuple[np.ndarray, Sample
         out.sizes[sample.image_id] = (pred.width, pred.height)
         out.network_seconds += pred.network_seconds
         out.decoder_seconds += pred.decoder_seconds
+        out.zoom_seconds += pred.zoom_seconds
     return out
 
 
@@ -62,19 +64,31 @@ def _visible_joints(samples: list[Sample], predictions: Mapping[int, list[Annota
     return {"AP": vis["AP"], "AR": vis["AR"], "AP50": vis.get("AP50", 0.0), "AP_by_hand_size": _ap_by_hand_size(vis)}
 
 
-def evaluate_predictor(predictor: Predictor, samples_iter: Iterable[tuple[np.ndarray, Sample]],
-                       max_images: int | None = None) -> dict[str, Any]:
-    """OKS AP/AR (all, per size, per part) of a predictor over (image, Sample) pairs, with timings."""
-    done = predict_pairs(predictor, samples_iter, max_images)
-    model = predictor.model
+def score_predicted(done: PredictedSet, model, hands: bool = False) -> dict[str, Any]:
+    """OKS AP/AR (all, per size, per part), visible-joint AP and, with `hands`, hand PCK/EPE/AUC
+    (`pifhands.evaluation.pck.hand_metrics`) of a predicted set, with its timings."""
     parts = evaluate_oks_parts(done.samples, done.predictions, model, whole_parts=True)
     stats: dict[str, Any] = dict(parts.pop("all"))
     stats["AP_by_part"] = {name: v["AP"] for name, v in parts.items()}
     stats["AP_by_hand_size"] = _ap_by_hand_size(stats)
     stats["visible_joints"] = _visible_joints(done.samples, done.predictions, model)
+    if hands:
+        from pifhands.evaluation.pck import hand_metrics
+        stats["hands"] = hand_metrics(done.samples, done.predictions, model)
     stats["n_images"] = len(done.samples)
     stats["network_seconds_per_image"] = done.per_image(done.network_seconds)
     stats["decoder_seconds_per_image"] = done.per_image(done.decoder_seconds)
+    stats["zoom_seconds_per_image"] = done.per_image(done.zoom_seconds)
+    return stats
+
+
+def evaluate_predictor(predictor: Predictor, samples_iter: Iterable[tuple[np.ndarray, Sample]],
+                       max_images: int | None = None, hands: bool = False) -> dict[str, Any]:
+    """OKS AP/AR (all, per size, per part) of a predictor over (image, Sample) pairs, with timings
+    (and hand PCK/EPE/AUC with `hands`)."""
+    done = predict_pairs(predictor, samples_iter, max_images)
+    stats = score_predicted(done, predictor.model, hands=hands)
+    stats["hand_zoom"] = predictor.hand_zoom is not None
     stats["decoder"] = predictor.decoder_config.to_dict()
     return stats
 

@@ -15,7 +15,10 @@ The steps are public, and `predict_arrays` composes them:
    cells (`ImageFields`);
 3. `decode(fields)`: the greedy decoder (skipped where no CIF cell reaches `cif_threshold`);
 4. `to_original(annotations, fx, fy)`: keypoints back onto the original pixel grid (pixel centres
-   at integers).
+   at integers);
+5. `zoom(image, annotations)`: where the checkpoint carries a hand zoom network (and
+   `hand_zoom` is not False), each found hand is cut out of the original image, enlarged and
+   re-estimated (`pifhands.handzoom.stage`).
 
 The same steps serve `pifhands predict`, in-process evaluation, the grid's field cache and the
 benchmarks, so saved predictions and in-process figures agree.
@@ -51,6 +54,7 @@ class Prediction:
     error: str | None = None
     network_seconds: float = 0.0
     decoder_seconds: float = 0.0
+    zoom_seconds: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -117,22 +121,30 @@ class Predictor:
         device: torch device string.
         use_ema: use the EMA weights when the checkpoint has them.
         dataset: with `decoder` None, the recipe's `decoder.<dataset>` over its `decoder.default`.
+        hand_zoom: True: the checkpoint's hand zoom network when it has one; False: none; or a
+            `pifhands.handzoom.stage.HandZoom` to use.
         **thresholds: decoder overrides, e.g. seed_threshold=0.05 (None: not given).
     """
 
     def __init__(self, checkpoint: Any, decoder: DecoderConfig | Mapping[str, Any] | None = None,
                  long_edge: int | None = None, scale: float | None = None, batch_size: int = 1,
                  device: str = "cpu", use_ema: bool = True, dataset: str | None = None,
-                 **thresholds: Any) -> None:
+                 hand_zoom: Any = True, **thresholds: Any) -> None:
+        from pifhands.handzoom.stage import HandZoom
         from pifhands.network.checkpoint import load_network, read_checkpoint
 
         self.recipe: dict[str, Any] = {}
+        data: Mapping[str, Any] = {}
         if isinstance(checkpoint, torch.nn.Module):  # a PoseNetwork (or anything with .fields)
             self.net = checkpoint
         else:
             data = read_checkpoint(checkpoint)
             self.recipe = dict(data["meta"].get("config") or {})
             self.net = load_network(data, use_ema=use_ema)
+        if isinstance(hand_zoom, HandZoom):
+            self.hand_zoom: HandZoom | None = hand_zoom
+        else:
+            self.hand_zoom = HandZoom.from_checkpoint(data, device) if hand_zoom else None
         self.device = torch.device(device)
         self.net.to(self.device).eval()
         self.model = self.net.keypoint_model
@@ -193,16 +205,25 @@ class Predictor:
 
     to_original = staticmethod(to_original)
 
+    def zoom(self, image: np.ndarray, annotations: list[Annotation]) -> list[Annotation]:
+        """The hand zoom stage on instances in original pixels (unchanged without a zoom network)."""
+        if self.hand_zoom is None or not annotations:
+            return annotations
+        return self.hand_zoom.refine(image, annotations, self.model)
+
     # ---- composed ------------------------------------------------------------------------------
     def predict_arrays(self, images: Sequence[np.ndarray]) -> list[Prediction]:
         """Annotations for RGB uint8 arrays (H, W, 3), in each image's own pixel coordinates."""
         out: list[Prediction] = []
         for start in range(0, len(images), self.batch_size):
-            fields, t_net = self.forward(self.preprocess(images[start:start + self.batch_size]))
-            for f in fields:
+            chunk = images[start:start + self.batch_size]
+            fields, t_net = self.forward(self.preprocess(chunk))
+            for image, f in zip(chunk, fields):
                 t1 = time.perf_counter()
                 anns = self.to_original(self.decode(f), f.fx, f.fy)
-                out.append(Prediction("", anns, f.width, f.height, None, t_net, time.perf_counter() - t1))
+                t2 = time.perf_counter()
+                anns = self.zoom(np.asarray(image), anns)
+                out.append(Prediction("", anns, f.width, f.height, None, t_net, t2 - t1, time.perf_counter() - t2))
         return out
 
     def predict_image(self, image: np.ndarray) -> list[Annotation]:

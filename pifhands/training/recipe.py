@@ -24,6 +24,7 @@ from typing import Any, Mapping
 from pifhands.decoder import DecoderConfig
 from pifhands.errors import UserError
 from pifhands.fields.meta import FieldConfig
+from pifhands.handzoom.config import recipe_section as zoom_recipe_section
 from pifhands.inference.thresholds import recipe_decoder_settings, resolve_decoder_config
 from pifhands.masking import MaskConfig
 from pifhands.network.heads import HeadConfig
@@ -212,6 +213,7 @@ def default_config() -> dict[str, Any]:
         "train": TrainSettings().to_dict(),
         "decoder": {"default": {"seed_threshold": 0.2, "instance_threshold": 0.15, "keypoint_threshold": 0.15}},
         "masking": MaskConfig().to_dict(),
+        "hand_zoom": zoom_recipe_section(),
     }
 
 

@@ -1,0 +1,80 @@
+"""The zoom stage's settings as one frozen record (recipe section `hand_zoom`)."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Mapping
+
+
+@dataclass(frozen=True)
+class ZoomConfig:
+    """Crop geometry, network width, augmentation, optimisation and how results are merged.
+
+    Geometry: a hand's square box (from its joints) fills `box_fraction` of a `crop_size` crop.
+    The network predicts a heatmap per joint at `heatmap_stride` crop pixels whose soft-argmax is
+    the joint; its logits start as a Gaussian around the mean hand pose of the training crops
+    (`prior_sigma` crop pixels), so that an untrained network already places the mean pose.
+    """
+
+    crop_size: int = 64
+    box_fraction: float = 0.7
+    min_box_side: float = 8.0
+    heatmap_stride: int = 2
+    widths: tuple[int, int, int] = (32, 64, 128)
+    prior_sigma: float = 6.0
+    head_gain: float = 10.0          # logits = gain x head output: Adam steps sharpen heatmaps faster
+    # training
+    bank_context: float = 1.6        # training crops are cut once with this much more context
+    min_labelled: int = 6            # a hand needs this many labelled joints to be a training crop
+    rotate_degrees: float = 30.0
+    scale_range: tuple[float, float] = (0.8, 1.25)
+    shift: float = 0.12              # box centre jitter, in box sides
+    flip_probability: float = 0.5
+    jitter: float = 0.2              # brightness / contrast strength
+    batch_size: int = 32
+    lr: float = 0.002
+    weight_decay: float = 1e-4
+    warmup_steps: int = 30
+    min_lr_ratio: float = 0.05
+    occluded_weight: float = 0.5     # loss weight of labelled but occluded joints
+    heatmap_weight: float = 1.0      # cross-entropy of each heatmap against a Gaussian at its joint
+    target_sigma: float = 1.5        # that Gaussian's sigma in crop pixels
+    variance_weight: float = 0.0     # pulls each heatmap's spread towards one cell
+    visibility_weight: float = 0.2
+    # prediction
+    passes: int = 2                  # second pass: the box from the first pass's joints
+    min_scene_joints: int = 3        # scene joints (confidence > 0) needed for a box from joints
+    score: str = "product"           # instance score after zoom: scene | zoom | product
+    nms_oks: float = 0.6             # drop an instance whose OKS with a stronger one exceeds this
+
+    def __post_init__(self) -> None:
+        if self.crop_size % self.heatmap_stride or self.crop_size < 16:
+            raise ValueError(f"hand_zoom.crop_size {self.crop_size} must be >= 16 and a multiple of "
+                             f"heatmap_stride {self.heatmap_stride}")
+        if self.heatmap_stride not in (1, 2, 4):
+            raise ValueError("hand_zoom.heatmap_stride must be 1, 2 or 4")
+        if not 0.2 <= self.box_fraction <= 1.0:
+            raise ValueError("hand_zoom.box_fraction must lie in 0.2..1")
+        if self.score not in ("scene", "zoom", "product"):
+            raise ValueError("hand_zoom.score must be scene, zoom or product")
+        if self.passes < 1:
+            raise ValueError("hand_zoom.passes must be >= 1")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any] | None) -> "ZoomConfig":
+        data = dict(data or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known - {"enabled", "share", "steps"})
+        if unknown:
+            raise ValueError(f"unknown hand_zoom settings {unknown}; known: {sorted(known)}")
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in known}
+        return cls(**kw)
+
+
+def recipe_section(enabled: bool = False, share: float = 0.4, steps: int = 3000) -> dict[str, Any]:
+    """The recipe's `hand_zoom` section with its defaults: `enabled`, `share` (the fraction of a
+    run's `--max-minutes` that trains the zoom network), `steps` (its budget when the run has no
+    time limit) and every `ZoomConfig` field."""
+    return {"enabled": enabled, "share": share, "steps": steps, **ZoomConfig().to_dict()}

@@ -1,0 +1,164 @@
+"""The zoom stage at prediction time, and its place in a checkpoint.
+
+`HandZoom.refine(image, annotations, model)` takes the scene network's instances in original
+image pixels and, for every hand group of the model (`pifhands.handzoom.groups`):
+1. boxes the hand: the square around its found joints (at least `min_scene_joints` with
+   confidence > 0), else the estimated hand box of its forearm (wrist and elbow found;
+   `pifhands.annotations.handbox`), else leaves the hand as it is;
+2. cuts the crop, runs the zoom network, maps its joints back to the image; with `passes` 2 the
+   box is made again from those joints and the crop cut again;
+3. merges: each joint takes the zoom network's position and confidence where its confidence is
+   higher than the scene network's (a joint the scene network never reached has confidence 0).
+The instance keeps its identity (a `hand-body-nzl` person keeps both hands, arms and shoulders);
+its score becomes `score` (`scene`, `zoom`: the mean keypoint confidence, or `product`: their
+geometric mean), and instances whose OKS with a stronger one exceeds `nms_oks` are dropped
+(two fragments of one hand become the same hand once zoomed).
+
+A checkpoint carries the zoom network under the key `hand_zoom` (`zoom_state`), beside the scene
+network's own entries; `HandZoom.from_checkpoint` reads it back (None when there is none).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+
+from pifhands.annotations.handbox import estimate_hand_box
+from pifhands.annotations.sample import Annotation
+from pifhands.handzoom import crops
+from pifhands.handzoom.config import ZoomConfig
+from pifhands.handzoom.groups import HandGroup, hand_groups
+from pifhands.handzoom.network import HandZoomNet, build_from_meta, zoom_meta
+from pifhands.skeletons import KeypointModel
+
+FORMAT = "pifhands-hand-zoom"
+FORMAT_VERSION = 1
+FOREARM_BOX_TO_JOINT_BOX = 0.6  # the forearm box (1.6 forearms) is looser than a hand's joints
+
+
+def zoom_state(net: HandZoomNet, **info: Any) -> dict[str, Any]:
+    """The checkpoint entry of a zoom network (tensors and JSON-able meta only)."""
+    return {"format": FORMAT, "format_version": FORMAT_VERSION, "meta": {**zoom_meta(net), **info},
+            "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()}}
+
+
+class HandZoom:
+    """A trained zoom network and the rule that merges its joints into scene instances."""
+
+    def __init__(self, net: HandZoomNet, device: str = "cpu", **overrides: Any) -> None:
+        self.net = net.to(device).eval()
+        self.device = torch.device(device)
+        self.config: ZoomConfig = replace(net.config, **overrides) if overrides else net.config
+        self.seconds = 0.0  # zoom time spent since creation (network and crops)
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, Any], device: str = "cpu", **overrides: Any) -> "HandZoom":
+        if state.get("format") != FORMAT:
+            raise ValueError(f"not a hand zoom entry (format {state.get('format')!r})")
+        if int(state.get("format_version", 0)) > FORMAT_VERSION:
+            raise ValueError(f"hand zoom format {state['format_version']} is newer than this pifhands "
+                             f"reads ({FORMAT_VERSION}): upgrade pifhands")
+        net = build_from_meta(dict(state["meta"]))
+        net.load_state_dict(state["state_dict"])
+        return cls(net, device, **overrides)
+
+    @classmethod
+    def from_checkpoint(cls, data: Mapping[str, Any], device: str = "cpu", **overrides: Any) -> "HandZoom | None":
+        state = data.get("hand_zoom")
+        return None if state is None else cls.from_state(state, device, **overrides)
+
+    # ---- the network on squares ---------------------------------------------------------------
+    def estimate(self, image: np.ndarray, squares: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joints (N, 21, 2) in image pixels and confidences (N, 21) of the hands in `squares`."""
+        cfg = self.config
+        m = crops.crop_matrices(squares, cfg.crop_size, cfg.box_fraction)
+        batch = crops.cut(image, m, cfg.crop_size)
+        with torch.no_grad():
+            x = torch.from_numpy(batch).to(self.device).permute(0, 3, 1, 2).float().div_(255.0)
+            out = self.net(x)
+        xy = out["xy"].cpu().numpy().astype(np.float64)
+        conf = torch.sigmoid(out["visible"]).cpu().numpy().astype(np.float64)
+        return crops.apply(crops.invert(m), xy), conf
+
+    def _square(self, ann: Annotation, group: HandGroup) -> np.ndarray | None:
+        cfg = self.config
+        kp = ann.keypoints
+        hand = kp[group.index]
+        found = (hand[:, 2] > 0) & np.isfinite(hand[:, :2]).all(axis=1)
+        if found.sum() >= cfg.min_scene_joints:
+            return crops.joint_square(hand[:, :2], found, cfg.min_box_side)
+        wrist = hand[0]
+        if group.elbow is not None and wrist[2] > 0 and kp[group.elbow, 2] > 0:
+            x, y, w, _ = estimate_hand_box(wrist[:2], kp[group.elbow, :2])
+            return np.array([x + w / 2, y + w / 2, max(w * FOREARM_BOX_TO_JOINT_BOX, cfg.min_box_side)])
+        return None
+
+    def refine(self, image: np.ndarray, annotations: Sequence[Annotation], model: KeypointModel) -> list[Annotation]:
+        """The instances with their hands re-estimated (see the module docstring)."""
+        t0 = time.perf_counter()
+        groups = hand_groups(model)
+        cfg = self.config
+        jobs, squares = [], []
+        for i, ann in enumerate(annotations):
+            for g in groups:
+                sq = self._square(ann, g)
+                if sq is not None:
+                    jobs.append((i, g))
+                    squares.append(sq)
+        out = [Annotation(a.model, a.keypoints.copy(), a.known, a.score, None, None, a.iscrowd, dict(a.extra))
+               for a in annotations]
+        if jobs:
+            sq = np.array(squares)
+            for _ in range(cfg.passes):
+                xy, conf = self.estimate(image, sq)
+                sq = np.array([crops.joint_square(j, np.ones(len(j), bool), cfg.min_box_side) for j in xy])
+            for (i, g), j_xy, j_conf in zip(jobs, xy, conf):
+                kp = out[i].keypoints
+                take = j_conf > kp[g.index, 2]
+                idx = g.index[take]
+                kp[idx, :2] = j_xy[take]
+                kp[idx, 2] = j_conf[take]
+            for i in sorted({i for i, _ in jobs}):
+                zoom_score = float(np.mean(out[i].keypoints[:, 2]))
+                if cfg.score == "zoom":
+                    out[i].score = zoom_score
+                elif cfg.score == "product":
+                    out[i].score = float(np.sqrt(max(out[i].score, 0.0) * zoom_score))
+                out[i].extra["hand_zoom"] = True
+            out = suppress_duplicates(out, model, cfg.nms_oks)
+        self.seconds += time.perf_counter() - t0
+        return out
+
+
+def instance_oks(a: np.ndarray, b: np.ndarray, sigmas: np.ndarray) -> float:
+    """OKS of keypoints b against a (both (K, 3)), over joints both found, area from a's box."""
+    both = (a[:, 2] > 0) & (b[:, 2] > 0)
+    if not both.any():
+        return 0.0
+    pa = a[a[:, 2] > 0, :2]
+    w, h = pa.max(axis=0) - pa.min(axis=0)
+    area = max(float(w * h), 1.0)
+    d2 = ((a[both, :2] - b[both, :2]) ** 2).sum(-1)
+    k2 = (2 * sigmas[both]) ** 2
+    return float(np.mean(np.exp(-d2 / (2 * area * k2))))
+
+
+def suppress_duplicates(annotations: list[Annotation], model: KeypointModel, threshold: float) -> list[Annotation]:
+    """Greedy by score: drop instances whose OKS with a kept, stronger one exceeds `threshold`."""
+    if threshold >= 1.0 or len(annotations) < 2:
+        return annotations
+    sigmas = model.sigmas_array()
+    order = sorted(range(len(annotations)), key=lambda i: -annotations[i].score)
+    kept: list[int] = []
+    for i in order:
+        if all(instance_oks(annotations[k].keypoints, annotations[i].keypoints, sigmas) <= threshold for k in kept):
+            kept.append(i)
+    return [annotations[i] for i in sorted(kept, key=lambda i: -annotations[i].score)]
+
+
+def available_groups(model: KeypointModel) -> list[HandGroup]:
+    """The hand groups the zoom stage would refine for a model (empty: the stage does nothing)."""
+    return hand_groups(model)
