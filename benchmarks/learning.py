@@ -1,20 +1,28 @@
-"""Learning benchmark: train on the frozen `bench` synthetic world for N minutes, score the 200 val images.
+"""Learning benchmark: train on a frozen synthetic world for N minutes, score 200 val images.
 
-    python benchmarks/learning.py --model hand-body-nzl --minutes 20 --json
+    python benchmarks/learning.py --model hand-body-nzl --minutes 20 --json [--preset bench|sign]
 
-Fixed seeds; the training images are generated once into a cache (generation time is reported,
-not counted), validation runs outside the training budget. Prints a JSON object with AP, AR,
-AP_by_hand_size, AP_by_part, the number of training images seen and an AP-versus-minutes curve
-(also written as ap.png in --out).
+The budget counts every network trained: with the recipe's hand zoom stage on (`hand_zoom.
+enabled`, or `--zoom-share S`), the scene network trains for (1 - S) of the minutes and the
+zoom network (crop cutting included) for the rest; `--no-hand-zoom` gives all of them to the
+scene network. Fixed seeds; the training images are rendered once into a cache (rendering time
+is reported, not counted); evaluation runs outside the budget.
+
+The JSON holds, for the final networks (with the zoom stage and, when one was trained, the same
+scene network without it): AP, AR, AP_by_part, AP_visible (visible joints only), AP_by_hand_size,
+hand PCK0.2 (of the hand box's longer side), AUC_0_30px, EPE_px and the hands paired; and a curve
+of these against training minutes, scored on `--curve-images` val images at scene epochs and
+during the zoom training (also drawn as learning.png in --out).
 """
 from __future__ import annotations
 
 import argparse
-import os
 import json
+import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 # OpenMP threads that spin while waiting starve each other on a busy 2-core machine (steps ran
 # 10-30x slower); passive waiting must be chosen before torch starts its thread pool.
@@ -25,63 +33,178 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pifhands.training import recipe as cfg  # noqa: E402
 
 
+def summarise(stats: dict[str, Any]) -> dict[str, Any]:
+    """The benchmark's figures from `score_predicted` stats."""
+    hands = stats.get("hands") or {}
+    pooled = hands.get("hands") or next(iter(hands.values()), {})
+    vis = stats.get("visible_joints") or {}
+    return {"AP": stats["AP"], "AP50": stats.get("AP50"), "AP75": stats.get("AP75"), "AR": stats["AR"],
+            "AP_by_part": stats.get("AP_by_part", {}), "AP_visible": vis.get("AP"),
+            "AP_by_hand_size": stats["AP_by_hand_size"],
+            "PCK0.2": pooled.get("PCK@0.2"), "AUC_0_30px": pooled.get("AUC"), "EPE_px": pooled.get("EPE"),
+            "hands": pooled.get("n_hands"), "hands_paired": pooled.get("n_paired"),
+            "hands_by_side": {k: {"PCK0.2": v.get("PCK@0.2"), "EPE_px": v.get("EPE"), "paired": v.get("n_paired")}
+                              for k, v in hands.items() if k != "hands"},
+            "network_ms_per_image": round(stats["network_seconds_per_image"] * 1e3, 1),
+            "decoder_ms_per_image": round(stats["decoder_seconds_per_image"] * 1e3, 1),
+            "zoom_ms_per_image": round(stats.get("zoom_seconds_per_image", 0.0) * 1e3, 1)}
+
+
+def score(predictor, pairs) -> dict[str, Any]:
+    from pifhands.evaluation.networks import predict_pairs, score_predicted
+    return summarise(score_predicted(predict_pairs(predictor, pairs), predictor.model, hands=True))
+
+
+def curve_point(minutes: float, phase: str, figures: dict[str, Any]) -> dict[str, Any]:
+    keep = ("AP", "AR", "AP_visible", "PCK0.2", "AUC_0_30px", "EPE_px", "hands_paired")
+    point = {"minutes": round(minutes, 2), "phase": phase, **{k: figures.get(k) for k in keep}}
+    for part, ap in figures.get("AP_by_part", {}).items():
+        point[f"AP_{part}"] = ap
+    return point
+
+
+def plot_curve(curve: list[dict[str, Any]], path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("AP", "OKS AP"), ("PCK0.2", "hand PCK@0.2"), ("AUC_0_30px", "hand AUC 0-30 px"), ("EPE_px", "hand EPE (px)")]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2))
+    for ax, (key, label) in zip(axes, panels):
+        for phase, marker in (("scene", "o-"), ("zoom", "s-")):
+            pts = [(p["minutes"], p[key]) for p in curve if p["phase"] == phase and p.get(key) is not None]
+            if pts:
+                ax.plot(*zip(*pts), marker, label=phase, markersize=4)
+        if key == "AP":
+            for part in sorted({k for p in curve for k in p if k.startswith("AP_") and k != "AP_visible"}):
+                pts = [(p["minutes"], p[part]) for p in curve if p.get(part) is not None]
+                if pts:
+                    ax.plot(*zip(*pts), ":", label=part[3:], linewidth=1)
+        ax.set_xlabel("training minutes (all networks)")
+        ax.set_title(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", default="hand-body-nzl")
-    p.add_argument("--minutes", type=float, default=20.0)
+    p.add_argument("--minutes", type=float, default=20.0, help="training budget of all networks together")
+    p.add_argument("--preset", default="bench", choices=["bench", "sign"])
+    p.add_argument("--device", default="cpu", help="cpu or cuda (mixed precision where the recipe allows)")
     p.add_argument("--json", action="store_true", help="print only the JSON result")
-    p.add_argument("--out", default=None, help="run folder (default /tmp/pifhands-learning-<model>)")
+    p.add_argument("--out", default=None, help="run folder (default /tmp/pifhands-learning-<model>-<preset>)")
     p.add_argument("--train-images", type=int, default=None)
     p.add_argument("--val-images", type=int, default=200)
-    p.add_argument("--curve-images", type=int, default=50, help="val images scored after each epoch (curve)")
+    p.add_argument("--curve-images", type=int, default=50, help="val images scored at each curve point")
+    p.add_argument("--curve-points", type=int, default=4, help="scene epochs scored for the curve (evenly spread)")
+    zoom = p.add_mutually_exclusive_group()
+    zoom.add_argument("--zoom-share", type=float, default=None, help="train a hand zoom network for this share")
+    zoom.add_argument("--no-hand-zoom", action="store_true", help="no zoom network: all minutes to the scene network")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
+    if args.minutes <= 0:
+        p.error("--minutes must be positive")
 
+    import torch
     from pifhands.synthetic import scene as synthetic
     from pifhands.training.records import synthetic_records
     from pifhands.training.trainer import Trainer, prepare_process
+    from pifhands.training.zoom import train_run_zoom, zoom_plan
+    from pifhands.inference.predictor import Predictor
+    from pifhands.handzoom.stage import HandZoom
 
     config = cfg.load_recipe(args.model)
     config["dataset"] = "synthetic"
-    config["data"]["synthetic_preset"] = "bench"
+    config["data"]["synthetic_preset"] = args.preset
     if args.train_images:
         config["data"]["train_images"] = args.train_images
-    config["train"].update(max_minutes=args.minutes, epochs=10_000, seed=0, val_images=args.curve_images)
-    config["optim"]["schedule_clock"] = "time"
+    if args.zoom_share is not None:
+        config["hand_zoom"].update(enabled=True, share=args.zoom_share)
+    if args.no_hand_zoom:
+        config["hand_zoom"]["enabled"] = False
     cfg.apply_overrides(config, args.overrides)
-    out = Path(args.out or f"/tmp/pifhands-learning-{args.model}")
-    if out.exists():
-        for f in out.glob("*"):
-            if f.is_file():
-                f.unlink()
+    plan = zoom_plan(config)
+    # the trainer gives the scene network its share of max_minutes (training.zoom.ZoomPlan)
+    config["train"].update(max_minutes=args.minutes, epochs=10_000, seed=0, val_images=0, val_every=10**6,
+                           device=args.device)
+    config["optim"]["schedule_clock"] = "time"
+    out = Path(args.out or f"/tmp/pifhands-learning-{args.model}-{args.preset}")
+    out.mkdir(parents=True, exist_ok=True)
+    for f in out.glob("*"):
+        if f.is_file():
+            f.unlink()
     t0 = time.perf_counter()
-    train = synthetic_records(config, "train", int(config["data"]["train_images"]))
-    val = list(synthetic.iter_samples("bench", "val", args.val_images, args.model))
+    train = synthetic_records(config, "train", int(config["data"]["train_images"]), progress=not args.json)
+    val = list(synthetic.iter_samples(args.preset, "val", args.val_images, args.model))
     t_gen = time.perf_counter() - t0
     prepare_process(config)  # threads and global seeds, as pifhands train sets them
-    trainer = Trainer(config, out, train, val, progress=not args.json)
+    trainer = Trainer(config, out, train, val[: args.curve_images], progress=not args.json)
     trainer.run()
-    # final score on all val images, outside the budget
-    from pifhands.evaluation.networks import Predictor, evaluate_predictor
+    decoder = cfg.decoder_settings(config, "synthetic")
+    scale = float(config["augment"]["base_scale"])
+    curve_pairs = val[: args.curve_images]
+
+    # the curve over the scene network's epochs (scored after training, outside the budget)
+    curve: list[dict[str, Any]] = []
+    epochs = sorted(out.glob("epoch*.pt"))
+    if epochs:
+        n = min(args.curve_points, len(epochs))
+        picks = sorted({epochs[round(i * (len(epochs) - 1) / max(1, n - 1))] for i in range(n)})
+        for ck in picks:
+            data = torch.load(ck, map_location="cpu", weights_only=True)
+            seconds = float((data.get("train_state") or {}).get("train_seconds", float("nan")))
+            figures = score(Predictor(str(ck), decoder=decoder, scale=scale, hand_zoom=False, device=args.device),
+                            curve_pairs)
+            curve.append(curve_point(seconds / 60, "scene", figures))
+
     net = trainer.eval_network().eval()
-    predictor = Predictor(net, decoder=cfg.decoder_settings(config, "synthetic"),
-                          scale=float(config["augment"]["base_scale"]))
+    scene_train_minutes = trainer.train_seconds / 60
+    zoom_summary = None
+    if plan.enabled:
+        def on_evaluate(znet, run) -> None:
+            hz = HandZoom(znet, device=args.device)
+            figures = score(Predictor(net, decoder=decoder, scale=scale, hand_zoom=hz, device=args.device), curve_pairs)
+            curve.append(curve_point(scene_train_minutes + (zoom_bank_seconds + run.seconds) / 60, "zoom", figures))
+        zoom_minutes = args.minutes - scene_train_minutes
+        zoom_bank_seconds = 0.0
+        zoom_summary = train_run_zoom(config, train, out, zoom_minutes, progress=not args.json, device=args.device,
+                                      on_evaluate=on_evaluate, evaluate_every=zoom_minutes / 4)
+        zoom_bank_seconds = zoom_summary["bank_seconds"]
+        for point in curve:  # the bank's seconds were not known while the zoom trained
+            if point["phase"] == "zoom":
+                point["minutes"] = round(point["minutes"] + zoom_bank_seconds / 60, 2)
+
     t1 = time.perf_counter()
-    stats = evaluate_predictor(predictor, val)
-    result = {
-        "model": args.model, "minutes": args.minutes, "train_minutes": round(trainer.train_seconds / 60, 2),
-        "images_seen": trainer.images_seen, "steps": trainer.step, "epochs": trainer.epoch,
-        "AP": stats["AP"], "AP50": stats.get("AP50"), "AP75": stats.get("AP75"), "AR": stats["AR"],
-        "AP_by_hand_size": stats["AP_by_hand_size"], "AP_by_part": stats.get("AP_by_part", {}),
-        "visible_joints": stats.get("visible_joints"),
-        "n_val_images": stats["n_images"], "eval_seconds": round(time.perf_counter() - t1, 1),
-        "generation_seconds": round(t_gen, 1),
-        "network_ms_per_image": round(stats["network_seconds_per_image"] * 1e3, 1),
-        "decoder_ms_per_image": round(stats["decoder_seconds_per_image"] * 1e3, 1),
-        "curve": [{"minutes": round(h["train_seconds"] / 60, 2), "AP": h.get("AP"), "AR": h.get("AR")}
-                  for h in trainer.history],
-        "backbone": config["network"]["backbone"], "out": str(out),
+    result: dict[str, Any] = {
+        "model": args.model, "preset": args.preset, "minutes": args.minutes, "device": args.device,
+        "scene_train_minutes": round(scene_train_minutes, 2), "images_seen": trainer.images_seen,
+        "steps": trainer.step, "epochs": trainer.epoch, "n_val_images": len(val),
+        "generation_seconds": round(t_gen, 1), "backbone": config["network"]["backbone"], "out": str(out),
     }
+    scene_only = score(Predictor(net, decoder=decoder, scale=scale, hand_zoom=False, device=args.device), val)
+    if zoom_summary is not None:
+        hz = HandZoom.from_state(torch.load(out / "hand_zoom.pt", map_location="cpu", weights_only=True),
+                                 device=args.device)
+        with_zoom = score(Predictor(net, decoder=decoder, scale=scale, hand_zoom=hz, device=args.device), val)
+        result.update(with_zoom)
+        result["hand_zoom"] = {k: v for k, v in zoom_summary.items() if k != "history"}
+        result["hand_zoom"]["train_minutes"] = round((zoom_summary["train_seconds"] + zoom_summary["bank_seconds"]) / 60, 2)
+        result["scene_only"] = scene_only
+        final_minutes = scene_train_minutes + result["hand_zoom"]["train_minutes"]
+        curve.append(curve_point(final_minutes, "zoom", with_zoom))
+    else:
+        result.update(scene_only)
+        result["hand_zoom"] = None
+        curve.append(curve_point(scene_train_minutes, "scene", scene_only))
+    result["eval_seconds"] = round(time.perf_counter() - t1, 1)
+    result["curve"] = sorted(curve, key=lambda p: p["minutes"])
+    plot_curve(result["curve"], out / "learning.png",
+               f"{args.model} on {args.preset}, {args.minutes:g} min ({'zoom' if zoom_summary else 'scene only'})")
     (out / "result.json").write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=None if args.json else 1))
     return 0

@@ -51,7 +51,7 @@ def test_crop_maps_points_as_it_moves_pixels(side):
 
 
 def test_batch_warp_moves_pixels_and_joints_alike():
-    size, config = 102, ZoomConfig()
+    size, config = 102, ZoomConfig(crop_size=64)
     pts = np.array([[30.0, 40.0], [60, 50], [51, 51], [70, 30]])
     images = torch.zeros(4, 3, size, size)
     for i, (x, y) in enumerate(pts.astype(int)):
@@ -66,11 +66,11 @@ def test_batch_warp_moves_pixels_and_joints_alike():
 
 
 def test_untrained_network_answers_the_mean_pose():
-    config = ZoomConfig()
+    config = ZoomConfig(crop_size=64, prior_sigma=6.0)
     mean_pose = 20 + 24 * (np.asarray(HAND_POSE) - np.asarray(HAND_POSE).min(0))
     net = HandZoomNet(config, mean_pose).eval()
     with torch.no_grad():
-        out = net(torch.rand(3, 3, 64, 64))
+        out = net(torch.rand(3, 3, config.crop_size, config.crop_size))
     # zero-initialised head: every crop gets the prior's soft-argmax, the mean pose
     np.testing.assert_allclose(out["xy"].numpy(), np.broadcast_to(mean_pose, (3, 21, 2)), atol=1.0)
 
@@ -197,7 +197,7 @@ def test_zoom_checkpoint_round_trip_and_predictor(tmp_path):
     attach_to_checkpoint(path, state)
     data = torch.load(path, weights_only=True)
     again = HandZoom.from_checkpoint(data)
-    x = torch.rand(2, 3, 64, 64)
+    x = torch.rand(2, 3, config.crop_size, config.crop_size)
     with torch.no_grad():
         np.testing.assert_allclose(again.net(x)["xy"].numpy(), net.eval()(x)["xy"].numpy(), atol=1e-5)
     assert Predictor(str(path)).hand_zoom is not None

@@ -10,6 +10,7 @@ import argparse
 import json
 import logging
 from pathlib import Path
+from typing import Any
 
 from pifhands.cli.common import (add_progress_argument, device_name, fraction, nonnegative_float, nonnegative_int,
                                  positive_float, positive_int)
@@ -195,5 +196,23 @@ def run(args: argparse.Namespace) -> int:
         except TrainingDiverged:
             trainer.write_plots()
             raise
-    print_table(trainer.summary(), title=f"finished {out}")
+        zoom = train_hand_zoom(config, train, out, trainer, progress)
+    print_table(trainer.summary() + zoom, title=f"finished {out}")
     return 0
+
+
+def train_hand_zoom(config: dict, train: list, out: Path, trainer: Any, progress: bool) -> list[tuple[str, Any]]:
+    """After the scene network: the recipe's hand zoom network for the rest of the budget (rows for
+    the summary table; none when the recipe trains no zoom network)."""
+    from pifhands.training.zoom import train_run_zoom, zoom_plan
+
+    plan = zoom_plan(config)
+    if not plan.enabled:
+        return []
+    total = config["train"].get("max_minutes")
+    minutes = None if not total else max(0.0, float(total) - trainer.train_seconds / 60)
+    summary = train_run_zoom(config, train, out, minutes, progress=progress, seed=int(config["train"].get("seed", 0)),
+                             device=str(config["train"].get("device") or "cpu"))
+    return [("hand zoom", f"{summary['steps']} steps on {summary['hand_crops']} hand crops, "
+                          f"{(summary['train_seconds'] + summary['bank_seconds']) / 60:.1f} min"),
+            ("hand zoom network", str(out / "hand_zoom.pt") + " (also inside last.pt)")]

@@ -15,12 +15,12 @@ class ZoomConfig:
     (`prior_sigma` crop pixels), so that an untrained network already places the mean pose.
     """
 
-    crop_size: int = 64
+    crop_size: int = 32
     box_fraction: float = 0.7
     min_box_side: float = 8.0
     heatmap_stride: int = 2
     widths: tuple[int, int, int] = (32, 64, 128)
-    prior_sigma: float = 6.0
+    prior_sigma: float = 3.0
     head_gain: float = 10.0          # logits = gain x head output: Adam steps sharpen heatmaps faster
     # training
     bank_context: float = 1.6        # training crops are cut once with this much more context
@@ -37,11 +37,11 @@ class ZoomConfig:
     min_lr_ratio: float = 0.05
     occluded_weight: float = 0.5     # loss weight of labelled but occluded joints
     heatmap_weight: float = 1.0      # cross-entropy of each heatmap against a Gaussian at its joint
-    target_sigma: float = 1.5        # that Gaussian's sigma in crop pixels
+    target_sigma: float = 1.0        # that Gaussian's sigma in crop pixels
     variance_weight: float = 0.0     # pulls each heatmap's spread towards one cell
     visibility_weight: float = 0.2
     # prediction
-    passes: int = 2                  # second pass: the box from the first pass's joints
+    passes: int = 1                  # 2: a second crop boxed by the first pass's joints
     min_scene_joints: int = 3        # scene joints (confidence > 0) needed for a box from joints
     score: str = "product"           # instance score after zoom: scene | zoom | product
     nms_oks: float = 0.6             # drop an instance whose OKS with a stronger one exceeds this

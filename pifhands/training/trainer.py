@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
+from pifhands.training.zoom import zoom_plan
 from pifhands.training.datasets import EpochSampler, PoseDataset, collate, load_rgb, to_float
 from pifhands.errors import RunFailure, UserError
 from pifhands.network.checkpoint import read_checkpoint, rng_state, save_checkpoint, set_rng_state
@@ -235,9 +236,16 @@ class Trainer:
                    "train_seconds": round(self.train_seconds, 2), "loss": dict(loss)})
 
     # ---- loop ------------------------------------------------------------
+    @property
+    def max_minutes(self) -> float | None:
+        """The scene network's time budget: `train.max_minutes`, less the hand zoom network's share
+        when the recipe trains one (`pifhands.training.zoom`)."""
+        mm = self.config["train"].get("max_minutes")
+        return zoom_plan(self.config).scene_minutes(float(mm)) if mm else None
+
     def _progress(self) -> float:
         p = self.step / max(1, self.total_steps)
-        mm = self.config["train"].get("max_minutes")
+        mm = self.max_minutes
         if self.optim_cfg.get("schedule_clock") == "time" and mm:
             p = max(p, self.train_seconds / (60.0 * float(mm)))
         return p
@@ -261,7 +269,7 @@ class Trainer:
 
     def _out_of_budget(self) -> bool:
         t = self.config["train"]
-        if t.get("max_minutes") and self.train_seconds >= 60.0 * float(t["max_minutes"]):
+        if self.max_minutes and self.train_seconds >= 60.0 * self.max_minutes:
             return True
         return bool(t.get("max_steps")) and self.step >= int(t["max_steps"])
 
@@ -363,8 +371,8 @@ class Trainer:
             left_steps = min(left_steps, int(t["max_steps"]) - self.step)
         left = max(0, left_steps) * seconds / max(1, steps)
         text = ""
-        if t.get("max_minutes"):
-            budget = 60.0 * float(t["max_minutes"])
+        if self.max_minutes:
+            budget = 60.0 * self.max_minutes
             left = min(left, max(0.0, budget - self.train_seconds))
             text = f" (budget {self.train_seconds / 60:.1f}/{budget / 60:.1f} min)"
         return f"run ends in {int(left // 60)}:{int(left % 60):02d}{text}"
@@ -374,8 +382,8 @@ class Trainer:
         t = self.config["train"]
         if self.epoch >= int(t["epochs"]):
             reason = f"all {t['epochs']} epochs"
-        elif t.get("max_minutes") and self.train_seconds >= 60.0 * float(t["max_minutes"]):
-            reason = f"time budget ({t['max_minutes']} min)"
+        elif self.max_minutes and self.train_seconds >= 60.0 * self.max_minutes:
+            reason = f"time budget ({self.max_minutes:g} min)"
         else:
             reason = "step budget" if t.get("max_steps") else "stopped"
         rows: list[tuple[str, Any]] = [
