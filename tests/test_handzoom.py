@@ -211,3 +211,40 @@ def test_recipe_section_and_unknown_settings():
         ZoomConfig.from_dict({"crop_sise": 64})
     with pytest.raises(ValueError):
         ZoomConfig(crop_size=63)
+
+
+def _checkpoint_with_zoom(tmp_path):
+    from pifhands.network.checkpoint import save_checkpoint
+    from pifhands.network.model import create_network
+    from pifhands.training import recipe
+    from pifhands.training.zoom import attach_to_checkpoint
+
+    path = tmp_path / "last.pt"
+    config = recipe.load_recipe("hand")
+    save_checkpoint(path, create_network("hand", backbone="compact-tiny"), config)
+    attach_to_checkpoint(path, zoom_state(HandZoomNet(ZoomConfig(), np.full((21, 2), 16.0))))
+    return path
+
+
+@pytest.mark.parametrize("flag, expected", [([], True), (["--no-hand-zoom"], False)])
+def test_eval_uses_the_checkpoints_zoom_unless_told_not_to(tmp_path, flag, expected):
+    import json
+    from pifhands.cli.main import main
+
+    path = _checkpoint_with_zoom(tmp_path)
+    out = tmp_path / "stats.json"
+    rc = main(["eval", "--checkpoint", str(path), "--images", "1", "--no-progress", "--output", str(out), *flag])
+    assert rc == 0
+    assert json.loads(out.read_text())["hand_zoom"] is expected
+
+
+def test_a_damaged_zoom_entry_is_a_clear_error(tmp_path):
+    from pifhands.errors import UserError
+    from pifhands.inference.predictor import Predictor
+    from pifhands.training.zoom import attach_to_checkpoint
+
+    path = _checkpoint_with_zoom(tmp_path)
+    attach_to_checkpoint(path, {"format": "pifhands-hand-zoom", "format_version": 1, "meta": {"config": {}}})
+    with pytest.raises(UserError, match="hand zoom"):
+        Predictor(str(path))
+    assert Predictor(str(path), hand_zoom=False).hand_zoom is None

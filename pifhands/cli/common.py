@@ -118,6 +118,13 @@ def add_decoder_arguments(parser: argparse.ArgumentParser) -> None:
                    help="keep instances that joints missing from both split apart as separate instances")
 
 
+def add_hand_zoom_argument(parser: argparse.ArgumentParser) -> None:
+    """`--no-hand-zoom`: the scene network's hands as decoded, without the checkpoint's zoom stage."""
+    parser.add_argument("--no-hand-zoom", dest="hand_zoom", action="store_false", default=True,
+                        help="do not re-estimate found hands with the checkpoint's hand zoom network "
+                             "(used by default when the checkpoint has one)")
+
+
 def decoder_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The decoder settings given on the command line (None: not given)."""
     return {k: getattr(args, k, None) for k in DECODER_FLAGS}

@@ -8,7 +8,7 @@ from pathlib import Path
 from pifhands.errors import UserError
 from pifhands.evaluation.oracle import DEFAULT_NOISE
 from pifhands.fields.meta import FieldConfig
-from pifhands.cli.common import (add_decoder_arguments, add_progress_argument, checkpoint_meta,
+from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, add_progress_argument, checkpoint_meta,
                                  decoder_config_from_args, device_name, labelled_samples, nonnegative_float,
                                  positive_int, print_table, synthetic_world, write_json_atomic)
 
@@ -46,6 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--protocol", choices=("coco-wholebody", "coco", "mpii-pckh", "hand-pck", "oks-handbox"),
                    help="evaluation protocol (docs/evaluation.md; default: the one the dataset's authors publish with)")
     add_decoder_arguments(p)
+    add_hand_zoom_argument(p)
     add_progress_argument(p)
     p.set_defaults(func=run)
 
@@ -165,7 +166,8 @@ def run_checkpoint(args: argparse.Namespace) -> int:
         args.model = meta["keypoint_model"]
     # thresholds: the command line, then the checkpoint's recipe for this dataset
     decoder = decoder_config_from_args(args, meta.get("config") or {}, args.dataset)
-    predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, device=args.device)
+    predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, device=args.device,
+                          hand_zoom=args.hand_zoom)
     model = predictor.model.name
     pairs = load_eval_samples(args, with_images=True)
     done = predict_pairs(predictor, ((load(), sample) for load, sample in tqdm(pairs, desc="eval", unit="img", disable=args.no_progress)))
@@ -175,8 +177,12 @@ def run_checkpoint(args: argparse.Namespace) -> int:
     stats.update({"checkpoint": str(args.checkpoint), "model": model, "dataset": args.dataset, "images": len(samples),
                   "network_ms_per_image": 1e3 * done.network_seconds / n,
                   "decoder_ms_per_image": 1e3 * done.decoder_seconds / n,
+                  "hand_zoom": predictor.hand_zoom is not None,
+                  "zoom_ms_per_image": 1e3 * done.zoom_seconds / n,
                   "decoder_config": predictor.decoder_config.to_dict()})
-    print_table([(k, stats.get(k, "-")) for k in SUMMARY_KEYS + ("network_ms_per_image", "decoder_ms_per_image")],
+    shown = SUMMARY_KEYS + ("network_ms_per_image", "decoder_ms_per_image") + (
+        ("zoom_ms_per_image",) if predictor.hand_zoom is not None else ())
+    print_table([(k, stats.get(k, "-")) for k in shown],
                 title=f"{args.checkpoint} on {args.dataset} ({len(samples)} images)")
     stats["metrics"] = report_metrics(args, samples, predictions, model,
                                       {"network_ms_per_image": stats["network_ms_per_image"],

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Iterable
 
 from pifhands.errors import UserError
-from pifhands.cli.common import (add_decoder_arguments, checkpoint_recipe, decoder_config_from_args, positive_float,
+from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, checkpoint_recipe, decoder_config_from_args, positive_float,
                                  positive_int, print_table)
 
 LOG = logging.getLogger(__name__)
@@ -43,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dataset", default=None, help="use the recipe's decoder thresholds for this dataset")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_decoder_arguments(p)
+    add_hand_zoom_argument(p)
     p.set_defaults(func=run)
 
 
@@ -260,7 +261,7 @@ def run(args: argparse.Namespace) -> int:
     # thresholds: the command line, then the checkpoint's recipe for --dataset
     decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
     predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
-                          batch_size=args.batch_size, device=str(device))
+                          batch_size=args.batch_size, device=str(device), hand_zoom=args.hand_zoom)
     model = predictor.model
     done = skipped = instances = 0
     stopped: _WriteStopped | None = None

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from pifhands.annotations.handbox import estimate_hand_box
+from pifhands.errors import UserError
 from pifhands.annotations.sample import Annotation
 from pifhands.handzoom import crops
 from pifhands.handzoom.config import ZoomConfig
@@ -56,13 +57,23 @@ class HandZoom:
 
     @classmethod
     def from_state(cls, state: Mapping[str, Any], device: str = "cpu", **overrides: Any) -> "HandZoom":
-        if state.get("format") != FORMAT:
-            raise ValueError(f"not a hand zoom entry (format {state.get('format')!r})")
-        if int(state.get("format_version", 0)) > FORMAT_VERSION:
-            raise ValueError(f"hand zoom format {state['format_version']} is newer than this pifhands "
-                             f"reads ({FORMAT_VERSION}): upgrade pifhands")
-        net = build_from_meta(dict(state["meta"]))
-        net.load_state_dict(state["state_dict"])
+        if not isinstance(state, Mapping) or state.get("format") != FORMAT:
+            raise UserError("the checkpoint's hand zoom entry is not one pifhands wrote; "
+                            "predict with --no-hand-zoom or train the zoom network again")
+        try:
+            version = int(state.get("format_version", 0))
+        except (TypeError, ValueError):
+            version = FORMAT_VERSION + 1
+        if version > FORMAT_VERSION:
+            raise UserError(f"hand zoom format {state.get('format_version')!r} is newer than this pifhands reads "
+                            f"({FORMAT_VERSION}): upgrade pifhands, or predict with --no-hand-zoom")
+        try:
+            net = build_from_meta(dict(state["meta"]))
+            net.load_state_dict(state["state_dict"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+            raise UserError(f"the checkpoint's hand zoom entry is damaged ({type(exc).__name__}: "
+                            f"{str(exc).splitlines()[0][:160] if str(exc) else 'missing data'}); "
+                            "predict with --no-hand-zoom or train the zoom network again") from None
         return cls(net, device, **overrides)
 
     @classmethod
