@@ -30,6 +30,8 @@ threshold); and the mean CIF confidence at the field cell of every ground-truth 
 and arm joint, before decoding (what the network learnt a hand looks like). Each run's result is
 kept in OUT/runs/ and reused on the next call with the same settings, so an interrupted table
 continues where it stopped; `--rescore` recomputes the metrics from the runs' checkpoints.
+`--zoom-steps N` also trains each run's hand zoom network (`pifhands.handzoom`) for N steps on
+the crops of the hands that run's strategy labels, and scores the run with the zoom stage on.
 """
 from __future__ import annotations
 
@@ -98,19 +100,28 @@ def run_config(args, row: str, seed: int, steps: int) -> dict:
     c["train"].update(epochs=10_000, max_minutes=None, max_steps=int(steps), seed=int(seed), val_images=0)
     c["optim"]["schedule_clock"] = "steps"
     c["masking"]["random_seed"] = int(seed)
+    # the hand zoom network: trained on the same strategy's records for --zoom-steps (0: none)
+    c["hand_zoom"].update(enabled=args.zoom_steps > 0, steps=max(1, int(args.zoom_steps)))
     cfg.apply_overrides(c, args.overrides)
     return c
 
 
 def train_once(config: dict, out: Path, progress: bool):
+    """The scene network of a run and, when the run's recipe enables it, its hand zoom network
+    (trained on the same records after the same strategy, stored in last.pt); returns the trainer
+    and the zoom summary (None without a zoom network)."""
     from pifhands.training.records import dataset_records
     from pifhands.training.trainer import Trainer, prepare_process
+    from pifhands.training.zoom import train_run_zoom, zoom_plan
 
     train = dataset_records(config, "train")
     prepare_process(config)  # threads and global seeds, as pifhands train sets them
     trainer = Trainer(config, out, train, [], progress=progress)
     trainer.run()
-    return trainer
+    zoom = None
+    if zoom_plan(config).enabled:
+        zoom = train_run_zoom(config, train, out, None, progress=progress, seed=int(config["train"]["seed"]))
+    return trainer, zoom
 
 
 def field_confidence(predictor, image: np.ndarray, sample) -> np.ndarray:
@@ -149,7 +160,7 @@ def _right_hands_only(sample):
     return replace(sample, annotations=anns)
 
 
-def score(network, config: dict, val: list) -> dict:
+def score(network, config: dict, val: list, hand_zoom=True) -> dict:
     """The metric columns of one trained run (a network or a checkpoint path) on the validation pairs.
 
     `hand-body-nzl`: whole skeleton, hands (mean of the two hand parts), right-hand part.
@@ -165,7 +176,7 @@ def score(network, config: dict, val: list) -> dict:
 
     km = get_model(config["model"])
     predictor = Predictor(network, decoder=cfg.decoder_settings(config, "synthetic"),
-                          scale=float(config["augment"]["base_scale"]))
+                          scale=float(config["augment"]["base_scale"]), hand_zoom=hand_zoom)
     samples, predictions, conf, right_rows = [], {}, [], []
     for image, sample in val:
         samples.append(sample)
@@ -206,8 +217,9 @@ def seconds_per_step(args, n_steps: int = 30) -> float:
     import tempfile
 
     config = run_config(args, "default", 0, n_steps)
+    config["hand_zoom"]["enabled"] = False
     with tempfile.TemporaryDirectory() as tmp:
-        trainer = train_once(config, Path(tmp), progress=False)
+        trainer, _ = train_once(config, Path(tmp), progress=False)
         return trainer.train_seconds / max(trainer.step, 1)
 
 
@@ -241,6 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--minutes", type=float, default=5.0, help="training minutes per run (sets the step count)")
     p.add_argument("--steps", type=int, help="training steps per run (instead of --minutes)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    p.add_argument("--zoom-steps", type=int, default=0,
+                   help="train each run's hand zoom network for this many steps and score with it (0: no zoom)")
     p.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     p.add_argument("--model", default="hand-body-nzl", choices=("hand-body-nzl", "hand"),
                    help="'hand-body-nzl' (both hands and arms: whole-skeleton, hands and right-hand columns) or "
@@ -284,7 +298,8 @@ def main(argv: list[str] | None = None) -> int:
             config = run_config(args, row, seed, steps)
             key = {"row": row, "seed": seed, "steps": steps, "model": args.model, "val_images": args.val_images,
                    "layouts": {k: {kk: v[kk] for kk in ("n", "seed")} for k, v in layouts.items()},
-                   "weights": config["data"]["dataset_weights"], "overrides": args.overrides}
+                   "weights": config["data"]["dataset_weights"], "overrides": args.overrides,
+                   "zoom_steps": args.zoom_steps}
             cached = runs_dir / f"{row}-seed{seed}.json"
             if cached.is_file():
                 old = json.loads(cached.read_text())
@@ -299,9 +314,17 @@ def main(argv: list[str] | None = None) -> int:
                     results.setdefault(row, []).append(old)
                     continue
             t0 = time.perf_counter()
-            trainer = train_once(config, args.out / f"{row}-seed{seed}", progress=not args.json)
-            metrics = score(trainer.eval_network().eval(), config, val)
-            run = {"key": key, "seed": seed, "steps": trainer.step, "train_seconds": trainer.train_seconds,
+            run_dir = args.out / f"{row}-seed{seed}"
+            trainer, zoom = train_once(config, run_dir, progress=not args.json)
+            hand_zoom = True
+            if zoom is not None:
+                from pifhands.handzoom.stage import HandZoom
+                import torch
+                hand_zoom = HandZoom.from_state(torch.load(run_dir / "hand_zoom.pt", weights_only=True))
+            metrics = score(trainer.eval_network().eval(), config, val, hand_zoom=hand_zoom)
+            zoom_seconds = 0.0 if zoom is None else zoom["train_seconds"] + zoom["bank_seconds"]
+            run = {"key": key, "seed": seed, "steps": trainer.step, "train_seconds": trainer.train_seconds + zoom_seconds,
+                   "zoom": None if zoom is None else {k: v for k, v in zoom.items() if k != "history"},
                    "wall_seconds": round(time.perf_counter() - t0, 1), "metrics": metrics}
             cached.write_text(json.dumps(run, indent=1))
             results.setdefault(row, []).append(run)

@@ -1,0 +1,115 @@
+"""Zoom network probe: train the hand zoom network alone on ground-truth hand crops, score it on
+val hands boxed from jittered ground truth (what the scene network's boxes look like).
+
+    python benchmarks/zoom_probe.py --minutes 3 --train-images 400 [--preset bench] [--set crop_size=48 ...]
+
+Prints the control first (the untrained network: the mean hand pose placed in each box), then
+the trained network with one and two passes. PCK@0.2 here: a labelled joint within 0.2 x the
+side of its hand's joint box (the square `pifhands.handzoom.crops.joint_square` boxes); EPE in
+original pixels. Each val hand's box is the square of its labelled joints, moved by up to
++-10 % of its side and rescaled by 0.85-1.2 (fixed seed). Training time is wall clock.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+
+def jittered_val_hands(preset: str, n_images: int, seed: int = 5) -> list:
+    from pifhands.handzoom import crops
+    from pifhands.synthetic.scene import iter_samples
+
+    rng = np.random.default_rng(seed)
+    jobs = []
+    for image, sample in iter_samples(preset, "val", n_images, "hand"):
+        for a in sample.annotations:
+            kp = a.keypoints
+            labelled = kp[:, 2] > 0
+            if labelled.sum() < 6:
+                continue
+            square = crops.joint_square(kp[:, :2], labelled, 8.0)
+            side = square[2]
+            noisy = square.copy()
+            noisy[:2] += rng.uniform(-0.1, 0.1, 2) * side
+            noisy[2] *= np.exp(rng.uniform(np.log(0.85), np.log(1.2)))
+            jobs.append((image, noisy, kp, side))
+    return jobs
+
+
+def score(net, jobs: list, passes: int) -> dict:
+    from pifhands.handzoom import crops
+    from pifhands.handzoom.stage import HandZoom
+
+    stage = HandZoom(net, passes=passes)
+    errors, sides, vis = [], [], []
+    for image, square, kp, side in jobs:
+        sq = square[None]
+        for _ in range(passes):
+            xy, _ = stage.estimate(image, sq)
+            sq = np.array([crops.joint_square(xy[0], np.ones(21, bool), stage.config.min_box_side)])
+        errors.append(np.linalg.norm(xy[0] - kp[:, :2], axis=1))
+        sides.append(np.full(21, side))
+        vis.append(kp[:, 2])
+    e, s, v = np.concatenate(errors), np.concatenate(sides), np.concatenate(vis)
+    lab = v > 0
+    return {"PCK0.2": round(float((e[lab] < 0.2 * s[lab]).mean()), 4),
+            "PCK0.1": round(float((e[lab] < 0.1 * s[lab]).mean()), 4),
+            "EPE_px": round(float(e[lab].mean()), 2), "EPE_visible_px": round(float(e[v >= 2].mean()), 2)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--minutes", type=float, default=3.0)
+    p.add_argument("--train-images", type=int, default=400)
+    p.add_argument("--val-images", type=int, default=100)
+    p.add_argument("--preset", default="bench", choices=["bench", "sign"])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=JSON",
+                   help="a ZoomConfig field, e.g. crop_size=48 or widths=[48,96,192]")
+    p.add_argument("--save", help="write the trained zoom network's checkpoint entry here")
+    args = p.parse_args(argv)
+
+    import torch
+    from pifhands.handzoom.bank import build_bank
+    from pifhands.handzoom.config import ZoomConfig
+    from pifhands.handzoom.network import HandZoomNet
+    from pifhands.handzoom.stage import zoom_state
+    from pifhands.handzoom.train import train_zoom
+    from pifhands.training import recipe as cfg
+    from pifhands.training.records import synthetic_records
+
+    torch.set_num_threads(args.threads)
+    fields = {}
+    for item in args.overrides:
+        key, _, value = item.partition("=")
+        fields[key] = json.loads(value)
+    config = ZoomConfig.from_dict(fields)
+    recipe = cfg.load_recipe("hand")
+    recipe["dataset"] = "synthetic"
+    recipe["data"]["synthetic_preset"] = args.preset
+    t0 = time.perf_counter()
+    bank = build_bank(synthetic_records(recipe, "train", args.train_images, progress=False), config)
+    bank_seconds = time.perf_counter() - t0
+    jobs = jittered_val_hands(args.preset, args.val_images)
+    control = score(HandZoomNet(config, bank.mean_pose(config.crop_size)).eval(), jobs, 1)
+    net, run = train_zoom(bank, config, minutes=args.minutes)
+    result = {"config": fields, "bank_crops": len(bank), "bank_seconds": round(bank_seconds, 1),
+              "val_hands": len(jobs), "steps": run.steps, "seconds_per_step": round(run.seconds / max(1, run.steps), 3),
+              "control_mean_pose": control, "one_pass": score(net, jobs, 1), "two_passes": score(net, jobs, 2)}
+    if args.save:
+        torch.save(zoom_state(net), args.save)
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
