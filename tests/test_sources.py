@@ -551,8 +551,8 @@ def test_names_nobody_holds_are_named_in_the_error():
     from pifhands.datasets.mapping import mapping_for, to_samples
     from pifhands.datasets.records import Coverage
 
-    with pytest.raises(UserError, match="left_toe, nose"):
-        mapping_for(_user_model("feet", ["left_toe", "left_ankle", "nose"]))
+    with pytest.raises(UserError, match="left_toe, chin"):
+        mapping_for(_user_model("feet", ["left_toe", "left_ankle", "chin"]))
     with pytest.raises(UserError, match="wrist"):  # plain hand names and a person's joints do not mix
         mapping_for(_user_model("mixed", ["wrist", "left_elbow"]))
     with pytest.raises(UserError, match="no left/right side"):

@@ -2,9 +2,10 @@
 
 Every part of a neutral record has a table of the keypoint names it holds, in the order of its
 array (`PERSON_PARTS` for the parts of a `RawPerson`, `HAND_PART` for a `RawHand` on its own):
-the MPII body joints as `body-mpii` names them, and the hand joints as `hand` names them, with
-`left_` / `right_` in front for the hands of a person. A keypoint model whose names all appear
-there can be filled from any source:
+the MPII body joints as `body-mpii` names them, the hand joints as `hand` names them, with
+`left_` / `right_` in front for the hands of a person, and COCO-WholeBody's further parts as
+`wholebody` names them (`head`: nose, eyes, ears; `feet`; `face`). A keypoint model whose names
+all appear there can be filled from any source:
 
 - A model that names plain hand joints only (`wrist`, `thumb1`, ...) gets one instance per hand,
   whatever its side.
@@ -15,11 +16,18 @@ there can be filled from any source:
   from the first part that holds it. So `body-mpii` reads the body only; `hand-body-nzl` reads
   both hands, then the body for its arms, and a hand wrist that is not labelled takes the
   body's.
+- A model that names a hand root (`left_hand_root`, `right_hand_root`: COCO-WholeBody's name for
+  a hand's first joint, as `wholebody` has it beside the body's wrist) reads that hand's first
+  joint under the root's name, and its `left_wrist` / `right_wrist` from the body alone.
 - A keypoint type is known (annotated by the source) where the source annotates it in any of
   those parts (`Coverage`); keypoints of unknown types are zero.
 - An instance keeps the box and area of the part it comes from when one part serves the model
-  (a hand's box, the person's box for a body-only model); otherwise its box follows from the
-  keypoints.
+  (a hand's box, the person's box for a body-only model), and the person's box and area when the
+  model reads the body and the head (the whole person the box was drawn around: `wholebody`);
+  otherwise its box follows from the keypoints.
+- Unlabelled regions: a record's `unlabelled_boxes` go to every model; its `part_regions` (a
+  further part a person's annotators left out, e.g. COCO-WholeBody's `face_valid: false`) only
+  to the models that read that part.
 
 A name that no part holds is an error that lists it.
 """
@@ -31,10 +39,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from pifhands.annotations.sample import Annotation, Sample
-from pifhands.datasets.records import N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson
+from pifhands.datasets.records import N_BODY, N_HAND, PART_SIZES, Coverage, RawHand, RawImage, RawPerson
 from pifhands.errors import UserError
 from pifhands.skeletons import KeypointModel, get_model
-from pifhands.skeletons.builtin import BODY_MPII_NAMES, HAND_NAMES
+from pifhands.skeletons.builtin import (BODY_MPII_NAMES, COCO_BODY_NAMES, HAND_NAMES, WHOLEBODY_FACE_NAMES,
+                                        WHOLEBODY_FOOT_NAMES)
 
 __all__ = ["PERSON_PARTS", "HAND_PART", "KeypointMapping", "mapping_for", "to_samples", "select_keypoints"]
 
@@ -43,13 +52,19 @@ PERSON_PARTS: dict[str, tuple[str, ...]] = {
     "left_hand": tuple(f"left_{n}" for n in HAND_NAMES),
     "right_hand": tuple(f"right_{n}" for n in HAND_NAMES),
     "body": tuple(BODY_MPII_NAMES),
+    "head": tuple(COCO_BODY_NAMES[:5]),
+    "feet": tuple(WHOLEBODY_FOOT_NAMES),
+    "face": tuple(WHOLEBODY_FACE_NAMES),
 }
 
 #: the names of a hand record on its own (side unknown or not asked for)
 HAND_PART: dict[str, tuple[str, ...]] = {"hand": tuple(HAND_NAMES)}
 
 _SIDED_HANDS = ("left_hand", "right_hand")
+#: a model naming a side's hand root reads the hand's first joint under it (see the module docstring)
+HAND_ROOTS = {"left_hand": "left_hand_root", "right_hand": "right_hand_root"}
 assert len(PERSON_PARTS["body"]) == N_BODY and len(HAND_PART["hand"]) == N_HAND
+assert all(len(PERSON_PARTS[name]) == n for name, n in PART_SIZES.items())
 
 
 @dataclass(frozen=True)
@@ -105,8 +120,19 @@ def _unknown_names_error(model: KeypointModel, missing: Sequence[str]) -> UserEr
     return UserError(
         f"keypoint model {model.name!r} names keypoints no dataset record holds: {', '.join(missing)}. "
         f"The records hold the MPII body joints ({', '.join(PERSON_PARTS['body'])}), the hand joints "
-        f"({', '.join(HAND_PART['hand'])}) with 'left_' or 'right_' in front for a person's hands, "
-        f"and the plain hand joint names for a model of one hand")
+        f"({', '.join(HAND_PART['hand'])}) with 'left_' or 'right_' in front for a person's hands "
+        f"(left_hand_root / right_hand_root for their first joint beside the body's wrist), COCO's head "
+        f"points ({', '.join(PERSON_PARTS['head'])}), the feet ({', '.join(PERSON_PARTS['feet'])}), the "
+        f"face (face_0 .. face_67), and the plain hand joint names for a model of one hand")
+
+
+def _person_table(names: Sequence[str]) -> dict[str, tuple[str, ...]]:
+    """`PERSON_PARTS` as a model with these names reads it: a named hand root names its hand's first joint."""
+    table = dict(PERSON_PARTS)
+    for part, root in HAND_ROOTS.items():
+        if root in names:
+            table[part] = (root,) + table[part][1:]
+    return table
 
 
 def mapping_for(model: str | KeypointModel) -> KeypointMapping:
@@ -114,7 +140,7 @@ def mapping_for(model: str | KeypointModel) -> KeypointMapping:
     km = get_model(model)
     names = km.keypoints
     per_hand = all(n in HAND_PART["hand"] for n in names)
-    table = HAND_PART if per_hand else PERSON_PARTS
+    table = HAND_PART if per_hand else _person_table(names)
     held = {n for part in table.values() for n in part}
     missing = [n for n in names if n not in held]
     if missing:
@@ -130,12 +156,13 @@ def mapping_for(model: str | KeypointModel) -> KeypointMapping:
 
 # ---- the rows of a record -----------------------------------------------------------------------
 def _person_rows(p: RawPerson) -> np.ndarray:
-    """(58, 3): body, left hand, right hand in `PERSON_PARTS` order (zeros for a missing hand)."""
+    """(137, 3): the parts' arrays in `PERSON_PARTS` order (zeros for a missing hand or part)."""
     hands = {side: np.zeros((N_HAND, 3)) for side in ("left", "right")}
     for h in p.hands:
         if h.side is not None:
             hands[h.side] = h.keypoints
-    parts = {"left_hand": hands["left"], "right_hand": hands["right"], "body": p.body}
+    parts = {"left_hand": hands["left"], "right_hand": hands["right"], "body": p.body,
+             **{name: p.part(name) for name in PART_SIZES}}
     return np.concatenate([parts[name] for name in PERSON_PARTS])
 
 
@@ -144,7 +171,7 @@ def _known_rows(coverage: Coverage, per_hand: bool) -> np.ndarray:
     if per_hand:
         return np.full(N_HAND, coverage.left_hand or coverage.right_hand or coverage.unsided_hands)
     parts = {"left_hand": np.full(N_HAND, coverage.left_hand), "right_hand": np.full(N_HAND, coverage.right_hand),
-             "body": coverage.body_array()}
+             "body": coverage.body_array(), **{name: np.full(n, name in coverage.parts) for name, n in PART_SIZES.items()}}
     return np.concatenate([parts[name] for name in PERSON_PARTS])
 
 
@@ -156,7 +183,7 @@ def known_types(coverage: Coverage, mapping: KeypointMapping) -> np.ndarray:
 # ---- instances ----------------------------------------------------------------------------------
 def _person_box(p: RawPerson, parts: tuple[str, ...]) -> tuple[Any, Any]:
     """The box and area an instance of one person keeps: those of its only part, if it has one."""
-    if parts == ("body",):
+    if parts == ("body",) or {"body", "head"} <= set(parts):
         return p.bbox, p.area
     if len(parts) == 1 and parts[0] in _SIDED_HANDS:
         hand = p.hand(parts[0][:-len("_hand")])
@@ -220,8 +247,16 @@ def to_samples(images: Sequence[RawImage], model: str | KeypointModel, source: s
                               model=mapping.model, annotations=instances(mapping, im, known),
                               ignore_boxes=im.ignore_boxes, known_types=known.copy(), source=source,
                               extra={**im.extra, "image_root": im.image_root},
-                              unlabelled_boxes=im.unlabelled_boxes))
+                              unlabelled_boxes=_unlabelled_boxes(im, mapping)))
     return samples
+
+
+def _unlabelled_boxes(im: RawImage, mapping: KeypointMapping) -> np.ndarray:
+    """The image's unlabelled boxes and the regions of the further parts the model reads."""
+    boxes = [np.asarray(im.unlabelled_boxes, dtype=np.float64).reshape(-1, 4)]
+    boxes += [np.asarray(im.part_regions[p], dtype=np.float64).reshape(-1, 4) for p in mapping.parts
+              if p in im.part_regions]
+    return boxes[0] if len(boxes) == 1 else np.concatenate(boxes)
 
 
 # ---- samples of a larger model --------------------------------------------------------------------

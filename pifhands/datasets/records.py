@@ -1,8 +1,9 @@
 """The source-neutral record every adapter fills, and the small helpers the adapters share.
 
 Each adapter reads one on-disk format into `RawImage`s: per person the 16 MPII body joints, the
-hands (21 joints each, with their side when the source knows it) and bookkeeping in `extra`;
-per image what the source annotates at all (`Coverage`). `pifhands.datasets.mapping.to_samples`
+hands (21 joints each, with their side when the source knows it), the further parts only
+COCO-WholeBody has (`PART_SIZES`: COCO's head points, the feet, the face) and bookkeeping in
+`extra`; per image what the source annotates at all (`Coverage`). `pifhands.datasets.mapping.to_samples`
 then maps the records onto a keypoint model by keypoint names, in one place for every source.
 
 All coordinates here are 0-based pixels (the centre of the top-left pixel is (0, 0)); visibility
@@ -26,6 +27,9 @@ R_ANKLE, R_KNEE, R_HIP, L_HIP, L_KNEE, L_ANKLE, PELVIS, THORAX, UPPER_NECK, HEAD
 R_WRIST, R_ELBOW, R_SHOULDER, L_SHOULDER, L_ELBOW, L_WRIST = range(10, 16)
 
 N_BODY, N_HAND = 16, 21
+#: the further parts of a person record, by name, and their joint counts: `head` (COCO's nose, left
+#: and right eye, left and right ear), `feet` and `face` (COCO-WholeBody's `foot_kpts`, `face_kpts`)
+PART_SIZES = {"head": 5, "feet": 6, "face": 68}
 
 
 @dataclass
@@ -50,16 +54,26 @@ class RawHand:
 
 @dataclass
 class RawPerson:
-    """One annotated person: MPII body joints (16, 3; zeros where absent) and hands."""
+    """One annotated person: MPII body joints (16, 3; zeros where absent), hands and further parts
+    (`parts`: name in `PART_SIZES` -> (n, 3) in that part's order; a part left out is all zeros)."""
 
     body: np.ndarray = field(default_factory=lambda: np.zeros((N_BODY, 3)))
     hands: list[RawHand] = field(default_factory=list)
     bbox: np.ndarray | None = None  # x, y, w, h of the person as shipped (COCO)
     area: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    parts: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.body = np.asarray(self.body, dtype=np.float64).reshape(N_BODY, 3)
+        unknown = [name for name in self.parts if name not in PART_SIZES]
+        if unknown:
+            raise ValueError(f"unknown person parts {unknown}; parts are {', '.join(PART_SIZES)}")
+        self.parts = {name: np.asarray(v, dtype=np.float64).reshape(PART_SIZES[name], 3) for name, v in self.parts.items()}
+
+    def part(self, name: str) -> np.ndarray:
+        """(n, 3) keypoints of a further part (`PART_SIZES`), zeros if this person has none."""
+        return self.parts.get(name, np.zeros((PART_SIZES[name], 3)))
 
     def hand(self, side: str) -> RawHand | None:
         for h in self.hands:
@@ -87,6 +101,7 @@ class Coverage:
     left_hand: bool = False
     right_hand: bool = False
     unsided_hands: bool = False  # hands whose side the source does not give (FreiHAND, ...)
+    parts: tuple[str, ...] = ()  # the further parts (`PART_SIZES`) the source annotates
 
     @staticmethod
     def full_body() -> tuple[bool, ...]:
@@ -110,6 +125,9 @@ class RawImage:
     ignore_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # x, y, w, h
     extra: dict[str, Any] = field(default_factory=dict)
     unlabelled_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # see Sample
+    #: further part name -> (n, 4) boxes where a person's part is not labelled although the source
+    #: annotates that part: unlabelled boxes only for the models that read the part
+    part_regions: dict[str, np.ndarray] = field(default_factory=dict)
 
     def path(self) -> Path:
         return Path(self.image_root) / self.file_name
@@ -183,6 +201,7 @@ def sanitize_images(images: list[RawImage], roots: Sequence[str | Path]) -> tupl
             person.body = _clean_points(person.body, im.width, im.height, report)
             for hand in person.hands:
                 hand.keypoints = _clean_points(hand.keypoints, im.width, im.height, report)
+            person.parts = {name: _clean_points(v, im.width, im.height, report) for name, v in person.parts.items()}
         kept.append(im)
     return kept, report
 

@@ -7,7 +7,13 @@ region (the file's hand box, else the box estimated from the labelled wrist and 
 `pifhands.annotations.handbox`) becomes an unlabelled box (`Sample.unlabelled_boxes`): no loss there in
 training, and no crowd region in evaluation. Hand flags
 may be fractional (0.04 .. 0.4 in some valid hands): any positive flag is labelled, as in the
-official evaluation. Body joints go to MPII's order where MPII has them (ankles, knees, hips,
+official evaluation. The same holds for the face (`face_kpts`, 68, `face_valid`, `face_box`)
+and the feet (`foot_kpts`, 6, `foot_valid`; the file has no foot box): a part not valid is not
+labelled, and its region becomes an unlabelled box for the models that read it
+(`RawImage.part_regions`): the file's face box, else a square around the labelled nose, eyes
+and ears (`FACE_RULE`); for feet a square around each labelled ankle (`FOOT_RULE`). COCO's
+nose, eyes and ears are the person's `head` part, so that with the body, feet, face and hands a
+person holds all 133 keypoints of the `wholebody` model. Body joints go to MPII's order where MPII has them (ankles, knees, hips,
 wrists, elbows, shoulders); pelvis and thorax are the midpoints of the hips and of the
 shoulders where both are labelled (so that legs and arms stay connected through MPII's
 skeleton); upper neck and head top are not annotated.
@@ -27,14 +33,17 @@ holds the first images (or `image_root=`).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pifhands.errors import UserError
-from pifhands.annotations.handbox import estimate_hand_box
-from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, check_unique_ids, fill_sizes, read_json_file, resolve_image_root)
+from pifhands.annotations.handbox import estimate_hand_box, square
+from pifhands.datasets.records import (N_BODY, N_HAND, PART_SIZES, Coverage, RawHand, RawImage, RawPerson, as_points,
+                                       check_body_order, check_unique_ids, fill_sizes, read_json_file,
+                                       resolve_image_root)
 from pifhands.datasets.formats import register_format
 from pifhands.skeletons.builtin import BODY_MPII_NAMES
 
@@ -44,7 +53,7 @@ COCO_FOR_MPII = np.array([16, 14, 12, 11, 13, 15, -1, -1, -1, -1, 10, 8, 6, 5, 7
 #: thorax of the shoulders (how COCO bodies are commonly put into MPII's order)
 DERIVED_MPII = {6: (2, 3), 7: (12, 13)}
 COCO_BODY_COVERAGE = tuple(bool(v >= 0) or j in DERIVED_MPII for j, v in enumerate(COCO_FOR_MPII))
-WHOLEBODY = Coverage(body=COCO_BODY_COVERAGE, left_hand=True, right_hand=True)
+WHOLEBODY = Coverage(body=COCO_BODY_COVERAGE, left_hand=True, right_hand=True, parts=("head", "feet", "face"))
 HAND_SET = Coverage(unsided_hands=True)
 
 
@@ -116,6 +125,69 @@ def official_entries(annotations: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{k: a[k] for k in OFFICIAL_FIELDS if k in a} for a in annotations]
 
 
+def _part_points(a: dict[str, Any], key: str, n: int, valid: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) keypoints of one part field, with COCO visibilities (any positive flag is labelled; an
+    invalid part is not labelled at all), and the raw flags."""
+    raw = np.asarray(a.get(key) or np.zeros(3 * n), dtype=np.float64).reshape(n, 3)
+    flags = raw[:, 2]
+    v = np.where(flags <= 0, 0.0, np.where(flags >= 2, 2.0, 1.0))
+    if not valid:
+        v[:] = 0.0
+    return np.where(v[:, None] > 0, np.column_stack([raw[:, :2], v]), 0.0), flags
+
+
+def _stated_box(value: Any) -> np.ndarray | None:
+    """A part box (x, y, w, h) as the file states it; None where absent or all zeros."""
+    return np.asarray(value, dtype=np.float64) if value is not None and np.any(value) else None
+
+
+@dataclass(frozen=True)
+class RegionRule:
+    """An unlabelled face or foot: a square centred on the labelled points it is estimated from, with
+    side `spread` times their largest extent, at least `person` times the person box's longer side
+    and at least `min_side` px (our choice, in the spirit of `pifhands.annotations.handbox`)."""
+
+    spread: float
+    person: float
+    min_side: float = 8.0
+
+    def box(self, points: np.ndarray, person_box: Any) -> np.ndarray | None:
+        """The square (x, y, w, h) around the labelled points (N, 3); None when none is labelled."""
+        pts = points[points[:, 2] > 0, :2]
+        if not len(pts):
+            return None
+        extent = float(np.ptp(pts, axis=0).max())
+        longer = float(max(person_box[2], person_box[3])) if person_box is not None and len(person_box) == 4 else 0.0
+        return square(pts.mean(axis=0), max(self.spread * extent, self.person * longer, self.min_side))
+
+
+#: COCO body joint ids of the ankles
+COCO_LEFT_ANKLE, COCO_RIGHT_ANKLE = 15, 16
+#: a face from COCO's nose, eyes and ears (their extent is about a face's width)
+FACE_RULE = RegionRule(spread=1.6, person=0.12)
+#: a foot from its ankle (a foot is about 0.15 of a standing person's height; the square spans it either way)
+FOOT_RULE = RegionRule(spread=0.0, person=0.3)
+
+
+def _further_parts(a: dict[str, Any], coco_body: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, list]]:
+    """A person's head, feet and face, and the regions of the face and feet its annotators left out."""
+    face, _ = _part_points(a, "face_kpts", PART_SIZES["face"], bool(a.get("face_valid", False)))
+    feet, _ = _part_points(a, "foot_kpts", PART_SIZES["feet"], bool(a.get("foot_valid", False)))
+    parts = {"head": coco_body[:5].copy(), "feet": feet, "face": face}
+    regions: dict[str, list] = {"face": [], "feet": []}
+    if not a.get("face_valid", False):
+        box = _stated_box(a.get("face_box"))
+        box = box if box is not None else FACE_RULE.box(coco_body[:5], a.get("bbox"))
+        if box is not None:
+            regions["face"].append(box)
+    if not a.get("foot_valid", False):
+        for ankle in (COCO_LEFT_ANKLE, COCO_RIGHT_ANKLE):
+            box = FOOT_RULE.box(coco_body[ankle:ankle + 1], a.get("bbox"))
+            if box is not None:
+                regions["feet"].append(box)
+    return parts, regions
+
+
 @register_format("coco-wholebody", ("coco-wholebody",), "COCO-WholeBody v1.0 JSON")
 def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
     """COCO-WholeBody keypoint file (v1.0)."""
@@ -127,18 +199,17 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
     for im, anns, crowd in _annotated_images(data):
         persons = []
         unsure = []  # hands marked invalid: no loss there in training (Sample.unlabelled_boxes)
+        part_regions: dict[str, list] = {"face": [], "feet": []}
         for a in anns:
-            body = coco_body_to_mpii(as_points(a.get("keypoints", []), 17, "coco"))
+            coco_body = as_points(a.get("keypoints", []), 17, "coco")
+            body = coco_body_to_mpii(coco_body)
+            parts, regions = _further_parts(a, coco_body)
+            for name, boxes in regions.items():
+                part_regions[name].extend(boxes)
             hands = []
             for side in ("left", "right"):
-                raw = np.asarray(a.get(f"{side}hand_kpts") or np.zeros(3 * N_HAND), dtype=np.float64).reshape(N_HAND, 3)
-                flags = raw[:, 2]
-                v = np.where(flags <= 0, 0.0, np.where(flags >= 2, 2.0, 1.0))
-                if not a.get(f"{side}hand_valid", False):
-                    v[:] = 0.0
-                kps = np.where(v[:, None] > 0, np.column_stack([raw[:, :2], v]), 0.0)
-                box = a.get(f"{side}hand_box")
-                box = np.asarray(box, dtype=np.float64) if box is not None and np.any(box) else None
+                kps, flags = _part_points(a, f"{side}hand_kpts", N_HAND, bool(a.get(f"{side}hand_valid", False)))
+                box = _stated_box(a.get(f"{side}hand_box"))
                 if not a.get(f"{side}hand_valid", False):
                     region = box if box is not None else _arm_hand_box(body, side, a.get("bbox"))
                     if region is not None:
@@ -147,11 +218,13 @@ def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[
                 hands.append(RawHand(kps, side=side, box=box, extra=extra))
             persons.append(RawPerson(body=body, hands=hands, bbox=np.asarray(a["bbox"], dtype=np.float64),
                                      area=a.get("area"), extra={"coco_id": a.get("id"), "person_area": a.get("area"),
-                                                                "person_bbox": a.get("bbox")}))
+                                                                "person_bbox": a.get("bbox")}, parts=parts))
         check_body_order(persons, fix=False)
         images.append(_raw_image(im, persons, WHOLEBODY, root, crowd,
                                  unlabelled_boxes=np.asarray(unsure, dtype=np.float64).reshape(-1, 4),
-                                 extra={OFFICIAL_GT: official_entries(by_image.get(int(im["id"]), []))}))
+                                 extra={OFFICIAL_GT: official_entries(by_image.get(int(im["id"]), []))},
+                                 part_regions={k: np.asarray(v, dtype=np.float64).reshape(-1, 4)
+                                               for k, v in part_regions.items() if v}))
     fill_sizes(images)
     return images
 
