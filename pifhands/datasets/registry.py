@@ -5,7 +5,7 @@
 
 `load_source(name, path, model, fmt=None, **options)` reads a file or folder of dataset `name`
 (see `DATASET_NAMES`) in format `fmt` (see `FORMATS`; detected from the file when None) into
-`Sample`s of keypoint model `model` (`hand`, `hand-body-nzl`, `body-mpii`), with `known` flags
+`Sample`s of keypoint model `model` (`hand`, `hand-body-nzl`, `body-mpii`, `wholebody`), with `known` flags
 off for every type the source does not annotate.
 
 Image paths: `sample.file_name` is relative to `sample.extra['image_root']` (an absolute folder);
