@@ -120,7 +120,8 @@ def train_once(config: dict, out: Path, progress: bool):
     trainer.run()
     zoom = None
     if zoom_plan(config).enabled:
-        zoom = train_run_zoom(config, train, out, None, progress=progress, seed=int(config["train"]["seed"]))
+        zoom = train_run_zoom(config, train, out, None, progress=progress, seed=int(config["train"]["seed"]),
+                              scene_steps=trainer.step)
     return trainer, zoom
 
 

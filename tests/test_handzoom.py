@@ -248,3 +248,35 @@ def test_a_damaged_zoom_entry_is_a_clear_error(tmp_path):
     with pytest.raises(UserError, match="hand zoom"):
         Predictor(str(path))
     assert Predictor(str(path), hand_zoom=False).hand_zoom is None
+
+
+def test_zoom_steps_of_a_run_without_time_limit():
+    from pifhands.training import recipe
+    from pifhands.training.zoom import zoom_plan
+
+    config = recipe.load_recipe("hand")
+    plan = zoom_plan(config)
+    assert plan.enabled and plan.zoom_steps(100) == round(100 * 6.0 * 0.35 / 0.65)
+    assert plan.scene_minutes(20.0) == pytest.approx(13.0)
+    config["hand_zoom"]["steps"] = 7
+    assert zoom_plan(config).zoom_steps(100) == 7
+    assert not zoom_plan(recipe.load_recipe("body-mpii")).enabled  # no hands: no zoom network
+
+
+@pytest.mark.parametrize("extra, zoomed", [([], True), (["--no-hand-zoom"], False)])
+def test_train_stores_the_zoom_network_in_last_pt(tmp_path, extra, zoomed):
+    import json
+    from pifhands.cli.main import main
+
+    out = tmp_path / "run"
+    rc = main(["train", "--model", "hand", "--dataset", "synthetic", "--backbone", "compact-tiny",
+               "--train-images", "8", "--val-images", "0", "--crop-size", "65", "--batch-size", "2", "--epochs", "1",
+               "--workers", "0", "--threads", "1", "--no-progress", "--out", str(out),
+               "--set", f"data.cache_dir={tmp_path / 'cache'}", *extra])
+    assert rc == 0
+    data = torch.load(out / "last.pt", weights_only=True)
+    assert ("hand_zoom" in data) is zoomed and (out / "hand_zoom.pt").is_file() is zoomed
+    if zoomed:
+        summary = json.loads((out / "hand_zoom.json").read_text())
+        assert summary["steps"] == round(4 * 6.0 * 0.35 / 0.65) and summary["hand_crops"] > 0
+        assert HandZoom.from_checkpoint(data) is not None

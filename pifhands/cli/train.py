@@ -33,6 +33,7 @@ FLAG_KEYS = {
     "warmup_steps": "optim.warmup_steps", "ema": "optim.ema_decay", "clip_grad_norm": "optim.clip_grad_norm",
     "crop_size": "augment.crop_size", "base_scale": "augment.base_scale",
     "strategy": "data.strategy", "dataset_weights": "data.dataset_weights",
+    "hand_zoom_enabled": "hand_zoom.enabled",
 }
 
 
@@ -77,6 +78,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--device", type=device_name, help="auto, cpu, cuda, cuda:1 ...")
     p.add_argument("--checkpoint-every", type=nonnegative_int, metavar="STEPS", help="also checkpoint every N steps")
+    p.add_argument("--no-hand-zoom", dest="hand_zoom_enabled", action="store_const", const=False, default=None,
+                   help="train no hand zoom network: the whole budget to the scene network (the hand and "
+                        "hand-body-nzl recipes give it 35 %% of --max-minutes)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override any recipe value, e.g. --set loss.focal_gamma=2 (repeatable)")
     add_progress_argument(p)
@@ -212,7 +216,7 @@ def train_hand_zoom(config: dict, train: list, out: Path, trainer: Any, progress
     total = config["train"].get("max_minutes")
     minutes = None if not total else max(0.0, float(total) - trainer.train_seconds / 60)
     summary = train_run_zoom(config, train, out, minutes, progress=progress, seed=int(config["train"].get("seed", 0)),
-                             device=str(config["train"].get("device") or "cpu"))
+                             device=str(trainer.device), scene_steps=trainer.step)
     return [("hand zoom", f"{summary['steps']} steps on {summary['hand_crops']} hand crops, "
                           f"{(summary['train_seconds'] + summary['bank_seconds']) / 60:.1f} min"),
             ("hand zoom network", str(out / "hand_zoom.pt") + " (also inside last.pt)")]

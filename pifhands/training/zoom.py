@@ -19,6 +19,7 @@ import torch
 
 from pifhands._util.atomic import write_atomic
 from pifhands.annotations.sample import Sample
+from pifhands.errors import UserError
 from pifhands.handzoom.bank import build_bank
 from pifhands.handzoom.config import ZoomConfig
 from pifhands.handzoom.groups import hand_groups
@@ -38,7 +39,8 @@ class ZoomPlan:
     enabled: bool
     config: ZoomConfig
     share: float
-    steps: int
+    steps: int | None
+    step_ratio: float
 
     def scene_minutes(self, total: float | None) -> float | None:
         """The scene network's part of a run's `--max-minutes` (None: no time limit)."""
@@ -49,15 +51,33 @@ class ZoomPlan:
     def zoom_minutes(self, total: float | None) -> float | None:
         return None if total is None or not self.enabled else total * self.share
 
+    def zoom_steps(self, scene_steps: int) -> int:
+        """The zoom network's steps in a run without a time limit (`hand_zoom.steps`, else in
+        proportion to the scene network's steps)."""
+        if self.steps is not None:
+            return int(self.steps)
+        return max(1, round(scene_steps * self.step_ratio * self.share / (1.0 - self.share)))
+
 
 def zoom_plan(config: Mapping[str, Any]) -> ZoomPlan:
     """The plan of a recipe's `hand_zoom` section; off for models without hands."""
+    try:
+        return _plan(config)
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"recipe section hand_zoom: {exc}") from None
+
+
+def _plan(config: Mapping[str, Any]) -> ZoomPlan:
     section = dict(config.get("hand_zoom") or {})
     enabled = bool(section.get("enabled", False)) and bool(hand_groups(get_model(config["model"])))
     share = float(section.get("share", 0.4))
     if not 0.0 < share < 1.0:
         raise ValueError(f"hand_zoom.share must lie strictly between 0 and 1, not {share}")
-    return ZoomPlan(enabled, ZoomConfig.from_dict(section), share, int(section.get("steps", 3000)))
+    steps = section.get("steps")
+    if steps is not None and int(steps) < 1:
+        raise ValueError(f"hand_zoom.steps must be a positive number of steps (or null), not {steps}")
+    return ZoomPlan(enabled, ZoomConfig.from_dict(section), share, None if steps is None else int(steps),
+                    float(section.get("step_ratio", 6.0)))
 
 
 def attach_to_checkpoint(checkpoint: str | Path, state: Mapping[str, Any]) -> None:
@@ -69,11 +89,12 @@ def attach_to_checkpoint(checkpoint: str | Path, state: Mapping[str, Any]) -> No
 
 def train_run_zoom(config: Mapping[str, Any], records: Sequence[tuple[Any, Sample]], out_dir: str | Path,
                    minutes: float | None, progress: bool = True, seed: int = 0, device: str = "cpu",
+                   scene_steps: int = 0,
                    on_evaluate: Callable[[HandZoomNet, ZoomRun], None] | None = None,
                    evaluate_every: float | None = None) -> dict[str, Any]:
     """Train the zoom network of a run and store it; returns its summary (also `hand_zoom.json`).
 
-    `minutes` counts the crop cutting and the training; None trains `hand_zoom.steps` steps.
+    `minutes` counts the crop cutting and the training; None trains `ZoomPlan.zoom_steps(scene_steps)` steps.
     `on_evaluate(net, run)` is called every `evaluate_every` minutes of training, outside the clock.
     """
     plan = zoom_plan(config)
@@ -88,8 +109,9 @@ def train_run_zoom(config: Mapping[str, Any], records: Sequence[tuple[Any, Sampl
     bank = build_bank(records, plan.config, progress=bar)
     bank_seconds = time.perf_counter() - t0
     remaining = None if minutes is None else max(0.0, minutes - bank_seconds / 60)
+    steps = None if remaining is not None else plan.zoom_steps(scene_steps)
     LOG.info("hand zoom: %d hand crops from %d images in %.1f s; training %s", len(bank), len(records), bank_seconds,
-             f"{remaining:.1f} min" if remaining is not None else f"{plan.steps} steps")
+             f"{remaining:.1f} min" if remaining is not None else f"{steps} steps")
     pbar = None
     if progress:
         from tqdm import tqdm
@@ -99,7 +121,7 @@ def train_run_zoom(config: Mapping[str, Any], records: Sequence[tuple[Any, Sampl
         if pbar is not None:
             pbar.n = min(100.0, 100 * frac)
             pbar.set_postfix(step=step, loss=f"{losses['total']:.3f}", xy=f"{losses['xy']:.4f}")
-    net, run = train_zoom(bank, plan.config, minutes=remaining, steps=None if remaining is not None else plan.steps,
+    net, run = train_zoom(bank, plan.config, minutes=remaining, steps=steps,
                           seed=seed, device=device, progress=report, on_evaluate=on_evaluate,
                           evaluate_every=evaluate_every)
     if pbar is not None:
