@@ -42,7 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Train a composite-field network. The recipe configs/<model>.json gives "
                                    "every default; flags and --set KEY=VALUE override it.")
     p.add_argument("--model", default=None,
-                   help=f"keypoint model (hand, hand-body-nzl, body-mpii; default {DEFAULT_MODEL}, or the resumed run's)")
+                   help=f"keypoint model (hand, hand-body-nzl, body-mpii, wholebody, or a JSON file; default {DEFAULT_MODEL}, "
+                        "or the resumed run's)")
     p.add_argument("--recipe", help="recipe name in configs/ or JSON path (default: the model's)")
     p.add_argument("--out", required=True, help="output folder: checkpoints, log.jsonl, loss.png, ap.png")
     p.add_argument("--resume", nargs="?", const=True, default=None, metavar="CHECKPOINT",
