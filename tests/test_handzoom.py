@@ -280,3 +280,35 @@ def test_train_stores_the_zoom_network_in_last_pt(tmp_path, extra, zoomed):
         summary = json.loads((out / "hand_zoom.json").read_text())
         assert summary["steps"] == round(4 * 6.0 * 0.35 / 0.65) and summary["hand_crops"] > 0
         assert HandZoom.from_checkpoint(data) is not None
+
+
+def test_few_found_joints_get_the_box_side_their_forearm_or_scale_expects():
+    model = get_model("hand-body-nzl")
+    left, _ = hand_groups(model)
+    kp = np.zeros((46, 3))
+    kp[left.index[0]] = [100, 100, 0.5]      # wrist and thumb base, 4 px apart: a tiny spread
+    kp[left.index[1]] = [103, 97, 0.5]
+    kp[left.elbow] = [100, 160, 0.5]         # forearm 60 px
+    stage = HandZoom(HandZoomNet(ZoomConfig(), np.zeros((21, 2))), sizes={"side_per_forearm": 0.75})
+    sq = stage._square(Annotation("hand-body-nzl", kp), left, model.sigmas_array())
+    assert sq[2] == pytest.approx(45.0)      # 0.75 x 60, not the 4-px spread
+    # without an elbow: the decoder's per-joint scales over the sigmas estimate the instance scale
+    hand = get_model("hand")
+    (g,) = hand_groups(hand)
+    kp = np.zeros((21, 3))
+    kp[[0, 1]] = [[100, 100, 0.5], [103, 97, 0.5]]
+    scales = list(hand.sigmas_array() * 40.0)
+    stage.sizes = {"side_per_scale": 1.25}
+    sq = stage._square(Annotation("hand", kp, extra={"scales": scales}), g, hand.sigmas_array())
+    assert sq[2] == pytest.approx(50.0)
+
+
+def test_size_ratios_are_measured_on_the_training_hands():
+    from pifhands.handzoom.bank import size_ratios
+
+    rng = np.random.default_rng(0)
+    _, sample = _hand_sample(rng, 2)
+    ratios = size_ratios([sample])
+    expected = np.median([crops.joint_square(a.keypoints[:, :2], np.ones(21, bool), 1.0)[2] / a.scale()
+                          for a in sample.annotations])
+    assert ratios["side_per_scale"] == pytest.approx(expected, rel=1e-3) and "side_per_forearm" not in ratios

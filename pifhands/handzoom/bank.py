@@ -21,11 +21,13 @@ from pifhands.skeletons import get_model
 
 @dataclass
 class CropBank:
-    """`images` (N, B, B, 3) uint8 and `joints` (N, 21, 3): x, y in bank pixels and visibility."""
+    """`images` (N, B, B, 3) uint8 and `joints` (N, 21, 3): x, y in bank pixels and visibility;
+    `sizes`: how a hand's box side relates to what a scene network predicts (`size_ratios`)."""
 
     images: np.ndarray
     joints: np.ndarray
     bank_size: int
+    sizes: dict[str, float] | None = None
 
     def __len__(self) -> int:
         return len(self.images)
@@ -72,6 +74,40 @@ def hand_crops_of_sample(image: np.ndarray, sample: Sample, config: ZoomConfig) 
     return crops.cut(image, m, size), out
 
 
+def size_ratios(samples: Iterable[Sample], min_joints: int = 15) -> dict[str, float]:
+    """Medians over well-labelled hands (at least `min_joints` joints) of the training records:
+    `side_per_scale`, the hand's joint-box side over its instance's scale (the square root of the
+    instance's area, which the scene network's CIF scales estimate), and `side_per_forearm`, that
+    side over the wrist-elbow distance (models with an elbow). The zoom stage sizes its boxes
+    with them when a scene instance has found too few of a hand's joints to span it."""
+    per_scale, per_forearm = [], []
+    for sample in samples:
+        model = get_model(sample.model) if isinstance(sample.model, str) else sample.model
+        groups = hand_groups(model)
+        for ann in sample.annotations:
+            if ann.iscrowd:
+                continue
+            for g in groups:
+                kp = ann.keypoints[g.index]
+                labelled = (kp[:, 2] > 0) & ann.known[g.index]
+                if labelled.sum() < min_joints:
+                    continue
+                side = crops.joint_square(kp[:, :2], labelled, 1.0)[2]
+                scale = ann.scale()
+                if scale > 0:
+                    per_scale.append(side / scale)
+                if g.elbow is not None and labelled[0] and ann.keypoints[g.elbow, 2] > 0:
+                    forearm = float(np.linalg.norm(kp[0, :2] - ann.keypoints[g.elbow, :2]))
+                    if forearm > 0:
+                        per_forearm.append(side / forearm)
+    out = {}
+    if per_scale:
+        out["side_per_scale"] = round(float(np.median(per_scale)), 4)
+    if per_forearm:
+        out["side_per_forearm"] = round(float(np.median(per_forearm)), 4)
+    return out
+
+
 def build_bank(records: Sequence[tuple[Any, Sample]], config: ZoomConfig,
                progress: Any = None) -> CropBank:
     """The crop bank of all labelled hands of the records (`progress`: a tqdm-like wrapper)."""
@@ -89,4 +125,4 @@ def build_bank(records: Sequence[tuple[Any, Sample]], config: ZoomConfig,
     if not images:
         raise ValueError("no hand with enough labelled joints in the training records: the zoom network "
                          f"needs hands with at least {config.min_labelled} labelled joints")
-    return CropBank(np.concatenate(images), np.concatenate(joints), size)
+    return CropBank(np.concatenate(images), np.concatenate(joints), size, size_ratios(s for _, s in records))

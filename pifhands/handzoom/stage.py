@@ -3,8 +3,10 @@
 `HandZoom.refine(image, annotations, model)` takes the scene network's instances in original
 image pixels and, for every hand group of the model (`pifhands.handzoom.groups`):
 1. boxes the hand: the square around its found joints (at least `min_scene_joints` with
-   confidence > 0), else the estimated hand box of its forearm (wrist and elbow found;
-   `pifhands.annotations.handbox`), else leaves the hand as it is;
+   confidence > 0, or two when its size is known), widened to the side expected from its forearm
+   or from the instance's scale (`expected_side`: a scene network finds few of a small hand's
+   joints, and their spread was a third of the hand's side in the bench world); with only the
+   wrist and the elbow found, a square of that side beyond the wrist; else leaves the hand;
 2. cuts the crop, runs the zoom network, maps its joints back to the image; with `passes` 2 the
    box is made again from those joints and the crop cut again;
 3. merges: each joint takes the zoom network's position and confidence where its confidence is
@@ -49,10 +51,13 @@ def zoom_state(net: HandZoomNet, **info: Any) -> dict[str, Any]:
 class HandZoom:
     """A trained zoom network and the rule that merges its joints into scene instances."""
 
-    def __init__(self, net: HandZoomNet, device: str = "cpu", **overrides: Any) -> None:
+    def __init__(self, net: HandZoomNet, device: str = "cpu", sizes: Mapping[str, float] | None = None,
+                 **overrides: Any) -> None:
         self.net = net.to(device).eval()
         self.device = torch.device(device)
         self.config: ZoomConfig = replace(net.config, **overrides) if overrides else net.config
+        #: hand box side per instance scale / per forearm, measured on the training records
+        self.sizes: dict[str, float] = dict(sizes or {})
         self.seconds = 0.0  # zoom time spent since creation (network and crops)
 
     @classmethod
@@ -74,7 +79,8 @@ class HandZoom:
             raise UserError(f"the checkpoint's hand zoom entry is damaged ({type(exc).__name__}: "
                             f"{str(exc).splitlines()[0][:160] if str(exc) else 'missing data'}); "
                             "predict with --no-hand-zoom or train the zoom network again") from None
-        return cls(net, device, **overrides)
+        sizes = state["meta"].get("sizes") if isinstance(state.get("meta"), Mapping) else None
+        return cls(net, device, sizes=sizes if isinstance(sizes, Mapping) else None, **overrides)
 
     @classmethod
     def from_checkpoint(cls, data: Mapping[str, Any], device: str = "cpu", **overrides: Any) -> "HandZoom | None":
@@ -94,28 +100,61 @@ class HandZoom:
         conf = torch.sigmoid(out["visible"]).cpu().numpy().astype(np.float64)
         return crops.apply(crops.invert(m), xy), conf
 
-    def _square(self, ann: Annotation, group: HandGroup) -> np.ndarray | None:
+    def expected_side(self, ann: Annotation, group: HandGroup, sigmas: np.ndarray) -> float | None:
+        """The hand's box side from its forearm (wrist and elbow found) or from the instance's
+        scale (the decoder's per-joint CIF scales over the model's sigmas), by the ratios measured
+        on the training records; None when neither is known."""
+        kp = ann.keypoints
+        found = (kp[:, 2] > 0) & np.isfinite(kp[:, :2]).all(axis=1)
+        wrist = group.joints[0]
+        if (group.elbow is not None and found[wrist] and found[group.elbow] and "side_per_forearm" in self.sizes):
+            forearm = float(np.linalg.norm(kp[wrist, :2] - kp[group.elbow, :2]))
+            if forearm > 0:
+                return self.sizes["side_per_forearm"] * forearm
+        scales = np.asarray(ann.extra.get("scales", []), dtype=np.float64)
+        if "side_per_scale" in self.sizes and len(scales) == len(kp):
+            use = found & (scales > 0) & (sigmas > 0)
+            if use.any():
+                return self.sizes["side_per_scale"] * float(np.median(scales[use] / sigmas[use]))
+        return None
+
+    def _square(self, ann: Annotation, group: HandGroup, sigmas: np.ndarray) -> np.ndarray | None:
+        """(cx, cy, side) of the crop box of one hand of an instance, or None (left as it is).
+
+        The box of the found joints, widened to the expected side where few joints span less than
+        it; with only the wrist (and the elbow) found, a square of the expected side beyond the
+        wrist along the forearm (`annotations/handbox.py` without measured ratios)."""
         cfg = self.config
         kp = ann.keypoints
         hand = kp[group.index]
         found = (hand[:, 2] > 0) & np.isfinite(hand[:, :2]).all(axis=1)
-        if found.sum() >= cfg.min_scene_joints:
-            return crops.joint_square(hand[:, :2], found, cfg.min_box_side)
-        wrist = hand[0]
-        if group.elbow is not None and wrist[2] > 0 and kp[group.elbow, 2] > 0:
-            x, y, w, _ = estimate_hand_box(wrist[:2], kp[group.elbow, :2])
-            return np.array([x + w / 2, y + w / 2, max(w * FOREARM_BOX_TO_JOINT_BOX, cfg.min_box_side)])
+        expected = self.expected_side(ann, group, sigmas)
+        elbow_found = group.elbow is not None and kp[group.elbow, 2] > 0 and np.isfinite(kp[group.elbow, :2]).all()
+        if found.sum() >= cfg.min_scene_joints or (found.sum() >= 2 and expected is not None):
+            sq = crops.joint_square(hand[:, :2], found, cfg.min_box_side)
+            if expected is not None and expected > sq[2]:
+                sq[2] = expected
+            return sq
+        if found[0] and elbow_found:
+            wrist, elbow = hand[0, :2], kp[group.elbow, :2]
+            if expected is None:
+                x, y, w, _ = estimate_hand_box(wrist, elbow)
+                return np.array([x + w / 2, y + w / 2, max(w * FOREARM_BOX_TO_JOINT_BOX, cfg.min_box_side)])
+            direction = (wrist - elbow) / max(float(np.linalg.norm(wrist - elbow)), 1e-6)
+            centre = wrist + 0.5 * expected * direction
+            return np.array([centre[0], centre[1], max(expected, cfg.min_box_side)])
         return None
 
     def refine(self, image: np.ndarray, annotations: Sequence[Annotation], model: KeypointModel) -> list[Annotation]:
         """The instances with their hands re-estimated (see the module docstring)."""
         t0 = time.perf_counter()
         groups = hand_groups(model)
+        sigmas = model.sigmas_array()
         cfg = self.config
         jobs, squares = [], []
         for i, ann in enumerate(annotations):
             for g in groups:
-                sq = self._square(ann, g)
+                sq = self._square(ann, g, sigmas)
                 if sq is not None:
                     jobs.append((i, g))
                     squares.append(sq)

@@ -97,11 +97,14 @@ def votes_anywhere(cif: np.ndarray, config: DecoderConfig) -> bool:
 
 
 def to_original(annotations: list[Annotation], fx: float, fy: float) -> list[Annotation]:
-    """Map keypoints from network-input pixels to the original image (in place; boxes dropped)."""
+    """Map keypoints (and the decoder's per-joint `scales`) from network-input pixels to the
+    original image (in place; boxes dropped)."""
     for a in annotations:
         kp = a.keypoints
         kp[:, 0] = (kp[:, 0] + 0.5) / fx - 0.5
         kp[:, 1] = (kp[:, 1] + 0.5) / fy - 0.5
+        if "scales" in a.extra:
+            a.extra["scales"] = [round(float(s) / float(np.sqrt(fx * fy)), 3) for s in a.extra["scales"]]
         a.bbox = None
         a.area = None
     return annotations

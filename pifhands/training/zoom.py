@@ -128,7 +128,7 @@ def train_run_zoom(config: Mapping[str, Any], records: Sequence[tuple[Any, Sampl
         pbar.close()
     summary = {"hand_crops": len(bank), "images": len(records), "bank_seconds": round(bank_seconds, 1),
                "steps": run.steps, "crops_seen": run.crops_seen, "train_seconds": round(run.seconds, 1),
-               "model": config["model"], "history": run.history}
+               "model": config["model"], "sizes": bank.sizes or {}, "history": run.history}
     state = zoom_state(net, **{k: v for k, v in summary.items() if k != "history"})
     atomic_torch_save(state, out / "hand_zoom.pt")
     if (out / "last.pt").is_file():
