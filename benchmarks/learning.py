@@ -12,7 +12,8 @@ The JSON holds, for the final networks (with the zoom stage and, when one was tr
 scene network without it): AP, AR, AP_by_part, AP_visible (visible joints only), AP_by_hand_size,
 hand PCK0.2 (of the hand box's longer side), AUC_0_30px, EPE_px and the hands paired; and a curve
 of these against training minutes, scored on `--curve-images` val images at scene epochs and
-during the zoom training (also drawn as learning.png in --out).
+during the zoom training, and the final figures on all val images (phase `final`); drawn as
+learning.png in --out.
 """
 from __future__ import annotations
 
@@ -71,10 +72,11 @@ def plot_curve(curve: list[dict[str, Any]], path: Path, title: str) -> None:
     panels = [("AP", "OKS AP"), ("PCK0.2", "hand PCK@0.2"), ("AUC_0_30px", "hand AUC 0-30 px"), ("EPE_px", "hand EPE (px)")]
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2))
     for ax, (key, label) in zip(axes, panels):
-        for phase, marker in (("scene", "o-"), ("zoom", "s-")):
+        for phase, marker in (("scene", "o-"), ("zoom", "s-"), ("final", "*")):
             pts = [(p["minutes"], p[key]) for p in curve if p["phase"] == phase and p.get(key) is not None]
             if pts:
-                ax.plot(*zip(*pts), marker, label=phase, markersize=4)
+                ax.plot(*zip(*pts), marker, label=phase if phase != "final" else "final (all val images)",
+                        markersize=4 if phase != "final" else 10)
         if key == "AP":
             for part in sorted({k for p in curve for k in p if k.startswith("AP_") and k != "AP_visible"}):
                 pts = [(p["minutes"], p[part]) for p in curve if p.get(part) is not None]
@@ -196,11 +198,11 @@ def main(argv: list[str] | None = None) -> int:
         result["hand_zoom"]["train_minutes"] = round((zoom_summary["train_seconds"] + zoom_summary["bank_seconds"]) / 60, 2)
         result["scene_only"] = scene_only
         final_minutes = scene_train_minutes + result["hand_zoom"]["train_minutes"]
-        curve.append(curve_point(final_minutes, "zoom", with_zoom))
+        curve.append(curve_point(final_minutes, "final", with_zoom))
     else:
         result.update(scene_only)
         result["hand_zoom"] = None
-        curve.append(curve_point(scene_train_minutes, "scene", scene_only))
+        curve.append(curve_point(scene_train_minutes, "final", scene_only))
     result["eval_seconds"] = round(time.perf_counter() - t1, 1)
     result["curve"] = sorted(curve, key=lambda p: p["minutes"])
     plot_curve(result["curve"], out / "learning.png",
