@@ -140,7 +140,7 @@ def test_refine_keeps_identity_and_replaces_weaker_joints_only():
     kp[[42, 44], 2] = 0.5
     person = Annotation("hand-body-nzl", kp, score=0.4)
     zoom_xy = np.asarray(HAND_POSE) * 30 + 101
-    stage = _FixedZoom(zoom_xy, np.full(21, 0.8), score="product", nms_oks=1.0)
+    stage = _FixedZoom(zoom_xy, np.full(21, 0.8), score="product", nms_iou=1.0)
     (out,) = stage.refine(np.zeros((300, 300, 3), np.uint8), [person], model)
     new = out.keypoints
     assert np.allclose(new[left.index[:5], :2], zoom_xy[:5]) and np.allclose(new[left.index[:5], 2], 0.8)
@@ -175,10 +175,23 @@ def test_duplicates_of_one_hand_are_suppressed():
     model = get_model("hand")
     kp = np.column_stack([np.asarray(HAND_POSE) * 40 + 100, np.full(21, 0.9)])
     a = Annotation("hand", kp, score=0.9)
-    b = Annotation("hand", kp + [0.5, 0.5, 0], score=0.5)
+    b = Annotation("hand", kp + [3.0, 2.0, 0], score=0.5)   # a few pixels off: OKS with hand sigmas < 0.5
     far = Annotation("hand", kp + [200, 0, 0], score=0.3)
-    kept = suppress_duplicates([b, a, far], model, 0.6)
+    kept = suppress_duplicates([b, a, far], model, 0.5)
     assert [k.score for k in kept] == [0.9, 0.3]
+    # a person (hand-body-nzl) is never dropped for a hand it shares with a stronger fragment
+    hbn = get_model("hand-body-nzl")
+    left, _ = hand_groups(hbn)
+    person_kp = np.zeros((46, 3))
+    person_kp[left.index] = kp
+    person_kp[[42, 44]] = [[100, 200, 0.5], [120, 260, 0.5]]
+    fragment_kp = np.zeros((46, 3))
+    fragment_kp[left.index] = kp
+    person = Annotation("hand-body-nzl", person_kp, score=0.3)
+    fragment = Annotation("hand-body-nzl", fragment_kp, score=0.8)
+    weaker_fragment = Annotation("hand-body-nzl", fragment_kp.copy(), score=0.2)
+    kept = suppress_duplicates([person, fragment, weaker_fragment], hbn, 0.5)
+    assert [k.score for k in kept] == [0.8, 0.3]
 
 
 def test_zoom_checkpoint_round_trip_and_predictor(tmp_path):

@@ -44,7 +44,7 @@ class ZoomConfig:
     passes: int = 1                  # 2: a second crop boxed by the first pass's joints
     min_scene_joints: int = 3        # scene joints (confidence > 0) needed for a box from joints
     score: str = "product"           # instance score after zoom: scene | zoom | product
-    nms_oks: float = 0.6             # drop an instance whose OKS with a stronger one exceeds this
+    nms_iou: float = 0.5             # a zoomed hand whose box overlaps a stronger one's more is a duplicate
 
     def __post_init__(self) -> None:
         if self.crop_size % self.heatmap_stride or self.crop_size < 16:

@@ -13,8 +13,9 @@ image pixels and, for every hand group of the model (`pifhands.handzoom.groups`)
    higher than the scene network's (a joint the scene network never reached has confidence 0).
 The instance keeps its identity (a `hand-body-nzl` person keeps both hands, arms and shoulders);
 its score becomes `score` (`scene`, `zoom`: the mean keypoint confidence, or `product`: their
-geometric mean), and instances whose OKS with a stronger one exceeds `nms_oks` are dropped
-(two fragments of one hand become the same hand once zoomed).
+geometric mean). Fragments of one hand become the same hand once zoomed: an instance that holds
+nothing but one hand whose box overlaps (IoU > `nms_iou`) the same hand of a stronger instance
+is dropped (`suppress_duplicates`; the hand OKS sigmas are too tight to find such duplicates).
 
 A checkpoint carries the zoom network under the key `hand_zoom` (`zoom_state`), beside the scene
 network's own entries; `HandZoom.from_checkpoint` reads it back (None when there is none).
@@ -178,35 +179,48 @@ class HandZoom:
                 elif cfg.score == "product":
                     out[i].score = float(np.sqrt(max(out[i].score, 0.0) * zoom_score))
                 out[i].extra["hand_zoom"] = True
-            out = suppress_duplicates(out, model, cfg.nms_oks)
+            out = suppress_duplicates(out, model, cfg.nms_iou)
         self.seconds += time.perf_counter() - t0
         return out
 
 
-def instance_oks(a: np.ndarray, b: np.ndarray, sigmas: np.ndarray) -> float:
-    """OKS of keypoints b against a (both (K, 3)), over joints both found, area from a's box."""
-    both = (a[:, 2] > 0) & (b[:, 2] > 0)
-    if not both.any():
-        return 0.0
-    pa = a[a[:, 2] > 0, :2]
-    w, h = pa.max(axis=0) - pa.min(axis=0)
-    area = max(float(w * h), 1.0)
-    d2 = ((a[both, :2] - b[both, :2]) ** 2).sum(-1)
-    k2 = (2 * sigmas[both]) ** 2
-    return float(np.mean(np.exp(-d2 / (2 * area * k2))))
+def _hand_box(kp: np.ndarray) -> np.ndarray | None:
+    found = kp[:, 2] > 0
+    if found.sum() < 2:
+        return None
+    lo, hi = kp[found, :2].min(axis=0), kp[found, :2].max(axis=0)
+    return np.concatenate([lo, hi])
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """IoU of two (x0, y0, x1, y1) boxes."""
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = w * h
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
 
 
 def suppress_duplicates(annotations: list[Annotation], model: KeypointModel, threshold: float) -> list[Annotation]:
-    """Greedy by score: drop instances whose OKS with a kept, stronger one exceeds `threshold`."""
-    if threshold >= 1.0 or len(annotations) < 2:
-        return annotations
-    sigmas = model.sigmas_array()
+    """Greedy by score: drop an instance that holds nothing but one hand (found joints of one hand
+    group only) when that hand's box overlaps the same group's hand of a kept, stronger instance
+    by more than `threshold` IoU (1.0: keep everything). Best first."""
     order = sorted(range(len(annotations)), key=lambda i: -annotations[i].score)
+    if threshold >= 1.0 or len(annotations) < 2:
+        return [annotations[i] for i in order]
+    groups = hand_groups(model)
+    boxes = [[_hand_box(annotations[i].keypoints[g.index]) for g in groups] for i in range(len(annotations))]
     kept: list[int] = []
     for i in order:
-        if all(instance_oks(annotations[k].keypoints, annotations[i].keypoints, sigmas) <= threshold for k in kept):
+        found = annotations[i].keypoints[:, 2] > 0
+        only = [gi for gi, g in enumerate(groups) if found.any() and found[g.index].sum() == found.sum()]
+        duplicate = False
+        if only and boxes[i][only[0]] is not None:
+            gi = only[0]
+            duplicate = any(boxes[k][gi] is not None and box_iou(boxes[k][gi], boxes[i][gi]) > threshold for k in kept)
+        if not duplicate:
             kept.append(i)
-    return [annotations[i] for i in sorted(kept, key=lambda i: -annotations[i].score)]
+    return [annotations[i] for i in kept]
 
 
 def available_groups(model: KeypointModel) -> list[HandGroup]:
