@@ -222,6 +222,8 @@ def test_recipe_section_and_unknown_settings():
     assert ZoomConfig.from_dict(section) == ZoomConfig()
     with pytest.raises(ValueError, match="unknown hand_zoom"):
         ZoomConfig.from_dict({"crop_sise": 64})
+    # a checkpoint of an earlier version stored a setting since retired: still readable
+    assert ZoomConfig.from_dict({**ZoomConfig().to_dict(), "nms_oks": 0.6}) == ZoomConfig()
     with pytest.raises(ValueError):
         ZoomConfig(crop_size=63)
 

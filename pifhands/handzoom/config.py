@@ -5,6 +5,10 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Mapping
 
 
+#: settings that earlier versions stored and this one no longer has (read and dropped)
+RETIRED = frozenset({"nms_oks"})
+
+
 @dataclass(frozen=True)
 class ZoomConfig:
     """Crop geometry, network width, augmentation, optimisation and how results are merged.
@@ -66,6 +70,8 @@ class ZoomConfig:
     def from_dict(cls, data: Mapping[str, Any] | None) -> "ZoomConfig":
         data = dict(data or {})
         known = {f.name for f in fields(cls)}
+        for old in RETIRED & set(data):  # settings of older versions, stored in their checkpoints
+            data.pop(old)
         unknown = sorted(set(data) - known - {"enabled", "share", "steps", "step_ratio"})
         if unknown:
             raise ValueError(f"unknown hand_zoom settings {unknown}; known: {sorted(known)}")
