@@ -156,3 +156,29 @@ def test_damaged_synthetic_cache_is_rendered_again(tmp_path, damage):
     again = records.synthetic_records(config, "val", 2, workers=1, progress=False)
     assert target.read_bytes() == whole
     assert [(p, len(s.annotations)) for p, s in again] == [(p, len(s.annotations)) for p, s in first]
+
+
+def test_plot_that_fails_mid_write_keeps_previous_png(tmp_path):
+    """Plots are written atomically: a savefig that dies half-way leaves the old PNG and no temp file."""
+    from pifhands.viz.figure import new_figure, save_figure
+
+    target = tmp_path / "loss.png"
+    fig = new_figure(2, 2)
+    fig.add_subplot().plot([0, 1], [1, 0])
+    save_figure(fig, target)
+    before = target.read_bytes()
+    assert before.startswith(b"\x89PNG")
+
+    class Boom:
+        def savefig(self, f, format):
+            f.write(b"\x89PNG half")
+            raise OSError(28, "No space left on device")
+
+        def tight_layout(self):
+            pass
+
+    with pytest.raises(OSError):
+        save_figure(Boom(), target)
+    assert target.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["loss.png"]
+

@@ -46,7 +46,9 @@ def run(args: argparse.Namespace) -> int:
                         f"(see datasets/README.md), or name a dataset with --dataset")
     print(checks.format_table(reports, root, args.examples))
     if args.json_output:
-        Path(args.json_output).write_text(json.dumps(checks.summary(reports), indent=1, default=str))
+        from pifhands._util.atomic import write_text_atomic
+
+        write_text_atomic(args.json_output, json.dumps(checks.summary(reports), indent=1, default=str))
     if args.overlays:
         written = checks.write_overlays(reports, Path(args.overlays), args.overlay_count)
         print(f"{len(written)} overlays in {args.overlays}", file=sys.stderr)

@@ -16,10 +16,9 @@ def new_figure(width: float, height: float, dpi: int = 100, **options: Any):
 
 
 def save_figure(fig, path: str | Path, tight_layout: bool = False) -> Path:
-    """Write the figure as PNG (creating the folder); returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write the figure as PNG (creating the folder) atomically: a reader never sees half a file."""
+    from pifhands._util.atomic import write_atomic
+
     if tight_layout:
         fig.tight_layout()
-    fig.savefig(str(path), format="png")
-    return path
+    return write_atomic(path, lambda f: fig.savefig(f, format="png"), mode="wb")
