@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "check_data",
     "show_masks",
     "grid", "scan_scale", "show_fields", "plot_log",
+    "export",
 )
 
 

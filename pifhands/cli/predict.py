@@ -42,6 +42,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--dataset", default=None, help="use the recipe's decoder thresholds for this dataset")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--backend", default="torch", choices=("torch", "onnxruntime"),
+                   help="what runs the network: PyTorch (default) or ONNX Runtime (the hand zoom stays in PyTorch)")
+    p.add_argument("--onnx", metavar="FILE", help="with --backend onnxruntime: the model pifhands export wrote "
+                                                  "(default: the checkpoint exported in memory)")
     add_decoder_arguments(p)
     add_hand_zoom_argument(p)
     p.set_defaults(func=run)
@@ -261,7 +265,8 @@ def run(args: argparse.Namespace) -> int:
     # thresholds: the command line, then the checkpoint's recipe for --dataset
     decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
     predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
-                          batch_size=args.batch_size, device=str(device), hand_zoom=args.hand_zoom)
+                          batch_size=args.batch_size, device=str(device), hand_zoom=args.hand_zoom,
+                          backend=args.backend, onnx_model=args.onnx)
     model = predictor.model
     done = skipped = instances = 0
     stopped: _WriteStopped | None = None

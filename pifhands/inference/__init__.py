@@ -5,7 +5,8 @@ back to original pixels) that prediction, evaluation and the grid's field cache 
     >>> predictor = Predictor("runs/hand/last.pt", long_edge=321)        # doctest: +SKIP
     >>> annotations = predictor.predict_image(rgb)                       # doctest: +SKIP
 
-Modules: `predictor` (the steps), `thresholds` (which decoder settings are in force),
+Modules: `predictor` (the steps), `backends` (what runs the network: PyTorch or ONNX Runtime),
+`export` (the ONNX export and its metadata), `thresholds` (which decoder settings are in force),
 `outputs` (the per-image JSON record and atomic writes of `pifhands predict`).
 """
 from __future__ import annotations

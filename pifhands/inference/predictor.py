@@ -11,7 +11,8 @@ The steps are public, and `predict_arrays` composes them:
 1. `preprocess(images)`: resize (by `long_edge`, else by `scale`, else by the training recipe's
    resolution) and pad at the bottom/right to k * stride + 1 pixels: an `InputBatch` that keeps
    what maps each image back;
-2. `forward(batch)`: the network, giving each image's decoded CIF/CAF fields cropped to its own
+2. `forward(batch)`: the network (in the predictor's backend, `pifhands.inference.backends`:
+   PyTorch or ONNX Runtime), giving each image's decoded CIF/CAF fields cropped to its own
    cells (`ImageFields`);
 3. `decode(fields)`: the greedy decoder (skipped where no CIF cell reaches `cif_threshold`);
 4. `to_original(annotations, fx, fy)`: keypoints back onto the original pixel grid (pixel centres
@@ -37,6 +38,7 @@ import torch
 from pifhands._util.image_io import PAD_VALUE, ImageReadError, read_image
 from pifhands.annotations.sample import Annotation
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
+from pifhands.inference.backends import make_backend
 from pifhands.inference.thresholds import as_decoder_config, resolve_decoder_config
 
 #: smallest padded input side
@@ -126,13 +128,18 @@ class Predictor:
         dataset: with `decoder` None, the recipe's `decoder.<dataset>` over its `decoder.default`.
         hand_zoom: True: the checkpoint's hand zoom network when it has one; False: none; or a
             `pifhands.handzoom.stage.HandZoom` to use.
+        backend: what runs the network in `forward`: 'torch', 'onnxruntime' or a backend object
+            (`pifhands.inference.backends`); the hand zoom stage runs in PyTorch either way.
+        onnx_model: with backend 'onnxruntime', the exported model (a file or bytes) to run;
+            None: the network exported in memory.
         **thresholds: decoder overrides, e.g. seed_threshold=0.05 (None: not given).
     """
 
     def __init__(self, checkpoint: Any, decoder: DecoderConfig | Mapping[str, Any] | None = None,
                  long_edge: int | None = None, scale: float | None = None, batch_size: int = 1,
                  device: str = "cpu", use_ema: bool = True, dataset: str | None = None,
-                 hand_zoom: Any = True, **thresholds: Any) -> None:
+                 hand_zoom: Any = True, backend: Any = "torch", onnx_model: Any = None,
+                 **thresholds: Any) -> None:
         from pifhands.handzoom.stage import HandZoom
         from pifhands.network.checkpoint import load_network, read_checkpoint
 
@@ -151,6 +158,7 @@ class Predictor:
         self.device = torch.device(device)
         self.net.to(self.device).eval()
         self.model = self.net.keypoint_model
+        self.backend = make_backend(backend, self.net, self.device, onnx_model, self.recipe)
         if decoder is None:
             self.decoder_config = resolve_decoder_config(self.recipe, dataset, thresholds)
         else:
@@ -187,11 +195,7 @@ class Predictor:
         """The network on a batch: each image's decoded fields, and the network seconds per image."""
         stride = self.net.stride
         t0 = time.perf_counter()
-        with torch.no_grad():
-            x = torch.from_numpy(batch.pixels).to(self.device).permute(0, 3, 1, 2).float().div_(255.0)
-            fields = self.net.fields(x)
-            cifs = fields["cif"].cpu().numpy()
-            cafs = fields["caf"].cpu().numpy()
+        cifs, cafs = self.backend(batch.pixels)
         seconds = (time.perf_counter() - t0) / len(batch)
         out = []
         for i, ((h, w), (oh, ow), (fx, fy)) in enumerate(zip(batch.sizes, batch.originals, batch.factors)):

@@ -103,7 +103,7 @@ def _scale(raw_s: torch.Tensor, config: HeadConfig) -> torch.Tensor:
 
 def decode_fields(raw: torch.Tensor, config: HeadConfig) -> torch.Tensor:
     """Raw head output -> decoded fields (see module docstring); CIF if 5 channels, CAF if 9."""
-    n_points = {5: 1, 9: 2}[raw.shape[2]]
+    n_points = {5: 1, 9: 2}[int(raw.shape[2])]  # int(): a constant when traced for ONNX export
     xy, b, s = regression_parts(raw, n_points, config)
     conf = torch.sigmoid(raw[:, :, :1].float())
     n, f, _, h, w = raw.shape

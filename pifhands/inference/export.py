@@ -1,0 +1,147 @@
+"""ONNX export of a pose network: RGB uint8 images in, the decoded CIF/CAF fields out.
+
+The exported graph is `FieldsModule`: the same normalisation, backbone, heads and field decoding
+that `PoseNetwork.fields` runs, behind an input of raw pixels, so that a deployment needs no
+PyTorch and no preprocessing code beyond resizing and padding:
+
+- input ``images_rgb_uint8``: (N, H, W, 3) uint8, H and W dynamic (the predictor pads them to
+  k * stride + 1, the sizes the field grid is defined for);
+- output ``cif_decoded``: (N, K, 5, h, w) float32 = confidence, x, y, b, scale;
+- output ``caf_decoded``: (N, B, 9, h, w) float32 = confidence, x1, y1, x2, y2, b1, b2, scale1, scale2
+  (positions and lengths in input pixels, `pifhands.fields.meta`).
+
+The model's ``metadata_props`` describe it (`onnx_metadata`): the keypoint model (name and full
+skeleton as JSON), the network config, stride, opset, channel names, the decoder settings of the
+checkpoint's recipe and the pifhands version.
+
+    >>> data = export_onnx(net, "model.onnx")                               # doctest: +SKIP
+    >>> field_differences(net, data, [(1, 129, 193)])                    # doctest: +SKIP
+"""
+from __future__ import annotations
+
+import io
+import json
+import warnings
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from pifhands import __version__
+from pifhands._util.atomic import write_bytes_atomic
+from pifhands.errors import UserError
+from pifhands.fields.meta import CAF_CHANNELS, CIF_CHANNELS
+
+#: the ONNX opset the export targets (ONNX Runtime >= 1.12 runs it)
+OPSET = 17
+INPUT_NAME = "images_rgb_uint8"
+CIF_NAME = "cif_decoded"
+CAF_NAME = "caf_decoded"
+FORMAT = "pifhands-onnx"
+FORMAT_VERSION = 1
+
+
+class FieldsModule(nn.Module):
+    """A pose network behind raw pixels: (N, H, W, 3) uint8 -> (decoded CIF, decoded CAF)."""
+
+    def __init__(self, net: nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = pixels.permute(0, 3, 1, 2).float() / 255.0
+        fields = self.net.decode(self.net(x))
+        return fields["cif"], fields["caf"]
+
+
+def _require(module: str) -> Any:
+    try:
+        return __import__(module)
+    except ImportError:
+        raise UserError(f"this needs the {module} package: pip install 'pifhands[onnx]' "
+                        f"(or pip install onnx onnxruntime)") from None
+
+
+def onnx_metadata(net: nn.Module, recipe: Mapping[str, Any] | None = None, opset: int = OPSET,
+                  source: str = "", decoder: Mapping[str, Any] | None = None) -> dict[str, str]:
+    """The key/value strings stored in the exported model's `metadata_props`."""
+    km = net.keypoint_model
+    recipe = dict(recipe or {})
+    return {
+        "format": FORMAT, "format_version": str(FORMAT_VERSION), "pifhands_version": __version__,
+        "keypoint_model": km.name, "keypoint_model_data": json.dumps(km.to_dict()),
+        "n_keypoints": str(km.n_keypoints), "n_bones": str(km.n_bones),
+        "network": json.dumps(net.config.to_dict()), "stride": str(net.stride), "opset": str(opset),
+        "input": f"{INPUT_NAME}: (N, H, W, 3) uint8 RGB, H = W = k * stride + 1 padded with gray",
+        "cif_channels": ",".join(CIF_CHANNELS), "caf_channels": ",".join(CAF_CHANNELS),
+        "decoder": json.dumps(dict(decoder or {})),
+        "base_scale": str(float((recipe.get("augment") or {}).get("base_scale", 1.0))),
+        "source_checkpoint": Path(source).name if source else "",
+    }
+
+
+def export_onnx(net: nn.Module, path: str | Path | None = None, opset: int = OPSET,
+                metadata: Mapping[str, str] | None = None, example_side: int = 129) -> bytes:
+    """The ONNX model of `net` (dynamic batch, height and width) as bytes; written atomically to `path` if given."""
+    onnx = _require("onnx")
+    module = FieldsModule(net).eval()
+    example = torch.full((1, example_side, example_side + 8 * 4, 3), 128, dtype=torch.uint8)
+    buf = io.BytesIO()
+    dynamic = {INPUT_NAME: {0: "batch", 1: "height", 2: "width"},
+               CIF_NAME: {0: "batch", 3: "rows", 4: "columns"}, CAF_NAME: {0: "batch", 3: "rows", 4: "columns"}}
+    with warnings.catch_warnings():
+        # the TorchScript exporter (dynamo=False: no onnxscript needed) warns of its deprecation and of
+        # shape arithmetic it records as constants where the input sizes make them so (checked by the tests)
+        warnings.simplefilter("ignore")
+        with torch.no_grad():
+            torch.onnx.export(module, (example,), buf, dynamo=False, input_names=[INPUT_NAME],
+                              output_names=[CIF_NAME, CAF_NAME], opset_version=opset, dynamic_axes=dynamic,
+                              do_constant_folding=True)
+    model = onnx.load_from_string(buf.getvalue())
+    meta = dict(metadata if metadata is not None else onnx_metadata(net, opset=opset))
+    meta["opset"] = str(opset)
+    del model.metadata_props[:]
+    for key, value in meta.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = str(key), str(value)
+    model.doc_string = f"pifhands {meta.get('keypoint_model', '')} pose network: RGB uint8 images -> decoded CIF/CAF"
+    docs = {CIF_NAME: "(N, K, 5, h, w): " + ", ".join(CIF_CHANNELS),
+            CAF_NAME: "(N, B, 9, h, w): " + ", ".join(CAF_CHANNELS)}
+    for output in model.graph.output:
+        output.doc_string = docs.get(output.name, "")
+    model.graph.input[0].doc_string = "(N, H, W, 3) uint8 RGB"
+    data = model.SerializeToString()
+    if path is not None:
+        write_bytes_atomic(Path(path), data)
+    return data
+
+
+def read_metadata(model: str | Path | bytes) -> dict[str, str]:
+    """The `metadata_props` of an exported model (a file or its bytes)."""
+    onnx = _require("onnx")
+    proto = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(str(model))
+    return {p.key: p.value for p in proto.metadata_props}
+
+
+def field_differences(net: nn.Module, model: str | Path | bytes, shapes: Sequence[tuple[int, int, int]],
+                      seed: int = 0) -> tuple[float, float]:
+    """The largest absolute difference between PyTorch's and ONNX Runtime's decoded fields on random
+    images of the (N, H, W) `shapes`, and the largest difference relative to max(1, |value|)
+    (positions are pixels: one float32 step at x = 640 is 6e-5)."""
+    from pifhands.inference.backends import OnnxRuntimeBackend, TorchBackend
+
+    rng = np.random.default_rng(seed)
+    torch_backend = TorchBackend(net)
+    ort_backend = OnnxRuntimeBackend(model)
+    absolute = relative = 0.0
+    for n, h, w in shapes:
+        pixels = rng.integers(0, 256, size=(n, h, w, 3), dtype=np.uint8)
+        for a, b in zip(torch_backend(pixels), ort_backend(pixels)):
+            if a.shape != b.shape:
+                raise AssertionError(f"ONNX output shape {b.shape} differs from PyTorch's {a.shape} at {(n, h, w)}")
+            d = np.abs(a.astype(np.float64) - b)
+            absolute = max(absolute, float(d.max()))
+            relative = max(relative, float((d / np.maximum(1.0, np.abs(a))).max()))
+    return absolute, relative
