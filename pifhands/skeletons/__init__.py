@@ -13,6 +13,7 @@ is refused (two runs in one process can never silently swap a model under each o
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -42,7 +43,11 @@ def register(model: KeypointModel) -> KeypointModel:
     A built-in name may only be registered with the built-in definition itself.
     """
     if model.name in BUILTIN:
-        if model != _builtin(model.name):
+        builtin = _builtin(model.name)
+        if not model.surface_offset_mm and not model.bone_length_mm:
+            # a description written before the models held 3D data (an older checkpoint) takes the built-in's
+            model = replace(model, surface_offset_mm=builtin.surface_offset_mm, bone_length_mm=builtin.bone_length_mm)
+        if model != builtin:
             raise KeypointModelError(f"keypoint model {model.name!r} differs from the built-in model of that "
                                      "name: give it a name of its own")
         return model

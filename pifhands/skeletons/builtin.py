@@ -24,6 +24,29 @@ HAND_POSE = (
     (0.21, -0.40), (0.25, -0.53), (0.27, -0.62), (0.29, -0.70),
 )
 
+#: depth lifting (docs/3d.md): how far the skin lies in front of each hand joint's centre, about the
+#: radius of the wrist, the thumb's base and each finger segment of an adult hand (mm)
+HAND_SURFACE_OFFSETS_MM = (
+    22.0,
+    16.0, 11.0, 10.0, 9.0,
+    10.0, 9.0, 8.0, 7.5,
+    10.0, 9.0, 8.0, 7.5,
+    9.5, 8.5, 8.0, 7.0,
+    9.0, 8.0, 7.5, 7.0,
+)
+#: typical adult hand bone lengths (mm, hand length about 185 mm), in `hand_bones` order: per finger
+#: wrist to its base, then base to tip
+HAND_BONE_LENGTHS_MM = (
+    35.0, 45.0, 32.0, 28.0,
+    85.0, 42.0, 25.0, 22.0,
+    82.0, 46.0, 29.0, 23.0,
+    78.0, 43.0, 28.0, 22.0,
+    73.0, 35.0, 21.0, 20.0,
+)
+#: arm joints (mm): elbow and shoulder radii; forearm, upper arm, shoulder to shoulder lengths
+ELBOW_OFFSET_MM, SHOULDER_OFFSET_MM = 40.0, 55.0
+FOREARM_MM, UPPER_ARM_MM, SHOULDER_WIDTH_MM = 265.0, 295.0, 390.0
+
 FINGER_COLORS = {"wrist": "#f0f0f0", "thumb": "#ff4040", "index": "#ffb000",
                  "middle": "#40d040", "ring": "#30a0ff", "little": "#c050ff"}
 
@@ -58,6 +81,8 @@ def hand_model() -> dict[str, Any]:
         "keypoint_colors": colors,
         "bone_colors": [colors[b] for _, b in bones],
         "parts": {"hand": names},
+        "surface_offset_mm": list(HAND_SURFACE_OFFSETS_MM),
+        "bone_length_mm": list(HAND_BONE_LENGTHS_MM),
     }
 
 
@@ -78,6 +103,15 @@ BODY_MPII_POSE = (
     (0.0, 0.78), (0.0, 0.18), (0.0, 0.10), (0.0, -0.15),
     (-0.30, 0.80), (-0.28, 0.50), (-0.20, 0.18), (0.20, 0.18), (0.28, 0.50), (0.30, 0.80),
 )
+
+#: skin in front of each MPII joint's centre (mm): ankle, knee, hip, trunk, neck radii; head top, wrist,
+#: elbow, shoulder (the wrist as the hand model's)
+BODY_MPII_SURFACE_OFFSETS_MM = (35.0, 50.0, 80.0, 80.0, 50.0, 35.0, 110.0, 110.0, 55.0, 30.0,
+                                22.0, ELBOW_OFFSET_MM, SHOULDER_OFFSET_MM, SHOULDER_OFFSET_MM, ELBOW_OFFSET_MM, 22.0)
+#: typical adult bone lengths (mm, height about 1.7 m), in BODY_MPII_BONES order
+BODY_MPII_BONE_LENGTHS_MM = (420.0, 430.0, 95.0, 95.0, 430.0, 420.0, 500.0, 80.0, 230.0,
+                             FOREARM_MM, UPPER_ARM_MM, SHOULDER_WIDTH_MM / 2, SHOULDER_WIDTH_MM / 2, UPPER_ARM_MM,
+                             FOREARM_MM)
 
 BODY_MPII_BONES = (
     (0, 1), (1, 2), (2, 6), (3, 6), (3, 4), (4, 5), (6, 7), (7, 8), (8, 9),
@@ -103,6 +137,8 @@ def body_mpii_model() -> dict[str, Any]:
         "keypoint_colors": colors,
         "bone_colors": [colors[b] for _, b in BODY_MPII_BONES],
         "parts": {"body": names},
+        "surface_offset_mm": list(BODY_MPII_SURFACE_OFFSETS_MM),
+        "bone_length_mm": list(BODY_MPII_BONE_LENGTHS_MM),
     }
 
 
@@ -139,6 +175,10 @@ def hand_body_nzl_model() -> dict[str, Any]:
         "keypoint_colors": colors,
         "bone_colors": [colors[b] for _, b in bones],
         "parts": {"left_hand": left, "right_hand": right, "body": list(NZL_ARM_NAMES)},
+        "surface_offset_mm": list(HAND_SURFACE_OFFSETS_MM) * 2 + [ELBOW_OFFSET_MM, ELBOW_OFFSET_MM,
+                                                                   SHOULDER_OFFSET_MM, SHOULDER_OFFSET_MM],
+        "bone_length_mm": list(HAND_BONE_LENGTHS_MM) * 2 + [FOREARM_MM, FOREARM_MM, UPPER_ARM_MM, UPPER_ARM_MM,
+                                                             SHOULDER_WIDTH_MM],
     }
 
 

@@ -23,6 +23,10 @@ class KeypointModel:
     `flip` maps each keypoint to its mirror image under a horizontal flip.
     `pose` is an upright reference pose in arbitrary units (y grows downwards).
     `parts` groups keypoints for per-part metrics (e.g. left_hand, right_hand, body).
+    `surface_offset_mm` (optional, one per keypoint): how far the visible skin surface lies in front
+    of the joint centre, about the finger's or limb's radius (depth lifting adds it to the depth a
+    depth camera measures); `bone_length_mm` (optional, one per bone): a typical adult length of
+    each bone (depth lifting rejects depths that would stretch a bone far beyond it). Empty: unknown.
     """
 
     name: str
@@ -36,6 +40,8 @@ class KeypointModel:
     bone_colors: tuple[str, ...]
     parts: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
     description: str = ""
+    surface_offset_mm: tuple[float, ...] = ()
+    bone_length_mm: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         validate(self)
@@ -88,6 +94,8 @@ class KeypointModel:
             "keypoint_colors": list(self.keypoint_colors),
             "bone_colors": list(self.bone_colors),
             "parts": {k: [self.keypoints[i] for i in v] for k, v in self.parts.items()},
+            **({"surface_offset_mm": list(self.surface_offset_mm)} if self.surface_offset_mm else {}),
+            **({"bone_length_mm": list(self.bone_length_mm)} if self.bone_length_mm else {}),
         }
 
 
@@ -133,6 +141,17 @@ def validate(model: KeypointModel) -> None:
         _check(len(p) == 2 and all(np.isfinite(v) for v in p), name, "pose entries must be finite (x, y) pairs")
     for part, idx in model.parts.items():
         _check(all(0 <= i < k for i in idx), name, f"part {part!r} refers to a keypoint that does not exist")
+    if model.surface_offset_mm:
+        _check(len(model.surface_offset_mm) == k, name,
+               f"surface_offset_mm has {len(model.surface_offset_mm)} entries, expected one per keypoint ({k})")
+        for kp, v in zip(model.keypoints, model.surface_offset_mm):
+            _check(np.isfinite(v) and v >= 0, name, f"surface offset of {kp!r} must be >= 0 mm, got {v}")
+    if model.bone_length_mm:
+        _check(len(model.bone_length_mm) == len(model.bones), name,
+               f"bone_length_mm has {len(model.bone_length_mm)} entries, expected one per bone ({len(model.bones)})")
+        for (a, b), v in zip(model.bones, model.bone_length_mm):
+            _check(np.isfinite(v) and v > 0, name,
+                   f"length of bone {model.keypoints[a]!r}-{model.keypoints[b]!r} must be > 0 mm, got {v}")
     for c in tuple(model.keypoint_colors) + tuple(model.bone_colors):
         _check(isinstance(c, str) and len(c) == 7 and c.startswith("#"), name,
                f"colours must be '#rrggbb' strings, got {c!r}")
@@ -221,6 +240,8 @@ def _from_dict(data: Mapping[str, Any]) -> KeypointModel:
         keypoint_colors=tuple(data.get("keypoint_colors", default_colors)),
         bone_colors=tuple(data.get("bone_colors", [default_colors[b] for _, b in bones])),
         parts={str(p): tuple(idx(kp, f"part {p!r}") for kp in kps) for p, kps in data.get("parts", {}).items()},
+        surface_offset_mm=tuple(float(v) for v in _list_field(data, "surface_offset_mm", []) or []),
+        bone_length_mm=tuple(float(v) for v in _list_field(data, "bone_length_mm", []) or []),
     )
 
 

@@ -92,6 +92,8 @@ class Scene:
     config: SceneConfig
     seed: Any
     owner: np.ndarray | None = None
+    #: the planned people (poses with the hands' local depth), for the RGB-D world (`synthetic.depth`)
+    figures: list[Figure] | None = None
 
 
 def _seed_list(seed: int | Sequence[int]) -> list[int] | int:
@@ -150,7 +152,7 @@ def generate_scene(config: SceneConfig, seed: int | Sequence[int]) -> Scene:
             for side in fig.hand_order:
                 draw_hand(img, own, fig, side, owner_id(p, PART_LEFT + side))
     image = finish(fx_rng, config, img)
-    return Scene(image=image, people=_visibility(figs, own), config=config, seed=seed, owner=own)
+    return Scene(image=image, people=_visibility(figs, own), config=config, seed=seed, owner=own, figures=figs)
 
 
 def _instances(person: Person, km: KeypointModel) -> list[tuple[np.ndarray, dict[str, Any]]]:

@@ -1,0 +1,62 @@
+"""`LiftConfig`: the knobs of depth lifting (docs/3d.md explains each)."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+STATISTICS = ("median", "near")
+
+
+@dataclass(frozen=True)
+class LiftConfig:
+    """How a keypoint's depth is read from a depth map and checked against its skeleton.
+
+    - `window`: half-side of the square window read around a keypoint, as a multiple of the
+      keypoint's scale (its OKS spread 2·sigma·sqrt(area) in px); clipped to
+      [`min_window_px`, `max_window_px`].
+    - `radius_cap`: with surface offsets in the model, the half-side is also kept within this
+      fraction of the joint's radius as seen at the depth of a first, small-window read (a body
+      joint's OKS spread is far wider than its limb); 0: no cap.
+    - `statistic`: 'median' of the valid depths in the window, or 'near': the median of those
+      within `near_band_mm` of the window's nearest decile (the surface in front, robust to
+      background seen past a finger's edge).
+    - `k`: nearest valid pixels averaged when a window holds no reading (seed 002's rule, k = 3).
+    - `max_fill_px`: a fill whose nearest valid pixels lie farther than this is no reading at all.
+    - `bone_tolerance`, `bone_margin_mm`: a bone is broken when its lifted 3D length exceeds
+      its model length x (1 + tolerance) + margin; the joints that break most bones are rejected
+      (in front of their neighbours: occluded) one at a time until none is broken.
+    - `surface_correction`: add the keypoint model's `surface_offset_mm` to the measured depth
+      (the camera sees the skin, in front of the joint); off: the raw surface depth.
+    - `min_confidence`: keypoints whose 2D confidence is at most this have no 2D position.
+    """
+
+    window: float = 0.5
+    min_window_px: int = 1
+    max_window_px: int = 15
+    radius_cap: float = 0.7
+    statistic: str = "median"
+    near_band_mm: float = 15.0
+    k: int = 3
+    max_fill_px: float = 50.0
+    bone_tolerance: float = 0.5
+    bone_margin_mm: float = 15.0
+    surface_correction: bool = True
+    min_confidence: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.statistic not in STATISTICS:
+            raise ValueError(f"LiftConfig.statistic must be one of {', '.join(STATISTICS)}, got {self.statistic!r}")
+        if not (math.isfinite(self.window) and self.window >= 0):
+            raise ValueError(f"LiftConfig.window must be >= 0, got {self.window}")
+        if not (0 <= self.min_window_px <= self.max_window_px):
+            raise ValueError("LiftConfig: need 0 <= min_window_px <= max_window_px")
+        if self.k < 1:
+            raise ValueError(f"LiftConfig.k must be >= 1, got {self.k}")
+        for name in ("radius_cap", "near_band_mm", "max_fill_px", "bone_tolerance", "bone_margin_mm"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"LiftConfig.{name} must be >= 0, got {v}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)

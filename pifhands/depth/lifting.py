@@ -1,0 +1,301 @@
+"""Depth lifting: 2D keypoints, a depth map and intrinsics to camera-frame 3D joints (mm), each with a status.
+
+Per keypoint, vectorised over all the keypoints of an image:
+
+1. read: a robust depth (`LiftConfig.statistic`) of the valid pixels in a square window around
+   the keypoint, its half-side `window` x the keypoint's scale (2·sigma·sqrt(area), px);
+2. fill: a window without a valid pixel takes the mean of the k = 3 nearest valid pixels of the
+   map (`scipy.spatial.cKDTree`, seed 002's rule), unless they lie beyond `max_fill_px`;
+3. surface correction: the camera sees the skin, so the keypoint model's `surface_offset_mm`
+   (the finger's or limb's radius) is added to the depth read;
+4. back-projection through the intrinsics (undistorted);
+5. skeleton check: a bone whose lifted 3D length exceeds its model length (`bone_length_mm`)
+   x (1 + `bone_tolerance`) + `bone_margin_mm` is broken; the joint breaking most bones (ties:
+   the one farthest in depth from its neighbours) loses its reading, repeatedly, until no bone
+   is broken. A joint read in front of where its neighbours put it is *occluded* (something
+   covers it), one read behind *rejected*;
+6. joints without an accepted reading take the mean depth of their accepted neighbours along
+   the bones (spreading through the tree), so they keep a 3D position when the skeleton gives one.
+
+Statuses (`STATUSES`): measured (window read, accepted), filled (k-nearest fill, accepted),
+rejected, occluded, missing (no 2D position: its 3D position is NaN).
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from pifhands.depth.camera import Intrinsics, back_project
+from pifhands.depth.config import LiftConfig
+from pifhands.skeletons import KeypointModel
+
+STATUSES = ("missing", "measured", "filled", "rejected", "occluded")
+MISSING, MEASURED, FILLED, REJECTED, OCCLUDED = range(len(STATUSES))
+#: keypoints read per gather (memory: this x (2 max_window_px + 1)^2 values)
+_CHUNK = 2048
+
+
+@dataclass
+class LiftResult:
+    """The lift of N instances of one keypoint model.
+
+    `points` (N, K, 3) mm in the camera frame (NaN: unknown); `status` (N, K) int codes into
+    STATUSES; `surface_mm` (N, K) the depth read or filled at each keypoint before correction
+    (NaN: none); `window_px` (N, K) the half-side of the window read.
+    """
+
+    points: np.ndarray
+    status: np.ndarray
+    surface_mm: np.ndarray
+    window_px: np.ndarray
+
+    def status_names(self) -> list[list[str]]:
+        return [[STATUSES[s] for s in row] for row in self.status.tolist()]
+
+
+class ValidPixels:
+    """The valid pixels of one depth map, with a k-d tree over them built on first use."""
+
+    def __init__(self, depth_mm: np.ndarray) -> None:
+        self.depth = depth_mm
+        self._tree = None
+        self._values: np.ndarray | None = None
+
+    def nearest_mean(self, xy: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Mean depth of the k valid pixels nearest to each (x, y), and the distance (px) of the farthest of them."""
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+            rows, cols = np.nonzero(np.isfinite(self.depth))
+            self._values = self.depth[rows, cols]
+            self._tree = cKDTree(np.stack([cols, rows], axis=1).astype(np.float64)) if len(rows) else False
+        n = len(xy)
+        if self._tree is False or len(self._values) < k:
+            return np.full(n, np.nan), np.full(n, np.inf)
+        dist, idx = self._tree.query(xy, k=k)
+        dist, idx = dist.reshape(n, k), idx.reshape(n, k)
+        return self._values[idx].mean(axis=1), dist.max(axis=1)
+
+
+def keypoint_scales(model: KeypointModel, xy: np.ndarray, has2d: np.ndarray,
+                    areas: np.ndarray | None = None) -> np.ndarray:
+    """(N, K) keypoint scales in px: 2·sigma_k·sqrt(area), the area given or that of the 2D keypoint box."""
+    if areas is None:
+        lo = np.where(has2d[..., None], xy, np.inf).min(axis=1)
+        hi = np.where(has2d[..., None], xy, -np.inf).max(axis=1)
+        side = np.where(np.isfinite(hi - lo), np.maximum(hi - lo, 1.0), 1.0)
+        areas = side[:, 0] * side[:, 1]
+    areas = np.maximum(np.asarray(areas, dtype=np.float64).reshape(-1), 1.0)
+    return 2.0 * model.sigmas_array()[None, :] * np.sqrt(areas)[:, None]
+
+
+def window_depths(depth_mm: np.ndarray, xy: np.ndarray, half: np.ndarray, statistic: str = "median",
+                  near_band_mm: float = 15.0) -> np.ndarray:
+    """(M,) robust depth of the valid pixels within the square of half-side `half` (px) around each
+    (x, y) (nearest pixel centre); NaN where the window holds none or lies outside the map."""
+    h, w = depth_mm.shape
+    out = np.full(len(xy), np.nan)
+    if len(xy) == 0:
+        return out
+    r = int(half.max())
+    off = np.arange(-r, r + 1)
+    dy, dx = np.meshgrid(off, off, indexing="ij")
+    dx, dy = dx.reshape(-1), dy.reshape(-1)
+    for s in range(0, len(xy), _CHUNK):
+        c = np.round(xy[s:s + _CHUNK]).astype(np.int64)
+        hh = half[s:s + _CHUNK, None]
+        px, py = c[:, :1] + dx[None], c[:, 1:] + dy[None]
+        keep = (np.abs(dx)[None] <= hh) & (np.abs(dy)[None] <= hh) & (px >= 0) & (px < w) & (py >= 0) & (py < h)
+        vals = np.where(keep, depth_mm[np.clip(py, 0, h - 1), np.clip(px, 0, w - 1)], np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows give NaN
+            if statistic == "near":
+                front = np.nanpercentile(vals, 10, axis=1)
+                vals = np.where(vals <= front[:, None] + near_band_mm, vals, np.nan)
+            out[s:s + _CHUNK] = np.nanmedian(vals, axis=1)
+    return out
+
+
+def read_keypoint_depths(pixels: ValidPixels, xy: np.ndarray, half: np.ndarray,
+                         config: LiftConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) surface depth of each keypoint and how it was got (MEASURED, FILLED or MISSING: no reading)."""
+    h, w = pixels.depth.shape
+    z = window_depths(pixels.depth, xy, half, config.statistic, config.near_band_mm)
+    kind = np.where(np.isfinite(z), MEASURED, MISSING)
+    inside = (xy[:, 0] >= -0.5) & (xy[:, 0] < w - 0.5) & (xy[:, 1] >= -0.5) & (xy[:, 1] < h - 0.5)
+    empty = ~np.isfinite(z) & inside
+    if empty.any():
+        fill, far = pixels.nearest_mean(xy[empty], config.k)
+        ok = far <= config.max_fill_px
+        z[np.flatnonzero(empty)[ok]] = fill[ok]
+        kind[np.flatnonzero(empty)[ok]] = FILLED
+    return z, kind
+
+
+def _neighbour_mean(z: np.ndarray, known: np.ndarray, adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of the known neighbours' z per joint (N, K), and their count."""
+    zk = np.where(known, z, 0.0)
+    count = known.astype(np.float64) @ adjacency
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (zk @ adjacency) / count, count
+
+
+def check_skeleton(points: np.ndarray, accepted: np.ndarray, model: KeypointModel,
+                   config: LiftConfig) -> np.ndarray:
+    """(N, K) bool: joints whose reading breaks bones of the skeleton (see the module doc, step 5)."""
+    n, k = accepted.shape
+    out = np.zeros((n, k), bool)
+    if not model.bone_length_mm or not model.bones:
+        return out
+    a, b, limit = _bone_arrays(model, config)
+    adjacency = np.zeros((k, k))
+    adjacency[a, b] = adjacency[b, a] = 1.0
+    ok = accepted.copy()
+    rows = np.arange(n)
+    for _ in range(k):
+        both = ok[:, a] & ok[:, b]
+        length = np.linalg.norm(points[:, a] - points[:, b], axis=2)
+        broken = both & (length > limit[None])
+        if not broken.any():
+            break
+        count = np.zeros((n, k))
+        np.add.at(count, (rows[:, None].repeat(len(a), 1), np.broadcast_to(a, broken.shape)), broken)
+        np.add.at(count, (rows[:, None].repeat(len(b), 1), np.broadcast_to(b, broken.shape)), broken)
+        ref, _ = _neighbour_mean(points[..., 2], ok, adjacency)
+        deviation = np.nan_to_num(np.abs(points[..., 2] - ref), nan=0.0)
+        # most broken bones first, then the largest depth deviation from the neighbours
+        key = np.where(count > 0, count * 1e9 + deviation, -1.0)
+        worst = key.argmax(axis=1)
+        hit = broken.any(axis=1)
+        out[rows[hit], worst[hit]] = True
+        ok[rows[hit], worst[hit]] = False
+    return out
+
+
+def _bone_arrays(model: KeypointModel, config: LiftConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    bones = np.asarray(model.bones, dtype=np.int64).reshape(-1, 2)
+    limit = np.asarray(model.bone_length_mm) * (1.0 + config.bone_tolerance) + config.bone_margin_mm
+    return bones[:, 0], bones[:, 1], limit
+
+
+def reject_detached(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, model: KeypointModel,
+                    intr: Intrinsics, config: LiftConfig) -> np.ndarray:
+    """(N, K) bool: accepted joints cut off from their skeleton's main part whose depth breaks a bone to it.
+
+    Rejections can leave islands of accepted joints (a fingertip pair lying on an occluder, say)
+    that agree among themselves. Per instance, the largest island is the anchor; each other
+    island (largest first) joins it when every bone from it to a joint whose depth the anchor
+    implies (spread along the bones) is unbroken, else all its joints are rejected.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n, k = accepted.shape
+    out = np.zeros((n, k), bool)
+    if not model.bone_length_mm or not model.bones:
+        return out
+    a, b, limit = _bone_arrays(model, config)
+    for i in np.flatnonzero(accepted.any(axis=1)):
+        ok = accepted[i]
+        inner = ok[a] & ok[b]
+        graph = coo_matrix((np.ones(int(inner.sum())), (a[inner], b[inner])), shape=(k, k))
+        _, labels = connected_components(graph, directed=False)
+        islands = [np.flatnonzero(ok & (labels == c)) for c in np.unique(labels[ok])]
+        if len(islands) < 2:
+            continue
+        islands.sort(key=len, reverse=True)
+        anchor = np.zeros(k, bool)
+        anchor[islands[0]] = True
+        for island in islands[1:]:
+            member = np.zeros(k, bool)
+            member[island] = True
+            z, known = infer_from_neighbours(np.where(anchor, points[i, :, 2], np.nan)[None], anchor[None],
+                                             ~anchor[None] & ~member[None] & np.isfinite(xy[i, :, 0])[None], model)
+            z, known = z[0], known[0]
+            guess = np.full((k, 3), np.nan)
+            guess[known] = back_project(xy[i, known], z[known], intr)
+            guess[anchor] = points[i, anchor]
+            cross = (member[a] & known[b] & ~member[b]) | (member[b] & known[a] & ~member[a])
+            if not cross.any():
+                continue
+            ends_in = np.where(member[a[cross]], a[cross], b[cross])
+            ends_out = np.where(member[a[cross]], b[cross], a[cross])
+            length = np.linalg.norm(points[i, ends_in] - guess[ends_out], axis=1)
+            if (length > limit[cross]).any():
+                out[i, island] = True
+            else:
+                anchor |= member
+    return out
+
+
+def infer_from_neighbours(z: np.ndarray, known: np.ndarray, want: np.ndarray,
+                          model: KeypointModel) -> tuple[np.ndarray, np.ndarray]:
+    """Depths for the `want` joints without a known depth: the mean of known neighbours, spread along the bones."""
+    n, k = z.shape
+    z, known = z.copy(), known.copy()
+    if not model.bones:
+        return z, known
+    bones = np.asarray(model.bones, dtype=np.int64)
+    adjacency = np.zeros((k, k))
+    adjacency[bones[:, 0], bones[:, 1]] = adjacency[bones[:, 1], bones[:, 0]] = 1.0
+    for _ in range(k):
+        mean, count = _neighbour_mean(z, known, adjacency)
+        new = want & ~known & (count > 0)
+        if not new.any():
+            break
+        z[new] = mean[new]
+        known |= new
+    return z, known
+
+
+def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics, model: KeypointModel,
+                   config: LiftConfig = LiftConfig(), areas: np.ndarray | None = None,
+                   pixels: ValidPixels | None = None) -> LiftResult:
+    """Lift (N, K, 3) keypoints (x, y, confidence or visibility) of one image to 3D with a status each.
+
+    `areas` (N,) instance areas for the keypoint scales (default: the 2D keypoint boxes);
+    `pixels` a `ValidPixels` of this depth map to share its k-d tree between calls.
+    """
+    kps = np.asarray(keypoints, dtype=np.float64).reshape(-1, model.n_keypoints, 3)
+    n, k = kps.shape[:2]
+    xy = kps[..., :2]
+    has2d = np.isfinite(xy).all(axis=2) & (np.nan_to_num(kps[..., 2], nan=0.0) > config.min_confidence)
+    scales = keypoint_scales(model, xy, has2d, areas)
+    half = np.clip(np.round(config.window * scales), config.min_window_px, config.max_window_px).astype(np.int64)
+    surface = np.full((n, k), np.nan)
+    kind = np.full((n, k), MISSING)
+    if has2d.any() and config.radius_cap > 0 and model.surface_offset_mm:
+        # a first read in a small window gives the depth at which each joint's radius is seen
+        small = np.minimum(half[has2d], max(config.min_window_px, 2))
+        first = window_depths(depth_mm, xy[has2d], small, config.statistic, config.near_band_mm)
+        radius_px = config.radius_cap * np.asarray(model.surface_offset_mm)[None].repeat(n, 0)[has2d] * intr.fx / first
+        cap = np.where(np.isfinite(radius_px), np.floor(radius_px), config.max_window_px)
+        half[has2d] = np.clip(np.minimum(half[has2d], cap), config.min_window_px, config.max_window_px)
+    if has2d.any():
+        pixels = ValidPixels(depth_mm) if pixels is None else pixels
+        z, how = read_keypoint_depths(pixels, xy[has2d], half[has2d], config)
+        surface[has2d], kind[has2d] = z, how
+    offset = np.asarray(model.surface_offset_mm, dtype=np.float64) if (
+        config.surface_correction and model.surface_offset_mm) else np.zeros(k)
+    z = surface + offset[None]
+    reading = np.isfinite(z)
+    points = np.full((n, k, 3), np.nan)
+    if reading.any():
+        points[reading] = back_project(xy[reading], z[reading], intr)
+    broken = check_skeleton(points, reading, model, config)
+    broken |= reject_detached(points, xy, reading & ~broken, model, intr, config)
+    accepted = reading & ~broken
+    z_inf, known = infer_from_neighbours(np.where(accepted, z, np.nan), accepted, has2d & ~accepted, model)
+    status = np.where(accepted, kind, MISSING)
+    unread = has2d & ~accepted
+    status = np.where(unread, REJECTED, status)
+    # a reading in front of where the skeleton puts the joint: something covers it
+    in_front = broken & np.isfinite(z_inf) & (z < z_inf)
+    status = np.where(in_front, OCCLUDED, status)
+    fill = unread & known
+    if fill.any():
+        points[fill] = back_project(xy[fill], z_inf[fill], intr)
+    points[unread & ~known] = np.nan
+    points[~has2d] = np.nan
+    return LiftResult(points=points, status=status.astype(np.int64), surface_mm=surface, window_px=half)
