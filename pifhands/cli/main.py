@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "show_masks",
     "grid", "scan_scale", "show_fields", "plot_log",
     "export",
+    "lift",
 )
 
 

@@ -1,0 +1,59 @@
+"""`pifhands lift PREDICTIONS --depth DEPTH --intrinsics cam.json -o OUT.json`: 3D joints from saved 2D predictions."""
+from __future__ import annotations
+
+import argparse
+
+from pifhands.depth.config import STATISTICS, LiftConfig
+from pifhands.errors import UserError
+
+HELP = "lift saved 2D predictions to 3D with depth maps"
+DESCRIPTION = ("Read a COCO-results-style predictions JSON (a list of entries with keypoints, score and file_name "
+               "or image_id; or a `pifhands predict` record), read each entry's depth map (the file with the "
+               "image's name in DEPTH, or DEPTH itself when it is one file: 16-bit PNG in mm unless the intrinsics "
+               "give depth_scale_mm; 0 = no reading) and write the same entries with keypoints_3d (x, y, z in mm, "
+               "camera frame) and keypoints_3d_status (measured, filled, rejected, occluded, missing). See docs/3d.md.")
+
+
+def add_lift_arguments(p: argparse.ArgumentParser, required: bool) -> None:
+    """--depth, --intrinsics and the lifting knobs (shared with `pifhands predict`)."""
+    p.add_argument("--depth", required=required, metavar="DEPTH",
+                   help="folder of depth maps named like the images (or one depth map)")
+    p.add_argument("--intrinsics", required=required, metavar="JSON",
+                   help="camera intrinsics: a JSON object with fx, fy, cx, cy, optional distortion (OpenCV order) "
+                        "and depth_scale_mm")
+    p.add_argument("--depth-statistic", choices=STATISTICS, default=LiftConfig.statistic,
+                   help=f"robust depth in each keypoint's window (default {LiftConfig.statistic})")
+    p.add_argument("--depth-window", type=float, default=LiftConfig.window, metavar="F",
+                   help=f"window half-side as a multiple of the keypoint scale (default {LiftConfig.window})")
+    p.add_argument("--no-surface-correction", action="store_true",
+                   help="report the depth surface itself, without the model's surface-to-joint offsets")
+
+
+def lift_config_from_args(args: argparse.Namespace) -> LiftConfig:
+    try:
+        return LiftConfig(window=args.depth_window, statistic=args.depth_statistic,
+                          surface_correction=not args.no_surface_correction)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("lift", help=HELP, description=DESCRIPTION)
+    p.add_argument("predictions", help="predictions JSON file")
+    p.add_argument("-o", "--out", required=True, help="output JSON file (never the predictions file)")
+    p.add_argument("--model", help="keypoint model of entries that do not name one (default: by keypoint count)")
+    add_lift_arguments(p, required=True)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pifhands.depth.camera import read_intrinsics
+    from pifhands.depth.results import lift_file
+
+    intr = read_intrinsics(args.intrinsics)
+    counts = lift_file(args.predictions, args.depth, intr, args.out, lift_config_from_args(args), args.model)
+    total = sum(counts.values())
+    parts = ", ".join(f"{k} {v} ({100 * v / max(total, 1):.1f} %)" for k, v in counts.most_common())
+    print(f"lifted {total} keypoints: {parts or 'none'}")
+    print(f"wrote {args.out}")
+    return 0
