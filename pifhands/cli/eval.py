@@ -5,6 +5,8 @@ import argparse
 import logging
 from pathlib import Path
 
+import numpy as np
+
 from pifhands.errors import UserError
 from pifhands.evaluation.oracle import DEFAULT_NOISE
 from pifhands.fields.meta import FieldConfig
@@ -45,10 +47,82 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plots", metavar="DIR", help="write PCK curves and per-joint bars (PNG) to this folder")
     p.add_argument("--protocol", choices=("coco-wholebody", "coco", "mpii-pckh", "hand-pck", "oks-handbox"),
                    help="evaluation protocol (docs/evaluation.md; default: the one the dataset's authors publish with)")
+    _add_3d_arguments(p)
     add_decoder_arguments(p)
     add_hand_zoom_argument(p)
     add_progress_argument(p)
     p.set_defaults(func=run)
+
+
+def _add_3d_arguments(p: argparse.ArgumentParser) -> None:
+    """3D scores (docs/3d.md): the RGB-D synthetic world, or depth maps of a dataset's images."""
+    from pifhands.cli.lift import add_lift_arguments
+
+    p.add_argument("--rgbd", action="store_true",
+                   help="the synthetic world with depth maps and 3D ground truth: predictions are lifted with the "
+                        "depth and scored in 3D too (MPJPE, PCK-3D, AUC)")
+    add_lift_arguments(p, required=False)
+
+
+def _depth_source(args: argparse.Namespace):
+    """A function giving (depth map mm, intrinsics) for a sample, or None: the RGB-D world's maps or --depth."""
+    maps = getattr(args, "rgbd_depth", None)
+    if maps is not None:
+        return lambda s: maps[s.image_id]
+    if getattr(args, "depth", None) is None and getattr(args, "intrinsics", None) is None:
+        return None
+    if args.depth is None or args.intrinsics is None:
+        raise UserError("--depth and --intrinsics go together (depth maps and the camera that took them)")
+    from pifhands.depth.camera import read_intrinsics
+    from pifhands.depth.depth_io import read_depth
+    from pifhands.depth.results import depth_file_for
+
+    intr, folder = read_intrinsics(args.intrinsics), Path(args.depth)
+    return lambda s: (read_depth(depth_file_for({"file_name": Path(s.file_name).name}, folder), intr.depth_scale_mm,
+                                 size=(s.width, s.height) if s.width and s.height else None), intr)
+
+
+def add_3d_scores(args: argparse.Namespace, stats: dict, samples, predictions: dict, model: str) -> None:
+    """With 3D ground truth: lift the predictions (unless they carry 3D already) and score them in 3D."""
+    from pifhands.evaluation.depth3d import format_3d, has_3d_ground_truth, has_3d_predictions, score_3d
+
+    source = _depth_source(args)
+    if not has_3d_ground_truth(samples):
+        if source is not None:
+            LOG.warning("the ground truth has no 3D joints (keypoints_3d): no 3D scores")
+        return
+    if not has_3d_predictions(predictions):
+        if source is None:
+            LOG.warning("3D ground truth but predictions without 3D: give --depth and --intrinsics to lift them")
+            return
+        from pifhands.cli.lift import lift_config_from_args
+        from pifhands.depth.results import lift_annotations
+
+        config = lift_config_from_args(args)
+        by_id = {s.image_id: s for s in samples}
+        for image_id, anns in list(predictions.items()):
+            if image_id in by_id and anns:
+                depth, intr = source(by_id[image_id])
+                predictions[image_id] = lift_annotations(anns, depth, intr, config)
+    report = score_3d(samples, predictions, model)
+    print(format_3d(report))
+    stats["metrics_3d"] = report
+
+
+def _rgbd_pairs(args: argparse.Namespace):
+    """(image loader, sample) pairs of the RGB-D world; its depth maps kept in `args.rgbd_depth` by image id."""
+    from pifhands.synthetic.config import get_preset
+    from pifhands.synthetic.depth import generate_rgbd_scene, rgbd_to_sample
+
+    cfg = get_preset(args.preset)
+    base = cfg.split_seed(args.split)
+    pairs, args.rgbd_depth = [], {}
+    for i in range(args.images):
+        rgbd = generate_rgbd_scene(cfg, (base, i))
+        sample = rgbd_to_sample(rgbd, args.model, image_id=i + 1, file_name=f"{i:06d}.jpg")
+        args.rgbd_depth[sample.image_id] = (rgbd.depth_mm.astype(np.float32), rgbd.intrinsics)
+        pairs.append(((lambda im=rgbd.scene.image: im), sample))
+    return pairs
 
 
 def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
@@ -56,6 +130,11 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
 
     Returns samples, or (image loader, sample) pairs with `with_images` (images are read lazily).
     """
+    if getattr(args, "rgbd", False):
+        if args.annotations or args.dataset != "synthetic":
+            raise UserError("--rgbd is the synthetic RGB-D world; for a dataset's depth maps give --depth and --intrinsics")
+        pairs = _rgbd_pairs(args)
+        return pairs if with_images else [s for _, s in pairs]
     if args.annotations:
         from pifhands._util.image_io import read_image
         from pifhands.datasets.registry import image_path
@@ -100,8 +179,12 @@ def read_predictions(path: str, model: str, ids_by_name: dict[str, int] | None =
             for d in detections:
                 if not isinstance(d, dict) or "keypoints" not in d or (d.get("image_id") is None and named is None):
                     raise UserError(f"{f}: not a COCO results entry (needs image_id, keypoints, score): {str(d)[:80]}")
-                out.setdefault(named if named is not None else int(d["image_id"]), []).extend(
-                    detection_annotations(d, model, source=str(f)))  # NaN/inf and wrong lengths checked
+                found = detection_annotations(d, model, source=str(f))  # NaN/inf and wrong lengths checked
+                for a in found:  # lifted predictions (pifhands lift) keep their 3D joints
+                    if isinstance(d.get("keypoints_3d"), list) and len(d["keypoints_3d"]) == 3 * len(a.keypoints):
+                        a.extra["keypoints_3d"] = [d["keypoints_3d"][3 * k:3 * k + 3] for k in range(len(a.keypoints))]
+                        a.extra["keypoints_3d_status"] = d.get("keypoints_3d_status")
+                out.setdefault(named if named is not None else int(d["image_id"]), []).extend(found)
             if named is not None:
                 out.setdefault(named, [])
             elif isinstance(rec, dict) and "annotations" in rec and rec.get("image_id") is not None:
@@ -145,6 +228,7 @@ def run(args: argparse.Namespace) -> int:
     stats["metrics"] = report_metrics(args, samples, predictions, model,
                                       {"network_ms_per_image": 0.0, "decoder_ms_per_image": stats["decoder_ms_mean"],
                                        "decoder_ms_median": stats["decoder_ms_median"]})
+    add_3d_scores(args, stats, samples, predictions, model)
     _write(args, stats)
     return 0
 
@@ -187,6 +271,7 @@ def run_checkpoint(args: argparse.Namespace) -> int:
     stats["metrics"] = report_metrics(args, samples, predictions, model,
                                       {"network_ms_per_image": stats["network_ms_per_image"],
                                        "decoder_ms_per_image": stats["decoder_ms_per_image"]})
+    add_3d_scores(args, stats, samples, predictions, model)
     _write(args, stats)
     return 0
 
@@ -212,6 +297,7 @@ def run_predictions(args: argparse.Namespace, model: str) -> int:
                   "images": len(samples), "images_with_predictions": len(predictions)})
     print_table([(k, stats.get(k, "-")) for k in SUMMARY_KEYS], title=f"{args.predictions} against {args.dataset}")
     stats["metrics"] = report_metrics(args, samples, predictions, model)
+    add_3d_scores(args, stats, samples, predictions, model)
     _write(args, stats)
     return 0
 

@@ -42,6 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--dataset", default=None, help="use the recipe's decoder thresholds for this dataset")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from pifhands.cli.lift import add_lift_arguments
+    add_lift_arguments(p, required=False)  # --depth DIR --intrinsics cam.json: 3D joints too (docs/3d.md)
     p.add_argument("--backend", default="torch", choices=("torch", "onnxruntime"),
                    help="what runs the network: PyTorch (default) or ONNX Runtime (the hand zoom stays in PyTorch)")
     p.add_argument("--onnx", metavar="FILE", help="with --backend onnxruntime: the model pifhands export wrote "
@@ -219,7 +221,8 @@ class _WriteStopped(Exception):
         self.target, self.exc = target, exc
 
 
-def _write_outputs(pred, model, names: dict[Path, str], json_dir: Path, image_dir: Path | None) -> None:
+def _write_outputs(pred, model, names: dict[Path, str], json_dir: Path, image_dir: Path | None,
+                   lift=None) -> None:
     """The JSON (and overlay) of one prediction; a failing overlay is reported, a full disk stops the run."""
     from pifhands._util.image_io import read_image
     from pifhands.inference.outputs import atomic_write_image, atomic_write_text, prediction_record
@@ -238,9 +241,27 @@ def _write_outputs(pred, model, names: dict[Path, str], json_dir: Path, image_di
             print(f"no overlay for {path}: {type(exc).__name__}: {exc}", file=sys.stderr)
     target = _target(json_dir, names[path], ".json")
     try:
-        atomic_write_text(target, json.dumps(prediction_record(pred, model.name, model.keypoints)))
+        record = prediction_record(pred, model.name, model.keypoints)
+        atomic_write_text(target, json.dumps(record if lift is None else lift(record)))
     except OSError as exc:
         raise _WriteStopped(target, exc) from None
+
+
+def _depth_lifting(args: argparse.Namespace, paths: list[Path]):
+    """With --depth and --intrinsics: the function that adds 3D joints to a record (every image's depth
+    map found first), else None."""
+    if getattr(args, "depth", None) is None and getattr(args, "intrinsics", None) is None:
+        return None
+    if args.depth is None or args.intrinsics is None:
+        raise UserError("--depth and --intrinsics go together (depth maps and the camera that took them)")
+    from pifhands.cli.lift import lift_config_from_args
+    from pifhands.depth.camera import read_intrinsics
+    from pifhands.depth.results import depth_file_for, lift_predictions
+
+    intr, config, depth = read_intrinsics(args.intrinsics), lift_config_from_args(args), Path(args.depth)
+    for path in paths:
+        depth_file_for({"file_name": path.name}, depth)
+    return lambda record: lift_predictions(record, depth, intr, config, where=str(record.get("image")))
 
 
 def _plural(n: int, word: str) -> str:
@@ -262,6 +283,7 @@ def run(args: argparse.Namespace) -> int:
     if not paths:
         raise UserError(f"no images found in {' '.join(args.paths)}")
     names = output_names(paths)
+    lift = _depth_lifting(args, paths)
     # thresholds: the command line, then the checkpoint's recipe for --dataset
     decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
     predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
@@ -279,7 +301,7 @@ def run(args: argparse.Namespace) -> int:
                 skipped += 1
                 bar.write(f"skipped {pred.source}: {pred.error}", file=sys.stderr)
                 continue
-            _write_outputs(pred, model, names, json_dir, image_dir)
+            _write_outputs(pred, model, names, json_dir, image_dir, lift)
             done += 1
             instances += len(pred.annotations)
             bar.set_postfix(instances=instances, refresh=False)

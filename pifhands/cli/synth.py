@@ -33,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="render processes (default: one per CPU for sets of 16 images or more a worker; "
                         "1: render in this process)")
     _add_layout_arguments(p)
+    _add_depth_arguments(p)
     add_progress_argument(p)
     p.set_defaults(func=run)
 
@@ -46,6 +47,33 @@ def _add_layout_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--unannotated-share", type=float, default=None, metavar="S",
                    help="--layout mpii-nzl: share of the people with a labelled hand that get no annotation "
                         f"(default {DEFAULT_UNANNOTATED_SHARE}); chosen from the seed, listed in scene_info.json")
+
+
+def _add_depth_arguments(p: argparse.ArgumentParser) -> None:
+    from pifhands.synthetic.depth import DepthWorldConfig
+
+    d = DepthWorldConfig()
+    p.add_argument("--depth", action="store_true",
+                   help="the RGB-D world: also depth/%%06d.png (16-bit, mm), intrinsics.json and 3D ground truth "
+                        "(keypoints_3d in each annotation's pifhands_extra); docs/3d.md")
+    p.add_argument("--depth-noise", type=float, default=d.noise_mm_at_1m, metavar="MM",
+                   help=f"--depth: noise standard deviation at 1 m, growing with the square of the distance "
+                        f"(default {d.noise_mm_at_1m})")
+    p.add_argument("--depth-holes", type=float, default=d.hole_share, metavar="S",
+                   help=f"--depth: share of pixels without a reading (default {d.hole_share})")
+    p.add_argument("--radius-error", type=float, default=d.radius_error, metavar="F",
+                   help=f"--depth: capsule radii differ from the models' surface offsets by up to this "
+                        f"fraction (default {d.radius_error})")
+
+
+def _depth_config(args: argparse.Namespace):
+    from pifhands.synthetic.depth import DepthWorldConfig
+
+    try:
+        return DepthWorldConfig(noise_mm_at_1m=args.depth_noise, hole_share=args.depth_holes,
+                                radius_error=args.radius_error)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _checked_share(args: argparse.Namespace, layout: str) -> float:
@@ -69,6 +97,13 @@ def _write(args: argparse.Namespace, layout: str, share: float) -> dict[str, Any
     common = dict(seed=args.seed, preset=args.preset, split=args.split, draw=min(args.draw, args.images),
                   progress=not getattr(args, "no_progress", False), workers=getattr(args, "workers", None))
     try:
+        if getattr(args, "depth", False):
+            from pifhands.synthetic.depth import write_rgbd
+
+            if layout != "coco":
+                raise UserError("--depth writes the pifhands COCO-style layout only (leave out --layout)")
+            common.pop("draw")
+            return write_rgbd(args.out, args.images, config=_depth_config(args), **common)
         if layout == "coco":
             from pifhands.synthetic.writer import write_synthetic
 

@@ -18,15 +18,19 @@ truth, which stays exactly what the RGB world draws:
 - every 3D joint is the back-projection of its 2D ground truth at that depth.
 
 The depth map is a z-buffer over capsules around the 3D skeleton (a sphere at each joint, a capsule
-along each bone, palm and head shapes), radii the keypoint models' `surface_offset_mm` times a
+along each bone, palm and head shapes), composited in the RGB image's painter's order (each person
+with its hands, far to near, then the hands drawn in front of everyone; `painter_layers`), so that
+what the image shows in front is what the depth map shows in front: where the 2D world's layout puts
+a farther part over a nearer one, the depth map does too (a depth inversion no camera would see,
+kept so that image and depth agree); radii: the keypoint models' `surface_offset_mm` times a
 factor per body part (`radius_error`: uniform within +-, or exactly +- with `radius_mode`
 'extreme'), over a tilted wall. Then the sensor: Gaussian noise of `noise_mm_at_1m` x (z / 1 m)^2,
 flying pixels (a mix of both sides) on a share of the depth edges, and holes (blobs and speckle,
 exactly `hole_share` of the pixels), 0 in the written 16-bit PNG (mm).
 
 Ground truth per annotation: `extra['keypoints_3d']` (K x [x, y, z] mm, camera frame) and
-`extra['keypoints_3d_occluded']` (K x 0/1: something lies in front of the joint's own surface in
-the clean depth map), written as `pifhands_extra` in the COCO JSON.
+`extra['keypoints_3d_occluded']` (K x 0/1: the clean depth map does not show the joint's own
+surface: a later layer covers its pixel, or something lies in front of its surface), written as `pifhands_extra` in the COCO JSON.
 """
 from __future__ import annotations
 
@@ -359,15 +363,19 @@ def rgbd_from_scene(scene: Scene, config: DepthWorldConfig = DepthWorldConfig())
         radii.append(r)
         caps.append(_capsules(pts, aux, r, factors, p))
     far = float(z_people.max()) if len(z_people) else 2000.0
-    background = wall(rng, intr, cfg.width, cfg.height, far + rng.uniform(*config.wall_gap_mm))
-    if caps:
-        a, b, r, o = (np.concatenate([c[i] for c in caps]) for i in range(4))
-        clean, own = render_capsules(a, b, r, o, intr, cfg.width, cfg.height, background)
-    else:
-        clean, own = background, np.zeros((cfg.height, cfg.width), np.uint16)
+    clean = wall(rng, intr, cfg.width, cfg.height, far + rng.uniform(*config.wall_gap_mm))
+    own = np.zeros((cfg.height, cfg.width), np.uint16)
+    layer_of = np.zeros(3 * len(figs) + 1, np.int64)  # owner id -> painter's layer (0 the wall)
+    for rank, layer in enumerate(painter_layers(figs), start=1):
+        sel = [np.isin(c[3], layer) for c in caps]
+        a, b, r, o = (np.concatenate([c[i][m] for c, m in zip(caps, sel)]) for i in range(4))
+        depth_l, own_l = render_capsules(a, b, r, o, intr, cfg.width, cfg.height, np.full_like(clean, np.inf))
+        hit = np.isfinite(depth_l)
+        clean[hit], own[hit] = depth_l[hit], own_l[hit]
+        layer_of[list(layer)] = rank
     depth = sensor(clean, rng, config)
     occluded = []
-    for pts, r in zip(points, radii):
+    for p, (pts, r) in enumerate(zip(points, radii)):
         uv = np.stack([intr.fx * pts[:, 0] / pts[:, 2] + intr.cx, intr.fy * pts[:, 1] / pts[:, 2] + intr.cy], 1)
         inside = (uv[:, 0] >= 0) & (uv[:, 0] <= cfg.width - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= cfg.height - 1)
         xi = np.clip(np.round(uv[:, 0]), 0, cfg.width - 1).astype(int)
@@ -375,9 +383,27 @@ def rgbd_from_scene(scene: Scene, config: DepthWorldConfig = DepthWorldConfig())
         wrist_r = np.maximum(r[[10, 15]], r[[37, 16]])  # the body's and the hand's wrist sphere
         rr = r.copy()
         rr[[10, 15]] = rr[[37, 16]] = wrist_r
-        occluded.append(inside & (clean[yi, xi] < pts[:, 2] - rr - OCCLUSION_MARGIN_MM))
+        part = np.concatenate([np.full(16, owner_id(p, PART_BODY)), np.full(21, owner_id(p, PART_LEFT)),
+                               np.full(21, owner_id(p, PART_LEFT + 1))])
+        later = layer_of[own[yi, xi]] > layer_of[part]
+        occluded.append(inside & ((clean[yi, xi] < pts[:, 2] - rr - OCCLUSION_MARGIN_MM) | later))
     return RGBDScene(scene=scene, intrinsics=intr, depth_mm=depth, clean_mm=clean, owner=own, points_3d=points,
                      occluded_3d=occluded, radii_mm=radii)
+
+
+def painter_layers(figs: Sequence[sb.Figure]) -> list[tuple[int, ...]]:
+    """The owner ids of each layer in the RGB image's drawing order: every person with its hands, far to
+    near, then the hands drawn in front of everyone (`Figure.hands_front`)."""
+    layers = []
+    for p, fig in enumerate(figs):
+        ids = [owner_id(p, PART_BODY)]
+        if not fig.hands_front:
+            ids += [owner_id(p, PART_LEFT), owner_id(p, PART_LEFT + 1)]
+        layers.append(tuple(ids))
+    for p, fig in enumerate(figs):
+        if fig.hands_front:
+            layers.extend((owner_id(p, PART_LEFT + side),) for side in fig.hand_order)
+    return layers
 
 
 def generate_rgbd_scene(scene_config: SceneConfig, seed: int | Sequence[int],
