@@ -16,6 +16,7 @@ from typing import Iterable
 from pifhands.errors import UserError
 from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, checkpoint_recipe, decoder_config_from_args, positive_float,
                                  positive_int, print_table)
+from pifhands.cli.predict_video import add_video_arguments, is_video_request, run_video
 
 LOG = logging.getLogger(__name__)
 
@@ -30,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Writes one JSON per image (COCO results style plus keypoint names and "
                                    "the model name). Unreadable files are reported and skipped; the exit "
                                    "status is 1 when anything was skipped.")
-    p.add_argument("paths", nargs="+", help="image files, folders (searched recursively) or glob patterns")
+    p.add_argument("paths", nargs="*", help="image files, folders (searched recursively) or glob patterns; or one video")
     p.add_argument("--checkpoint", required=True, help="a pifhands checkpoint")
     p.add_argument("--json-output", "-o", default="predictions",
                    help="folder for the JSON files (default: ./predictions); its files are never read as input")
@@ -50,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                                   "(default: the checkpoint exported in memory)")
     add_decoder_arguments(p)
     add_hand_zoom_argument(p)
+    add_video_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -274,6 +276,10 @@ def run(args: argparse.Namespace) -> int:
     from pifhands.inference.predictor import Predictor
     from pifhands.network.checkpoint import resolve_device
 
+    if is_video_request(args):
+        return run_video(args)
+    if not args.paths:
+        raise UserError("name images, folders or a video to predict (or --camera N)")
     # everything the user can get wrong is checked before the network is loaded
     device = resolve_device(args.device)
     json_dir, image_dir = _output_folders(args)

@@ -1,0 +1,94 @@
+"""`pifhands predict VIDEO` and `pifhands predict --camera N`: the video path of the predict command."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from pifhands.cli.common import positive_int, print_table
+from pifhands.errors import UserError
+
+
+def add_video_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("video", "a video file as the path (.mp4, .avi, ...) or --camera: one JSON line per "
+                                      "frame with track ids")
+    g.add_argument("--camera", type=int, default=None, metavar="INDEX", help="read frames from this camera (0: the first)")
+    g.add_argument("--video-output", metavar="FILE", help="also write the annotated video (.mp4 or .avi)")
+    g.add_argument("--jsonl", metavar="FILE", help="the JSON-lines file (default: <json folder>/<video name>.jsonl)")
+    g.add_argument("--max-frames", type=positive_int, default=None, help="stop after this many frames")
+
+
+def is_video_request(args: argparse.Namespace) -> bool:
+    """Whether the command names a camera or a video file."""
+    from pifhands.video.frames import VIDEO_SUFFIXES
+
+    return args.camera is not None or any(Path(p).suffix.lower() in VIDEO_SUFFIXES for p in args.paths)
+
+
+def run_video(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from pifhands.cli.common import checkpoint_recipe, decoder_config_from_args
+    from pifhands.inference.predictor import Predictor
+    from pifhands.network.checkpoint import resolve_device
+    from pifhands.video.frames import VIDEO_SUFFIXES, FrameSource, VideoSink
+    from pifhands.video.run import predict_video
+
+    if args.camera is not None and args.paths:
+        raise UserError("give either --camera or paths, not both")
+    if args.camera is None and (len(args.paths) != 1 or Path(args.paths[0]).suffix.lower() not in VIDEO_SUFFIXES):
+        raise UserError("give one video at a time (images and videos are predicted by separate runs)")
+    device = resolve_device(args.device)
+    source = FrameSource(args.camera if args.camera is not None else args.paths[0], args.max_frames)
+    name = f"camera{args.camera}" if args.camera is not None else Path(args.paths[0]).stem
+    json_dir = Path(args.json_output)
+    if args.jsonl:
+        jsonl = Path(args.jsonl)
+        if not jsonl.parent.exists():
+            raise UserError(f"the folder of --jsonl {jsonl} does not exist")
+    else:
+        if json_dir.exists() and not json_dir.is_dir():
+            raise UserError(f"-o/--json-output {json_dir} is a file, not a folder")
+        json_dir.mkdir(parents=True, exist_ok=True)
+        jsonl = json_dir / f"{name}.jsonl"
+    decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
+    predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
+                          batch_size=1, device=str(device), hand_zoom=args.hand_zoom,
+                          backend=args.backend, onnx_model=args.onnx)
+    sink = None
+    first = None
+    frames = iter(source)
+    if args.video_output:
+        first = next(frames, None)
+        if first is not None:
+            h, w = first.rgb.shape[:2]
+            sink = VideoSink(args.video_output, source.fps, (w, h))
+
+    def stream():
+        if first is not None:
+            yield first
+        yield from frames
+
+    bar = tqdm(total=source.frame_count or None, desc="predict", unit="frame", disable=args.no_progress,
+               dynamic_ncols=True)
+    try:
+        summary = predict_video(predictor, stream(), jsonl, sink,
+                                on_frame=lambda s: (bar.update(1), bar.set_postfix(fps=f"{s.fps:.1f}", refresh=False)))
+    except KeyboardInterrupt:
+        print("interrupted: the JSON lines written so far are whole", file=sys.stderr)
+        raise
+    finally:
+        bar.close()
+        if sink is not None:
+            sink.close()
+    rows = [("frames", summary.frames), ("frames per second", summary.fps), ("instances found", summary.instances),
+            ("tracks (instances)", summary.tracks)]
+    if summary.hand_tracks:
+        rows.append(("tracks (hands)", summary.hand_tracks))
+    rows.append(("JSON lines", str(jsonl)))
+    if sink is not None:
+        rows.append(("annotated video", str(sink.path)))
+    if summary.failed_frames:
+        rows.append(("frames that failed", summary.failed_frames))
+    print_table(rows, title=f"predict: {name}, {summary.frames} frames")
+    return 1 if summary.failed_frames else 0
