@@ -24,7 +24,8 @@ what the image shows in front is what the depth map shows in front: where the 2D
 a farther part over a nearer one, the depth map does too (a depth inversion no camera would see,
 kept so that image and depth agree); radii: the keypoint models' `surface_offset_mm` times a
 factor per body part (`radius_error`: uniform within +-, or exactly +- with `radius_mode`
-'extreme'), over a tilted wall. Then the sensor: Gaussian noise of `noise_mm_at_1m` x (z / 1 m)^2,
+'extreme'), over a tilted wall. Then the sensor: Gaussian noise of `noise_mm_at_1m` x (z / 1 m) ^
+`noise_growth` (2 by default),
 flying pixels (a mix of both sides) on a share of the depth edges, and holes (blobs and speckle,
 exactly `hole_share` of the pixels), 0 in the written 16-bit PNG (mm).
 
@@ -79,6 +80,7 @@ class DepthWorldConfig:
     radius_error: float = 0.2
     radius_mode: str = "uniform"
     noise_mm_at_1m: float = 1.0
+    noise_growth: float = 2.0
     hole_share: float = 0.05
     hole_blob_px: float = 3.0
     flying_share: float = 0.5
@@ -314,7 +316,7 @@ def wall(rng: np.random.Generator, intr: Intrinsics, width: int, height: int, z0
 
 def sensor(clean: np.ndarray, rng: np.random.Generator, config: DepthWorldConfig) -> np.ndarray:
     """The depth a sensor reports: noise growing with distance, flying pixels at edges, holes (NaN)."""
-    z = clean + rng.normal(0.0, 1.0, clean.shape) * config.noise_mm_at_1m * (clean / 1000.0) ** 2
+    z = clean + rng.normal(0.0, 1.0, clean.shape) * config.noise_mm_at_1m * (clean / 1000.0) ** config.noise_growth
     if config.flying_share > 0:
         pad = np.pad(clean, 1, mode="edge")
         neigh = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])

@@ -1,0 +1,86 @@
+"""`pifhands lift` on a tiny made-up predictions file: 3D fields added; a bad input leaves nothing written."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pifhands.cli.main import main
+from pifhands.depth.depth_io import read_depth, write_depth
+from pifhands.depth.results import lift_file
+from pifhands.depth.camera import Intrinsics
+from pifhands.errors import UserError
+from pifhands.skeletons import get_model
+
+
+def _setup(tmp_path):
+    km = get_model("hand")
+    depth = np.full((120, 160), 700.0)
+    depth[::5, ::3] = np.nan
+    (tmp_path / "depth").mkdir()
+    write_depth(tmp_path / "depth" / "img1.png", depth)
+    write_depth(tmp_path / "depth" / "000001.png", depth)  # found by image_id alone
+    pose = np.asarray(km.pose) * 60 + [80, 90]
+    kps = np.concatenate([pose, np.ones((21, 1))], axis=1)
+    kps[20] = 0  # not found
+    entries = [{"file_name": "img1.jpg", "image_id": 1, "score": 0.8, "keypoints": kps.ravel().round(2).tolist()},
+               {"image_id": 1, "score": 0.5, "keypoints": kps.ravel().round(2).tolist(), "model": "hand"}]
+    pred = tmp_path / "pred.json"
+    pred.write_text(json.dumps(entries))
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps({"fx": 400, "fy": 400, "cx": 80, "cy": 60}))
+    return pred, cam
+
+
+def test_depth_png_round_trip_and_errors(tmp_path):
+    d = np.array([[0.0, 512.0], [np.nan, 65535.0]])
+    write_depth(tmp_path / "d.png", d)
+    back = read_depth(tmp_path / "d.png")
+    assert np.isnan(back[0, 0]) and np.isnan(back[1, 0]) and back[0, 1] == 512.0 and back[1, 1] == 65535.0
+    assert read_depth(tmp_path / "d.png", depth_scale_mm=0.5)[0, 1] == 256.0
+    import cv2
+    cv2.imwrite(str(tmp_path / "eight.png"), np.zeros((4, 4), np.uint8))
+    for name, size in (("eight.png", None), ("d.png", (3, 2)), ("none.png", None)):
+        with pytest.raises(UserError):
+            read_depth(tmp_path / name, size=size)
+
+
+def test_lift_cli_adds_3d_fields(tmp_path, capsys):
+    pred, cam = _setup(tmp_path)
+    out = tmp_path / "out.json"
+    assert main(["lift", str(pred), "--depth", str(tmp_path / "depth"), "--intrinsics", str(cam), "-o", str(out)]) == 0
+    data = json.loads(out.read_text())
+    original = json.loads(pred.read_text())
+    assert len(data) == 2
+    for e, o in zip(data, original):
+        assert {k: e[k] for k in o} == o  # the input's fields untouched
+        assert len(e["keypoints_3d"]) == 63 and len(e["keypoints_3d_status"]) == 21
+        assert e["keypoints_3d_status"][20] == "missing" and e["keypoints_3d"][60:] == [None, None, None]
+        assert set(e["keypoints_3d_status"][:20]) == {"measured"}
+        z = np.array(e["keypoints_3d"][2:60:3])
+        assert np.allclose(z, 700.0 + np.asarray(get_model("hand").surface_offset_mm[:20]))
+    assert "measured 40" in capsys.readouterr().out
+
+
+def test_lift_bad_inputs_write_nothing(tmp_path):
+    pred, cam = _setup(tmp_path)
+    intr = Intrinsics(400, 400, 80, 60)
+    out = tmp_path / "out.json"
+    bad = tmp_path / "bad.json"
+    cases = [[{"file_name": "img1.jpg", "score": 1, "keypoints": [1, 2, 3, 4]}],  # no model has 1.33 keypoints
+             [{"file_name": "other.jpg", "score": 1, "keypoints": [0.0] * 63}],  # no depth map
+             {"not": "a list"}]
+    for data in cases:
+        bad.write_text(json.dumps(data))
+        with pytest.raises(UserError):
+            lift_file(bad, tmp_path / "depth", intr, out)
+        assert not out.exists() and not list(tmp_path.glob(".out.json*"))
+    bad.write_text("[{")
+    with pytest.raises(UserError):
+        lift_file(bad, tmp_path / "depth", intr, out)
+    with pytest.raises(UserError):  # never over the input
+        lift_file(pred, tmp_path / "depth", intr, pred)
+    assert main(["lift", str(pred), "--depth", str(tmp_path / "nowhere"), "--intrinsics", str(cam),
+                 "-o", str(out)]) == 2
+    assert not out.exists()
