@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "grid", "scan_scale", "show_fields", "plot_log",
     "export",
     "lift",
+    "train_lifter",
 )
 
 

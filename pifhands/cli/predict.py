@@ -45,6 +45,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     from pifhands.cli.lift import add_lift_arguments
     add_lift_arguments(p, required=False)  # --depth DIR --intrinsics cam.json: 3D joints too (docs/3d.md)
+    p.add_argument("--lifter", default=None, metavar="L",
+                   help="a lifter file (pifhands train-lifter): each hand gains keypoints_3d, palm-centred mm at the "
+                        "lifter's assumed hand length (docs/3d.md)")
+    p.add_argument("--lifter-side", choices=("right", "left"), default="right",
+                   help="with --lifter: the side of hands whose model does not name it (the `hand` model); default right")
+    p.add_argument("--hand-length-mm", type=positive_float, default=None,
+                   help="with --lifter: the assumed hand length, wrist to middle fingertip (default: the lifter's, 185)")
     p.add_argument("--backend", default="torch", choices=("torch", "onnxruntime"),
                    help="what runs the network: PyTorch (default) or ONNX Runtime (the hand zoom stays in PyTorch)")
     p.add_argument("--onnx", metavar="FILE", help="with --backend onnxruntime: the model pifhands export wrote "
@@ -266,6 +273,20 @@ def _depth_lifting(args: argparse.Namespace, paths: list[Path]):
     return lambda record: lift_predictions(record, depth, intr, config, where=str(record.get("image")))
 
 
+def _learned_lifting(args: argparse.Namespace, depth_lift):
+    """With --lifter: the function that adds the learned lifter's keypoints_3d to a record, else `depth_lift`."""
+    if getattr(args, "lifter", None) is None:
+        return depth_lift
+    if depth_lift is not None:
+        raise UserError("--lifter and --depth both write keypoints_3d: choose one")
+    from pifhands.lifter.checkpoint import load_lifter
+    from pifhands.lifter.results import lift_record
+
+    bundle = load_lifter(args.lifter)
+    net = bundle.network()
+    return lambda record: lift_record(record, bundle, args.lifter_side, args.hand_length_mm, net)
+
+
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
@@ -289,7 +310,7 @@ def run(args: argparse.Namespace) -> int:
     if not paths:
         raise UserError(f"no images found in {' '.join(args.paths)}")
     names = output_names(paths)
-    lift = _depth_lifting(args, paths)
+    lift = _learned_lifting(args, _depth_lifting(args, paths))
     # thresholds: the command line, then the checkpoint's recipe for --dataset
     decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
     predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,

@@ -1,0 +1,46 @@
+"""`pifhands train-lifter` writes a lifter file; `pifhands predict --lifter` reads it."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from pifhands.cli.main import main
+from pifhands.errors import UserError
+
+
+def test_train_lifter_then_predict_with_it(tmp_path, capsys):
+    from pifhands.network.checkpoint import save_checkpoint
+    from pifhands.network.model import create_network
+
+    lifter = tmp_path / "lifter.pt"
+    assert main(["train-lifter", "-o", str(lifter), "--steps", "3", "--hidden", "8", "--blocks", "1",
+                 "--batch-size", "16", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "train-lifter" in out and "steps" in out and lifter.is_file()
+    assert torch.load(lifter, weights_only=True)["training"]["steps"] == 3
+    with pytest.raises(UserError, match="exists"):
+        from pifhands.cli import train_lifter
+        import argparse
+        parser = argparse.ArgumentParser()
+        train_lifter.register(parser.add_subparsers())
+        args = parser.parse_args(["train-lifter", "-o", str(lifter)])
+        args.func(args)
+
+    torch.manual_seed(0)
+    ck = tmp_path / "model.pt"
+    save_checkpoint(ck, create_network("hand", backbone="compact-tiny"), {"model": "hand", "augment": {"base_scale": 1.0}})
+    image = tmp_path / "im" / "a.png"
+    image.parent.mkdir()
+    Image.fromarray(np.full((24, 32, 3), 90, np.uint8)).save(image)
+    assert main(["predict", str(image), "--checkpoint", str(ck), "--lifter", str(lifter), "-o", str(tmp_path / "p"),
+                 "--no-progress"]) == 0
+    record = json.loads((tmp_path / "p" / "a.json").read_text())
+    assert all("keypoints_3d" in a for a in record["annotations"])
+    # a missing lifter file is a one-line error before any image is predicted
+    assert main(["predict", str(image), "--checkpoint", str(ck), "--lifter", str(tmp_path / "none.pt"),
+                 "-o", str(tmp_path / "q"), "--no-progress"]) == 2
+    assert "does not exist" in capsys.readouterr().err
