@@ -16,12 +16,12 @@ from pifhands.skeletons import get_model
 
 def _setup(tmp_path):
     km = get_model("hand")
-    depth = np.full((120, 160), 700.0)
+    depth = np.full((200, 240), 700.0)
     depth[::5, ::3] = np.nan
     (tmp_path / "depth").mkdir()
     write_depth(tmp_path / "depth" / "img1.png", depth)
     write_depth(tmp_path / "depth" / "000001.png", depth)  # found by image_id alone
-    pose = np.asarray(km.pose) * 60 + [80, 90]
+    pose = np.asarray(km.pose) * 110 + [120, 150]  # a hand about 180 mm long at 700 mm
     kps = np.concatenate([pose, np.ones((21, 1))], axis=1)
     kps[20] = 0  # not found
     entries = [{"file_name": "img1.jpg", "image_id": 1, "score": 0.8, "keypoints": kps.ravel().round(2).tolist()},

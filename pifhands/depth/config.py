@@ -25,7 +25,9 @@ class LiftConfig:
     - `max_fill_px`: a fill whose nearest valid pixels lie farther than this is no reading at all.
     - `bone_tolerance`, `bone_margin_mm`: a bone is broken when its lifted 3D length exceeds
       its model length x (1 + tolerance) + margin; the joints that break most bones are rejected
-      (in front of their neighbours: occluded) one at a time until none is broken.
+      (in front of their neighbours: occluded) one at a time until none is broken; a connected
+      group of joints whose bones (at least `min_scale_mm` of model length) add up to less than
+      1 / (1 + tolerance) or more than 1 + tolerance times the model's is rejected as a whole.
     - `surface_correction`: add the keypoint model's `surface_offset_mm` to the measured depth
       (the camera sees the skin, in front of the joint); off: the raw surface depth.
     - `min_confidence`: keypoints whose 2D confidence is at most this have no 2D position.
@@ -41,6 +43,7 @@ class LiftConfig:
     max_fill_px: float = 50.0
     bone_tolerance: float = 0.5
     bone_margin_mm: float = 15.0
+    min_scale_mm: float = 60.0
     surface_correction: bool = True
     min_confidence: float = 0.0
 
@@ -53,7 +56,7 @@ class LiftConfig:
             raise ValueError("LiftConfig: need 0 <= min_window_px <= max_window_px")
         if self.k < 1:
             raise ValueError(f"LiftConfig.k must be >= 1, got {self.k}")
-        for name in ("radius_cap", "near_band_mm", "max_fill_px", "bone_tolerance", "bone_margin_mm"):
+        for name in ("radius_cap", "min_scale_mm", "near_band_mm", "max_fill_px", "bone_tolerance", "bone_margin_mm"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"LiftConfig.{name} must be >= 0, got {v}")

@@ -184,7 +184,11 @@ def reject_detached(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, mo
     """(N, K) bool: accepted joints cut off from their skeleton's main part whose depth breaks a bone to it.
 
     Rejections can leave islands of accepted joints (a fingertip pair lying on an occluder, say)
-    that agree among themselves. Per instance, the largest island is the anchor; each other
+    that agree among themselves. An island whose bones (`min_scale_mm` of model length or more)
+    add up to less than 1 / (1 + tolerance) or more than (1 + tolerance) times the model's is
+    rejected whole: read at an occluder's depth a hand comes out too small, at the background's
+    too large (and when nothing left is large enough to show its size, the rest goes with it).
+    Per instance, the largest remaining island is the anchor; each other
     island (largest first) joins it when every bone from it to a joint whose depth the anchor
     implies (spread along the bones) is unbroken, else all its joints are rejected.
     """
@@ -202,6 +206,26 @@ def reject_detached(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, mo
         graph = coo_matrix((np.ones(int(inner.sum())), (a[inner], b[inner])), shape=(k, k))
         _, labels = connected_components(graph, directed=False)
         islands = [np.flatnonzero(ok & (labels == c)) for c in np.unique(labels[ok])]
+        # an island's size: its lifted bones against the model's; read at an occluder's (or the
+        # background's) depth, a whole hand comes out too small (too large)
+        length = np.linalg.norm(points[i, a] - points[i, b], axis=1)
+        plausible, judged, wrong_size = [], False, False
+        for island in islands:
+            inside = np.isin(a, island) & np.isin(b, island)
+            model_mm = float(np.sum(np.asarray(model.bone_length_mm)[inside]))
+            ratio = float(length[inside].sum()) / model_mm if model_mm > 0 else 1.0
+            if model_mm >= config.min_scale_mm and not (
+                    1.0 / (1.0 + config.bone_tolerance) <= ratio <= 1.0 + config.bone_tolerance):
+                out[i, island] = True
+                wrong_size = True
+            else:
+                plausible.append(island)
+                judged |= model_mm >= config.min_scale_mm
+        if wrong_size and not judged:  # what is left is too small to show its size: no anchor to trust
+            for island in plausible:
+                out[i, island] = True
+            continue
+        islands = plausible
         if len(islands) < 2:
             continue
         islands.sort(key=len, reverse=True)
