@@ -122,5 +122,5 @@ def train_lifter(lifter: LifterConfig = LifterConfig(), train: TrainConfig = Tra
     bundle = LifterBundle(lifter=lifter, model=km, state_dict=net.state_dict(),
                           training={"train": train.to_dict(), "synth": synth.to_dict(), "steps": step,
                                     "cpu_s": time.process_time() - cpu0, "wall_s": time.perf_counter() - wall0,
-                                    "val_mpjpe_gt_scale_mm": val})
+                                    "val_mpjpe_gt_scale_mm": val, "history": history})
     return TrainResult(bundle, step, time.process_time() - cpu0, time.perf_counter() - wall0, history, val)
