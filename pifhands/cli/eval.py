@@ -39,6 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--long-edge", type=positive_int, default=None,
                    help="with --checkpoint: resize images to this long edge")
     p.add_argument("--device", type=device_name, default="cpu", help="with --checkpoint: torch device")
+    p.add_argument("--backend", default="torch", choices=("torch", "onnxruntime"),
+                   help="with --checkpoint: what runs the network (the hand zoom stays in PyTorch)")
+    p.add_argument("--onnx", metavar="FILE", help="with --backend onnxruntime: the exported model "
+                                                  "(default: the checkpoint exported in memory)")
     p.add_argument("--oracle-noise", type=nonnegative_float, nargs="?", default=0.0, const=DEFAULT_NOISE, metavar="S",
                    help=f"add noise of strength S to the oracle fields (S defaults to {DEFAULT_NOISE}): "
                         "confidence speckle, offset jitter and a low background level")
@@ -251,14 +255,14 @@ def run_checkpoint(args: argparse.Namespace) -> int:
     # thresholds: the command line, then the checkpoint's recipe for this dataset
     decoder = decoder_config_from_args(args, meta.get("config") or {}, args.dataset)
     predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, device=args.device,
-                          hand_zoom=args.hand_zoom)
+                          hand_zoom=args.hand_zoom, backend=args.backend, onnx_model=args.onnx)
     model = predictor.model.name
     pairs = load_eval_samples(args, with_images=True)
     done = predict_pairs(predictor, ((load(), sample) for load, sample in tqdm(pairs, desc="eval", unit="img", disable=args.no_progress)))
     samples, predictions = done.samples, done.predictions
     n = max(1, len(samples))
     stats = dict(evaluate_oks(samples, predictions, model))
-    stats.update({"checkpoint": str(args.checkpoint), "model": model, "dataset": args.dataset, "images": len(samples),
+    stats.update({"checkpoint": str(args.checkpoint), "backend": args.backend, "model": model, "dataset": args.dataset, "images": len(samples),
                   "network_ms_per_image": 1e3 * done.network_seconds / n,
                   "decoder_ms_per_image": 1e3 * done.decoder_seconds / n,
                   "hand_zoom": predictor.hand_zoom is not None,

@@ -56,8 +56,8 @@ def run(args: argparse.Namespace) -> int:
         shapes = [(1, s, s + 2 * net.stride * 4), (2, s + 4 * net.stride, s)]
         shapes = [(n, h - (h - 1) % net.stride, w - (w - 1) % net.stride) for n, h, w in shapes]  # k * stride + 1
         absolute, relative = field_differences(net, model, shapes)
-        rows += [(f"max |ONNX - PyTorch| ({len(shapes)} random batches)", absolute),
-                 ("max |ONNX - PyTorch| / max(1, |PyTorch|)", relative)]
+        rows += [(f"max |ONNX - PyTorch| ({len(shapes)} random batches)", f"{absolute:.2e}"),
+                 ("max |ONNX - PyTorch| / max(1, |PyTorch|)", f"{relative:.2e}")]
         if not relative <= TOLERANCE:
             status = 1
     print_table(rows, title=f"export {args.checkpoint}")
