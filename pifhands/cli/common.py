@@ -132,7 +132,14 @@ def decoder_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def decoder_config_from_args(args: argparse.Namespace, recipe: dict[str, Any] | None = None,
                              dataset: str | None = None) -> DecoderConfig:
-    """The decoder settings in force: command line > recipe `decoder.<dataset>` > `decoder.default` > built-in."""
+    """The decoder settings in force: command line > recipe `decoder.<dataset>` > `decoder.default` > built-in.
+
+    Without a dataset, a checkpoint's recipe gives the thresholds of the dataset it was trained on
+    (its recipe's `dataset`): they were chosen for networks trained on that data, whose confidences
+    (e.g. a short synthetic run's) may all lie below the generic defaults.
+    """
+    if dataset is None and recipe:
+        dataset = recipe.get("dataset") if isinstance(recipe.get("dataset"), str) else None
     try:
         return resolve_decoder_config(recipe, dataset, decoder_overrides(args))
     except ValueError as exc:

@@ -41,7 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scale", type=positive_float, help="resize factor (default: the recipe's training resolution)")
     p.add_argument("--batch-size", type=positive_int, default=1)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--dataset", default=None, help="use the recipe's decoder thresholds for this dataset")
+    p.add_argument("--dataset", default=None,
+                   help="use the recipe's decoder thresholds for this dataset (default: the dataset the checkpoint was trained on)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     from pifhands.cli.lift import add_lift_arguments
     add_lift_arguments(p, required=False)  # --depth DIR --intrinsics cam.json: 3D joints too (docs/3d.md)
