@@ -3,10 +3,17 @@
 The process-wide settings of a run are made here, not by the library: OpenMP's passive waiting
 (`pifhands.cli.main` asks for it before any module imports torch, see `prefer_passive_openmp`),
 then torch's thread count and the global seeds (`pifhands.training.trainer.prepare_process`).
+
+Under `torchrun` each process runs this command: it joins the run's process group
+(`pifhands.training.distributed.init_from_env`), rank 0 holds the run folder, logs, checkpoints,
+plots and trains the hand zoom network after the scene network; the others log warnings only.
+
+    torchrun --nproc-per-node 8 -m pifhands train --model hand-body-nzl --dataset mpii-nzl --out runs/nzl8
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 from pathlib import Path
@@ -26,7 +33,7 @@ FLAG_KEYS = {
     "dataset": "dataset", "data_root": "data.root", "preset": "data.synthetic_preset",
     "train_images": "data.train_images", "val_images": "train.val_images",
     "backbone": "network.backbone", "pretrained": "network.pretrained",
-    "epochs": "train.epochs", "max_minutes": "train.max_minutes", "batch_size": "train.batch_size",
+    "epochs": "train.epochs", "max_minutes": "train.max_minutes", "max_steps": "train.max_steps", "batch_size": "train.batch_size",
     "workers": "train.workers", "seed": "train.seed", "device": "train.device", "threads": "train.threads",
     "checkpoint_every": "train.checkpoint_every",
     "lr": "optim.lr", "optimizer": "optim.optimizer", "schedule": "optim.schedule",
@@ -34,7 +41,11 @@ FLAG_KEYS = {
     "crop_size": "augment.crop_size", "base_scale": "augment.base_scale",
     "strategy": "data.strategy", "dataset_weights": "data.dataset_weights",
     "hand_zoom_enabled": "hand_zoom.enabled",
+    "amp": "optim.amp", "channels_last": "train.channels_last", "pin_memory": "train.pin_memory",
+    "sync_batchnorm": "train.sync_batchnorm", "dist_backend": "train.dist_backend",
 }
+#: --amp words -> optim.amp values
+AMP_FLAG = {"off": False, "fp16": "fp16", "bf16": "bf16"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -65,7 +76,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="ImageNet weights from torchvision (needs internet), or a local weights file")
     p.add_argument("--epochs", type=positive_int)
     p.add_argument("--max-minutes", type=positive_float, help="stop cleanly (with a checkpoint) after this much training")
-    p.add_argument("--batch-size", type=positive_int)
+    p.add_argument("--max-steps", type=positive_int, help="stop cleanly (with a checkpoint) after this many steps")
+    p.add_argument("--batch-size", type=positive_int,
+                   help="images per step over all processes (under torchrun each loads its share)")
     p.add_argument("--lr", type=positive_float)
     p.add_argument("--optimizer", choices=("sgd", "adamw"))
     p.add_argument("--schedule", choices=("cosine", "step", "constant"))
@@ -79,6 +92,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--device", type=device_name, help="auto, cpu, cuda, cuda:1 ...")
     p.add_argument("--checkpoint-every", type=nonnegative_int, metavar="STEPS", help="also checkpoint every N steps")
+    p.add_argument("--amp", choices=tuple(AMP_FLAG),
+                   help="mixed precision: fp16 (GPUs, with gradient scaling), bf16 (GPUs and CPUs) or off "
+                        "(default: the recipe's optim.amp, fp16 on GPUs only)")
+    p.add_argument("--channels-last", action="store_const", const=True, default=None,
+                   help="channels-last (NHWC) weights and inputs; faster convolutions on recent GPUs")
+    p.add_argument("--no-pin-memory", dest="pin_memory", action="store_const", const=False, default=None,
+                   help="load batches into ordinary memory (default on CUDA: page-locked memory)")
+    p.add_argument("--sync-batchnorm", action="store_const", const=True, default=None,
+                   help="under torchrun on GPUs: BatchNorm statistics over the global batch (SyncBatchNorm)")
+    p.add_argument("--dist-backend", choices=("auto", "nccl", "gloo"),
+                   help="under torchrun: the process group's backend (auto: nccl on GPUs, gloo on CPUs)")
     p.add_argument("--no-hand-zoom", dest="hand_zoom_enabled", action="store_const", const=False, default=None,
                    help="train no hand zoom network: the whole budget to the scene network (the hand and "
                         "hand-body-nzl recipes give it 35 %% of --max-minutes)")
@@ -93,6 +117,8 @@ FIXED_ON_RESUME = ("model", "network.backbone")
 def flag_values(args: argparse.Namespace) -> dict[str, object]:
     """Recipe key -> value of every flag given on the command line (the model included)."""
     given = {key: getattr(args, flag) for flag, key in FLAG_KEYS.items() if getattr(args, flag, None) is not None}
+    if "optim.amp" in given:
+        given["optim.amp"] = AMP_FLAG[given["optim.amp"]]
     if args.model is not None:
         given["model"] = args.model
     return given
@@ -177,32 +203,56 @@ def run_config(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pifhands.training.distributed import init_from_env, shutdown
+
+    config = run_config(args)
+    t = config["train"]
+    # under torchrun: this process's rank and device (a single process otherwise, as always)
+    ctx = init_from_env(str(t.get("device", "auto")), str(t.get("dist_backend", "auto")))
+    if not ctx.is_main:
+        logging.getLogger().setLevel(logging.WARNING)  # one process speaks
+    try:
+        return train_run(args, config, ctx)
+    finally:
+        shutdown(ctx)
+
+
+def train_run(args: argparse.Namespace, config: dict, ctx: Any) -> int:
+    """The run of one process: rank 0 holds the folder and trains the zoom network; every process trains."""
     from pifhands.cli.common import print_table
+    from pifhands.training.distributed import barrier, in_turn
     from pifhands.training.records import dataset_records
     from pifhands.training.run_folder import RunFolder
     from pifhands.training.trainer import Trainer, TrainingDiverged, prepare_process
 
-    config = run_config(args)
     out = Path(args.out)
-    progress = not args.no_progress
-    with RunFolder(out, resume=bool(args.resume), force=args.force) as folder:
-        if folder.removed:
-            LOG.info("removed %d files of a previous run or of killed writes in %s", len(folder.removed), out)
-        try:
-            train = dataset_records(config, "train", int(config["data"]["train_images"]), progress=progress)
-            val = (dataset_records(config, "val", int(config["train"]["val_images"]), progress=progress)
-                   if config["train"]["val_images"] else [])
-        except UserError as exc:
-            raise UserError(f"{exc} (data.root is --data-root, the dataset --dataset)") from None
+    progress = not args.no_progress and ctx.is_main
+    folder = RunFolder(out, resume=bool(args.resume), force=args.force) if ctx.is_main else contextlib.nullcontext()
+    with folder as held:
+        if held is not None and held.removed:
+            LOG.info("removed %d files of a previous run or of killed writes in %s", len(held.removed), out)
+        barrier(ctx)  # the folder is checked (and --force has cleared it) before any process goes on
+
+        def load() -> tuple[list, list]:
+            try:
+                train = dataset_records(config, "train", int(config["data"]["train_images"]), progress=progress)
+                val = (dataset_records(config, "val", int(config["train"]["val_images"]), progress=progress)
+                       if config["train"]["val_images"] and ctx.is_main else [])
+            except UserError as exc:
+                raise UserError(f"{exc} (data.root is --data-root, the dataset --dataset)") from None
+            return train, val
+        train, val = in_turn(ctx, load)  # one process renders a synthetic cache, the others read it
         prepare_process(config)  # threads and global seeds, as the recipe says
-        trainer = Trainer(config, out, train, val, resume=args.resume and resume_checkpoint(args), progress=progress)
+        trainer = Trainer(config, out, train, val, resume=args.resume and resume_checkpoint(args), progress=progress,
+                          dist=ctx)
         try:
             trainer.run()
         except TrainingDiverged:
             trainer.write_plots()
             raise
-        zoom = train_hand_zoom(config, train, out, trainer, progress)
-    print_table(trainer.summary() + zoom, title=f"finished {out}")
+        zoom = train_hand_zoom(config, train, out, trainer, progress) if ctx.is_main else []
+    if ctx.is_main:
+        print_table(trainer.summary() + zoom, title=f"finished {out}")
     return 0
 
 

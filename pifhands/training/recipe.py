@@ -98,7 +98,7 @@ class OptimSettings:
     min_lr_ratio: float = 0.02
     clip_grad_norm: float = 5.0
     ema_decay: float = 0.0
-    amp: bool = True
+    amp: bool | str = True  # true: float16 on CUDA only; "fp16", "bf16" (also on CPUs); false: off
 
     def to_dict(self) -> dict[str, Any]:
         return _plain(asdict(self))
@@ -106,10 +106,11 @@ class OptimSettings:
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """The `train` section: length, batch, workers, seed, checkpoints, logging, validation, device."""
+    """The `train` section: length, batch, workers, seed, checkpoints, logging, validation, device,
+    and the settings of several processes (`pifhands.training.distributed`)."""
 
     epochs: int = 10
-    batch_size: int = 8
+    batch_size: int = 8  # the global batch: split over the processes of a torchrun run
     workers: int = 1
     seed: int = 0
     max_minutes: float | None = None
@@ -120,6 +121,10 @@ class TrainSettings:
     val_every: int = 1
     threads: int | None = None
     device: str = "auto"
+    channels_last: bool = False   # NHWC weights and inputs (faster convolutions on recent GPUs)
+    pin_memory: bool = True       # page-locked batches (CUDA only)
+    sync_batchnorm: bool = False  # BatchNorm statistics over all processes (GPU processes only)
+    dist_backend: str = "auto"    # auto: nccl on GPUs, gloo on CPUs
 
     def to_dict(self) -> dict[str, Any]:
         return _plain(asdict(self))

@@ -1,4 +1,4 @@
-"""The training loop: optimiser, schedule, EMA, AMP (GPU only), validation, checkpoints and logs.
+"""The training loop: optimiser, schedule, EMA, mixed precision, validation, checkpoints and logs.
 
 A run's state is fully in its checkpoint (weights, EMA, optimiser, step counters, RNG), and the
 data order and augmentation depend only on (seed, epoch, index), so `resume` continues exactly:
@@ -10,6 +10,12 @@ from `train.seed` (on a fork of torch's generator, which is left as it was); tor
 and the global generators are the caller's to set, once per process, with `prepare_process(config)`
 (or `set_threads` and `seed_everything`). A resumed run restores the global generators' states of
 its checkpoint when `run` starts.
+
+Several processes (`torchrun`, `pifhands.training.distributed`): each process gets the
+`DistContext` of its rank; the network is wrapped in DistributedDataParallel, each process loads
+its slice of every global batch (`train.batch_size` is the global batch), the logged losses are
+means over the processes, and rank 0 alone logs, validates, checkpoints and plots. The clock of
+the time budget is the slowest process's, so every process stops at the same step.
 """
 from __future__ import annotations
 
@@ -31,6 +37,8 @@ from pifhands.network.checkpoint import read_checkpoint, rng_state, save_checkpo
 from pifhands.network.losses import composite_loss
 from pifhands.network.model import NetworkConfig, PoseNetwork
 from pifhands.training import recipe as cfg
+from pifhands.training.distributed import SINGLE, DistContext, ShardSampler, all_max, all_mean, barrier, \
+    per_process_batch, wrap_model
 from pifhands.training.ema import WeightEMA
 from pifhands.training.log import LossWindow, append_record, drop_records_after, write_plots
 from pifhands.training.schedule import lr_factor
@@ -71,6 +79,36 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+#: `optim.amp` names of the mixed-precision types
+AMP_DTYPES = {"fp16": torch.float16, "float16": torch.float16, "bf16": torch.bfloat16, "bfloat16": torch.bfloat16}
+
+
+def autocast_dtype(amp: bool | str | None, device: torch.device) -> torch.dtype | None:
+    """The autocast type `optim.amp` asks for on a device (None: full precision).
+
+    `true` is float16 on CUDA and nothing on the CPU (the default recipe's setting);
+    `"fp16"` / `"bf16"` name the type (bf16 also runs on the CPU; fp16 there is refused with a
+    warning); `false` / `"off"`: full precision.
+    """
+    if amp is None or amp is False or str(amp).lower() in ("off", "none", "false", ""):
+        return None
+    if amp is True or str(amp).lower() == "true":
+        return torch.float16 if device.type == "cuda" else None
+    key = str(amp).lower()
+    if key not in AMP_DTYPES:
+        raise UserError(f"optim.amp {amp!r}: choose true, false, fp16 or bf16")
+    dtype = AMP_DTYPES[key]
+    if device.type == "cuda":
+        if dtype == torch.bfloat16 and not torch.cuda.is_bf16_supported():
+            raise UserError(f"optim.amp bf16: {torch.cuda.get_device_name(device)} has no bfloat16; use fp16")
+        return dtype
+    if device.type == "cpu" and dtype == torch.bfloat16:
+        return dtype
+    LOG.warning("optim.amp %s is not used on %s: training in float32 (bf16 runs on CPUs and GPUs, fp16 on GPUs)",
+                key, device.type)
+    return None
+
+
 def build_optimizer(net: torch.nn.Module, optim: Mapping[str, Any]) -> torch.optim.Optimizer:
     """SGD (Nesterov) or AdamW from the recipe's `optim` section; no weight decay on biases and norms."""
     decay, no_decay = [], []
@@ -96,13 +134,16 @@ class Trainer:
         train_records / val_records: lists of (path or RGB array, Sample).
         resume: checkpoint path to continue from (True: `out_dir/last.pt`).
         validate_fn: optional override `f(net) -> dict` for per-epoch validation.
+        dist: this process's place among several (`pifhands.training.distributed.init_from_env`);
+            default: a single process.
     """
 
     def __init__(self, config: Mapping[str, Any], out_dir: str | Path, train_records: Sequence,
                  val_records: Sequence = (), resume: str | Path | bool | None = None,
                  validate_fn: Callable[[PoseNetwork], Mapping[str, Any]] | None = None,
-                 progress: bool = True) -> None:
+                 progress: bool = True, dist: DistContext = SINGLE) -> None:
         self.config = json.loads(json.dumps(config))  # a private, JSON-clean copy
+        self.dist = dist
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         self.log_path = self.out / "log.jsonl"
@@ -111,12 +152,13 @@ class Trainer:
         self.train_records = list(train_records)
         self.val_records = list(val_records)
         self.validate_fn = validate_fn
-        self.progress = progress
+        self.progress = progress and dist.is_main
         t = self.config["train"]
-        self.device = pick_device(t.get("device", "auto"))
+        self.device = dist.device if dist.device is not None else pick_device(t.get("device", "auto"))
         self.seed = int(t["seed"])
         self._build_model()
-        self.batch_size = int(t["batch_size"])
+        self.batch_size = int(t["batch_size"])  # the global batch, over all processes
+        self.process_batch = per_process_batch(self.batch_size, dist)
         if len(self.train_records) < self.batch_size:
             # full batches only (drop_last): an epoch would hold no step, and training would loop
             raise UserError(f"the training set holds {len(self.train_records)} images, fewer than one batch "
@@ -136,26 +178,39 @@ class Trainer:
         record = {"type": "config", "config": self.config, "resumed_from": str(resume) if resume else None,
                   "n_train": len(self.train_records), "n_val": len(self.val_records),
                   "steps_per_epoch": self.steps_per_epoch, "device": str(self.device)}
+        if dist.is_distributed:
+            record.update(processes=dist.world_size, backend=dist.backend)
         if resume:
             self._resume(self.out / "last.pt" if resume is True else Path(resume))
             # records written after the checkpoint belong to steps this run does again
-            if drop_records_after(self.log_path, self.step):
+            if dist.is_main and drop_records_after(self.log_path, self.step):
                 record["type"] = "resume"  # the log's first line stays the run's config
                 record["step"] = self.step
         self._log(record)
 
     def _build_model(self) -> None:
-        """The network (initial weights drawn from `train.seed`), its optimiser, EMA and AMP scaler."""
+        """The network (initial weights drawn from `train.seed`), its optimiser, EMA and AMP scaler.
+
+        `self.net` is the network itself (checkpoints, EMA, validation); `self.model` the module a
+        training step calls: `self.net`, or DistributedDataParallel around it for several processes.
+        """
         netcfg = NetworkConfig.from_dict(self.config["network"])
+        t = self.config["train"]
         with torch.random.fork_rng(devices=[]):  # torch's CPU generator is restored on exit
             torch.default_generator.manual_seed(self.seed)  # the weights are initialised on the CPU
             net = PoseNetwork(self.config["model"], netcfg, pretrained=self.config["network"].get("pretrained"))
-        self.net = net.to(self.device)
+        self.channels_last = bool(t.get("channels_last"))
+        net = net.to(self.device)
+        if self.channels_last:
+            net = net.to(memory_format=torch.channels_last)
+        self.net, self.model = wrap_model(net, self.dist, sync_batchnorm=bool(t.get("sync_batchnorm")))
         self.optim_cfg = self.config["optim"]
         self.optimizer = build_optimizer(self.net, self.optim_cfg)
         self.ema = WeightEMA(self.net, float(self.optim_cfg["ema_decay"])) if self.optim_cfg.get("ema_decay") else None
-        self.use_amp = bool(self.optim_cfg.get("amp")) and self.device.type == "cuda"
-        self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp)
+        self.amp_dtype = autocast_dtype(self.optim_cfg.get("amp"), self.device)
+        self.use_amp = self.amp_dtype is not None
+        # fp16 needs its gradients scaled (bf16 has float32's range)
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16 and self.device.type == "cuda")
 
     # ---- state -----------------------------------------------------------
     def train_state(self) -> dict[str, Any]:
@@ -164,12 +219,14 @@ class Trainer:
                 "optimizer": self.optimizer.state_dict(),
                 "scheduler": {"kind": self.optim_cfg.get("schedule"), "step": self.step,
                               "total_steps": self.total_steps, "train_seconds": self.train_seconds},
-                "scaler": self.scaler.state_dict() if self.use_amp else {},
+                "scaler": self.scaler.state_dict() if self.scaler.is_enabled() else {},
                 "rng": rng_state(), "history": self.history}
 
     def save(self, path: Path) -> None:
         """Checkpoint the run; refuses (TrainingDiverged) weights that are not finite or give non-finite
-        fields, so that `last.pt` always holds the last good state."""
+        fields, so that `last.pt` always holds the last good state. Rank 0 alone writes; the others return."""
+        if not self.dist.is_main:
+            return
         self._check_healthy()
         save_checkpoint(path, self.net, self.config, ema_state=self.ema.state if self.ema else None,
                         train_state=self.train_state(), epoch=self.epoch, step=self.step)
@@ -212,7 +269,7 @@ class Trainer:
         if self.ema is not None and data.get("ema_state_dict"):
             self.ema.load(data["ema_state_dict"])
         self.optimizer.load_state_dict(ts["optimizer"])
-        if self.use_amp and ts.get("scaler"):
+        if self.scaler.is_enabled() and ts.get("scaler"):
             self.scaler.load_state_dict(ts["scaler"])
         self.epoch, self.epoch_step, self.step = int(ts["epoch"]), int(ts["epoch_step"]), int(ts["step"])
         self.images_seen = int(ts["images_seen"])
@@ -223,7 +280,8 @@ class Trainer:
         LOG.info("resumed from %s at epoch %d step %d", path, self.epoch, self.step)
 
     def _log(self, record: dict[str, Any]) -> None:
-        append_record(self.log_path, record)
+        if self.dist.is_main:
+            append_record(self.log_path, record)
 
     @property
     def epoch_number(self) -> int:
@@ -262,10 +320,13 @@ class Trainer:
         fused = self._weighted_sampler
         sampler = (fused(self.seed, self.epoch, start) if fused is not None
                    else EpochSampler(len(self.train_records), self.seed, self.epoch, start))
+        if self.dist.is_distributed:  # every process draws the same order and takes its slice of each batch
+            sampler = ShardSampler(sampler, self.dist.rank, self.dist.world_size, self.process_batch)
         workers = int(t.get("workers", 0))
-        return DataLoader(self.dataset, batch_size=self.batch_size, sampler=sampler, num_workers=workers,
+        pin = bool(t.get("pin_memory", True)) and self.device.type == "cuda"
+        return DataLoader(self.dataset, batch_size=self.process_batch, sampler=sampler, num_workers=workers,
                           collate_fn=collate, drop_last=True, persistent_workers=False,
-                          prefetch_factor=4 if workers else None)
+                          prefetch_factor=4 if workers else None, pin_memory=pin)
 
     def _out_of_budget(self) -> bool:
         t = self.config["train"]
@@ -275,13 +336,17 @@ class Trainer:
 
     def train_step(self, images: torch.Tensor, targets: Mapping[str, torch.Tensor]) -> dict[str, float]:
         """One optimiser step on a batch; returns the named loss parts, `lr` and (when clipping) `grad_norm`."""
-        self.net.train()
+        self.model.train()
         lr = self._set_lr()
         x = to_float(images.to(self.device, non_blocking=True))
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         tg = {k: v.to(self.device, non_blocking=True) for k, v in targets.items()}
-        with torch.autocast("cuda", enabled=self.use_amp):
-            raw = self.net(x)
+        with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.use_amp):
+            raw = self.model(x)
         total, parts = composite_loss(raw, tg, self.net.config.head, cfg.loss_config(self.config))
+        if self.dist.is_distributed:  # the global batch's loss parts, the same on every process
+            parts = dict(zip(parts, all_mean(self.dist, list(parts.values()))))
         if not math.isfinite(parts["total"]):
             raise self._diverged(f"loss became {parts['total']}")
         self._probe = (x, tg)
@@ -303,7 +368,7 @@ class Trainer:
         self.scaler.unscale_(self.optimizer)
         norm = torch.nn.utils.clip_grad_norm_(self.net.parameters(), clip)
         parts["grad_norm"] = float(norm)
-        if not math.isfinite(parts["grad_norm"]) and not self.use_amp:
+        if not math.isfinite(parts["grad_norm"]) and not self.scaler.is_enabled():
             raise self._diverged(f"gradient norm became {parts['grad_norm']}")
 
     def run(self) -> dict[str, Any]:
@@ -317,10 +382,12 @@ class Trainer:
         while self.epoch < epochs and not stopped:
             stopped = self._train_epoch()
             self._close_epoch(stopped)
-            if self._validation_due(stopped):
+            if self._validation_due(stopped) and self.dist.is_main:
                 last_val = self.validate()
                 self.save(self.out / "last.pt")
+            barrier(self.dist)  # the next epoch's clock starts on every process after rank 0's validation
         self.write_plots()
+        barrier(self.dist)  # rank 0's last checkpoint is written when every process returns
         return last_val
 
     def _train_epoch(self) -> bool:
@@ -340,11 +407,11 @@ class Trainer:
         for images, targets, _ in self._loader():
             parts = self.train_step(images, targets)
             now = time.perf_counter()
-            self.train_seconds += now - t_last
+            self.train_seconds += all_max(self.dist, now - t_last)  # one clock for all processes
             t_last = now
             self.step += 1
             self.epoch_step += 1
-            self.images_seen += len(images)
+            self.images_seen += len(images) * self.dist.world_size
             window.add(parts)
             bar.update(1)
             bar.set_postfix_str(f"loss {parts['total']:.3f}, lr {parts['lr']:.2g}, "
@@ -354,6 +421,7 @@ class Trainer:
                 self._log_train(window.take_mean())
             if ckpt_every and self.step % ckpt_every == 0:
                 self.save(self.out / "last.pt")
+                barrier(self.dist)
                 t_last = time.perf_counter()  # checkpoint writing is not training time
             if self._out_of_budget():
                 stopped = True
@@ -475,7 +543,9 @@ class Trainer:
 
     # ---- plots -----------------------------------------------------------
     def write_plots(self) -> None:
-        """loss.png and ap.png of the run so far (see `pifhands.training.log.write_plots`)."""
+        """loss.png and ap.png of the run so far (see `pifhands.training.log.write_plots`); rank 0 only."""
+        if not self.dist.is_main:
+            return
         try:
             write_plots(self.log_path, self.out)
         except Exception as exc:  # plotting must never fail a finished run
