@@ -11,7 +11,8 @@ default). Ground-truth 2D: each labelled joint (v > 0) at its exact position, co
 Per keypoint model (hand, body-mpii) it reports: the share of labelled keypoints that got a
 finite 3D position or an explicit status; the statuses; the mean / median 3D error of the joints
 the depth map shows (ground truth `keypoints_3d_occluded` 0) that were accepted (measured or
-filled), with the surface correction and without it (the uncorrected bias: mean z error); the
+filled), with the surface correction and without it (the raw surface read back-projected; its
+mean z error is the uncorrected surface bias); the
 error of every depth-visible joint whatever its status; the occluded joints: how many, the share
 flagged (status occluded or rejected), the share of flags that are right; error by joint and a
 PCK-3D curve (0-50 mm). With --checkpoint, the same scenes end to end: the network's 2D
@@ -42,15 +43,18 @@ def scenes(n: int, config) -> list:
     return [generate_rgbd_scene(cfg, (cfg.val_seed, i), config) for i in range(n)]
 
 
-def gt_lift(rgbds: list, model: str, correction: bool) -> dict:
-    """Arrays over all labelled keypoints of all instances: error, z error, status, occluded, depth, joint index."""
+def gt_lift(rgbds: list, model: str) -> dict:
+    """Arrays over all labelled keypoints of all instances: error, z error, status, occluded, depth, joint index,
+    and the error and z error of the raw surface read (no surface correction)."""
+    from pifhands.depth.camera import back_project
     from pifhands.depth.config import LiftConfig
     from pifhands.depth.lifting import lift_keypoints
     from pifhands.skeletons import get_model
     from pifhands.synthetic.depth import rgbd_to_sample
 
     km = get_model(model)
-    cols = {k: [] for k in ("err", "dz", "status", "occluded", "z", "joint", "finite", "pred", "gt")}
+    cols = {k: [] for k in ("err", "dz", "raw_err", "raw_dz", "status", "occluded", "z", "joint", "finite", "pred",
+                            "gt")}
     for i, r in enumerate(rgbds):
         s = rgbd_to_sample(r, model, i + 1, f"{i:06d}.jpg")
         if not s.annotations:
@@ -60,8 +64,11 @@ def gt_lift(rgbds: list, model: str, correction: bool) -> dict:
         occ = np.stack([np.asarray(a.extra["keypoints_3d_occluded"]) for a in s.annotations]).astype(bool)
         inp = kps.copy()
         inp[..., 2] = (kps[..., 2] > 0).astype(float)
-        res = lift_keypoints(inp, r.depth_mm, r.intrinsics, km, LiftConfig(surface_correction=correction))
+        res = lift_keypoints(inp, r.depth_mm, r.intrinsics, km, LiftConfig())
         lab = kps[..., 2] > 0
+        raw = back_project(kps[lab][:, :2], res.surface_mm[lab], r.intrinsics)
+        cols["raw_err"].append(np.linalg.norm(raw - gt[lab], axis=1))
+        cols["raw_dz"].append(res.surface_mm[lab] - gt[..., 2][lab])
         cols["err"].append(np.linalg.norm(res.points - gt, axis=2)[lab])
         cols["dz"].append((res.points[..., 2] - gt[..., 2])[lab])
         cols["status"].append(res.status[lab])
@@ -76,8 +83,8 @@ def gt_lift(rgbds: list, model: str, correction: bool) -> dict:
     return out
 
 
-def summarise(a: dict, b: dict, model: str) -> dict:
-    """The figures of one model: `a` with the surface correction, `b` without."""
+def summarise(a: dict, model: str) -> dict:
+    """The figures of one model."""
     from pifhands.depth.lifting import FILLED, MEASURED, OCCLUDED, REJECTED, STATUSES
     from pifhands.evaluation.metrics3d import pck_curves
     from pifhands.skeletons import get_model
@@ -109,8 +116,8 @@ def summarise(a: dict, b: dict, model: str) -> dict:
         "visible_accepted": int(va.sum()),
         "visible_accepted_mean_error_mm": round(float(a["err"][va].mean()), 2),
         "visible_accepted_median_error_mm": round(float(np.median(a["err"][va])), 2),
-        "visible_accepted_mean_error_uncorrected_mm": round(float(b["err"][va].mean()), 2),
-        "uncorrected_surface_bias_z_mm": round(float(b["dz"][va].mean()), 2),
+        "visible_accepted_mean_error_uncorrected_mm": round(float(a["raw_err"][va].mean()), 2),
+        "uncorrected_surface_bias_z_mm": round(float(a["raw_dz"][va].mean()), 2),
         "corrected_bias_z_mm": round(float(a["dz"][va].mean()), 2),
         "visible_all_mean_error_mm": round(float(np.nanmean(a["err"][visible])), 2),
         "visible_all_median_error_mm": round(float(np.nanmedian(a["err"][visible])), 2),
@@ -160,7 +167,7 @@ def end_to_end(rgbds: list, checkpoint: str, model_hint: str | None) -> dict:
             "parts_depth_visible": {k: brief(v) for k, v in report.get("parts_depth_visible", {}).items()}}
 
 
-def figures(result: dict, hand_run: dict, out: Path) -> list[Path]:
+def figures(result: dict, hand_run: dict, out: Path, example=None) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -170,6 +177,15 @@ def figures(result: dict, hand_run: dict, out: Path) -> list[Path]:
 
     out.mkdir(parents=True, exist_ok=True)
     written = []
+    if example is not None:  # the first scene: image and depth map side by side
+        fig, axes = plt.subplots(1, 2, figsize=(9, 4.6), dpi=72)
+        axes[0].imshow(example.scene.image)
+        shown = axes[1].imshow(example.depth_mm / 1000.0, cmap="turbo_r")
+        fig.colorbar(shown, ax=axes[1], fraction=0.046, label="depth (m); white: no reading")
+        for a, title in zip(axes, ("bench val image 0", "its depth map (radii +-20 %, 20 % holes, 1 mm noise)")):
+            a.set_title(title, fontsize=9)
+            a.axis("off")
+        written.append(save_figure(fig, out / "depth_rgbd_bench_0.png", tight_layout=True))
     h = result["variants"]["flat_1mm"]["hand"]
     g = result["variants"]["growing_1mm_at_1m"]["hand"]
     fig, ax = plt.subplots(figsize=(9, 3.6))
@@ -238,7 +254,7 @@ def main() -> int:
     ap.add_argument("--figures", help="folder for the PNG figures")
     args = ap.parse_args()
     result = {"images": args.images, "world": {}, "variants": {}}
-    hand_run = None
+    hand_run = example = None
     t0 = time.perf_counter()
     for key, growth in (("flat_1mm", 0.0), ("growing_1mm_at_1m", 2.0)):
         config = DepthWorldConfig(radius_mode="extreme", radius_error=0.2, hole_share=0.2, noise_mm_at_1m=1.0,
@@ -247,15 +263,15 @@ def main() -> int:
         rgbds = scenes(args.images, config)
         result["variants"][key] = {}
         for model in MODELS:
-            a, b = gt_lift(rgbds, model, True), gt_lift(rgbds, model, False)
-            result["variants"][key][model] = summarise(a, b, model)
+            a = gt_lift(rgbds, model)
+            result["variants"][key][model] = summarise(a, model)
             if key == "flat_1mm" and model == "hand":
-                hand_run = a
+                hand_run, example = a, rgbds[0]
         if args.checkpoint and key == "flat_1mm":
             result["end_to_end"] = end_to_end(rgbds, args.checkpoint, None)
     result["seconds"] = round(time.perf_counter() - t0, 1)
     if args.figures:
-        result["figures"] = [str(p) for p in figures(result, hand_run, Path(args.figures))]
+        result["figures"] = [str(p) for p in figures(result, hand_run, Path(args.figures), example)]
     text = json.dumps(result, indent=1)
     if args.json_out:
         from pifhands._util.atomic import write_text_atomic
