@@ -84,3 +84,46 @@ def test_lift_bad_inputs_write_nothing(tmp_path):
     assert main(["lift", str(pred), "--depth", str(tmp_path / "nowhere"), "--intrinsics", str(cam),
                  "-o", str(out)]) == 2
     assert not out.exists()
+
+
+def test_a_predict_record_is_lifted_and_its_image_size_checked(tmp_path):
+    from pifhands.depth.results import lift_predictions
+
+    pred, _ = _setup(tmp_path)
+    entry = json.loads(pred.read_text())[0]
+    record = {"image": "/x/img1.jpg", "file_name": "img1.jpg", "width": 240, "height": 200, "model": "hand",
+              "annotations": [{k: v for k, v in entry.items() if k != "file_name"}]}
+    out = lift_predictions(record, tmp_path / "depth", Intrinsics(400, 400, 80, 60))
+    assert "file_name" not in out["annotations"][0] and len(out["annotations"][0]["keypoints_3d"]) == 63
+    with pytest.raises(UserError):  # a depth map of another size than the record's image
+        lift_predictions({**record, "width": 320}, tmp_path / "depth", Intrinsics(400, 400, 80, 60))
+
+
+def test_predict_checks_the_depth_maps_before_loading_a_network(tmp_path):
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "a.jpg"), np.zeros((8, 8, 3), np.uint8))
+    (tmp_path / "depth").mkdir()
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps({"fx": 1, "fy": 1, "cx": 0, "cy": 0}))
+    args = ["predict", str(tmp_path / "a.jpg"), "--checkpoint", str(tmp_path / "none.pt"), "-o", str(tmp_path / "o")]
+    assert main(args + ["--depth", str(tmp_path / "depth"), "--intrinsics", str(cam)]) == 2  # no a.png
+    assert main(args + ["--depth", str(tmp_path / "depth")]) == 2  # --intrinsics missing
+
+
+def test_3d_scores_of_the_ground_truth_itself_are_zero():
+    from dataclasses import replace as dc_replace
+
+    from pifhands.evaluation.depth3d import score_3d
+    from pifhands.synthetic.config import PRESETS
+    from pifhands.synthetic.depth import generate_rgbd_scene, rgbd_to_sample
+
+    cfg = dc_replace(PRESETS["bench"], width=240, height=240, people=(1, 1), upper_body_share=1.0,
+                     hand_size_upper=(60.0, 80.0))
+    sample = rgbd_to_sample(generate_rgbd_scene(cfg, (5, 0)), "hand", 1, "000000.jpg")
+    preds = {1: [dc_replace(a, score=0.9, extra=dict(a.extra)) for a in sample.annotations]}
+    report = score_3d([sample], preds, "hand")
+    assert report["n_instances"] == len(sample.annotations) > 0
+    m = report["parts"]["hand"]
+    assert m["absolute"]["mpjpe"] < 1e-3 and m["absolute"]["auc"]["0_50"] > 0.94
+    assert m["root_relative"]["mpjpe"] < 1e-3
