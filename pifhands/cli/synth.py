@@ -133,6 +133,10 @@ def _print_summary(info: dict[str, Any], out: Path, layout: str, share: float, e
     print(f"hands {st['hands']}, touching another hand: {100 * st['hands_touching_share']:.1f} %, "
           f">= 32 px: {100 * st['hands_ge32_share']:.1f} %, median size {st['hand_size_median']:.1f} px")
     print(f"occluded keypoints: {100 * st['occluded_keypoint_share']:.1f} %")
+    if "depth_config" in info:
+        d = info["depth_config"]
+        print(f"depth: {out / 'depth'} (16-bit PNG, mm; holes {100 * d['hole_share']:.0f} %, noise "
+              f"{d['noise_mm_at_1m']} mm at 1 m), camera {out / 'intrinsics.json'}, 3D ground truth in the annotations")
 
 
 def run(args: argparse.Namespace) -> int:
