@@ -92,6 +92,13 @@ def plot_curve(curve: list[dict[str, Any]], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+#: the image scale per world: the sign world's hands (55-165 px, median ~90) do not fit the recipes'
+#: 129-px training crops at scale 1. Measured 2026-12-20, hand on sign, 20 min (loaded machine):
+#: scale 1.0 paired 153/289 val hands, scene-only hand PCK@0.2 0.078 (0.201 with zoom);
+#: scale 0.5 paired 256/289, 0.172 (0.317 with zoom).
+PRESET_SCALE = {"sign": 0.5}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", default="hand-body-nzl")
@@ -129,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         config["hand_zoom"].update(enabled=True, share=args.zoom_share)
     if args.no_hand_zoom:
         config["hand_zoom"]["enabled"] = False
-    cfg.apply_overrides(config, args.overrides)
+    config["augment"]["base_scale"] = PRESET_SCALE.get(args.preset, config["augment"]["base_scale"])
+    cfg.apply_overrides(config, args.overrides)  # --set augment.base_scale=... still wins
     plan = zoom_plan(config)
     # the trainer gives the scene network its share of max_minutes (training.zoom.ZoomPlan)
     config["train"].update(max_minutes=args.minutes, epochs=10_000, seed=0, val_images=0, val_every=10**6,
@@ -184,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.perf_counter()
     result: dict[str, Any] = {
         "model": args.model, "preset": args.preset, "minutes": args.minutes, "device": args.device,
+        "base_scale": scale, "overrides": list(args.overrides),
         "scene_train_minutes": round(scene_train_minutes, 2), "images_seen": trainer.images_seen,
         "steps": trainer.step, "epochs": trainer.epoch, "n_val_images": len(val),
         "generation_seconds": round(t_gen, 1), "backbone": config["network"]["backbone"], "out": str(out),
