@@ -1,6 +1,6 @@
 """Depth lifting on the RGB-D synthetic world: ground-truth 2D first, then a trained 2D network end to end.
 
-    python benchmarks/depth_lift.py --images 20 --json out.json [--checkpoint last.pt] [--figures docs/images]
+    python benchmarks/depth_lift.py --images 20 --json [out.json] [--checkpoint last.pt] [--figures docs/images]
 
 The scenes are the bench world's val images with depth (`pifhands.synthetic.depth`): every body
 part's capsule radii exactly 20 % above or below the surface offsets the lifter assumes
@@ -250,7 +250,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--images", type=int, default=20)
     ap.add_argument("--checkpoint", help="a trained 2D checkpoint for the end-to-end part")
-    ap.add_argument("--json", dest="json_out", help="write the results here")
+    ap.add_argument("--json", dest="json_out", nargs="?", const="-", metavar="FILE",
+                    help="the results as JSON: to FILE, or to standard output without one")
     ap.add_argument("--figures", help="folder for the PNG figures")
     args = ap.parse_args()
     result = {"images": args.images, "world": {}, "variants": {}}
@@ -273,6 +274,9 @@ def main() -> int:
     if args.figures:
         result["figures"] = [str(p) for p in figures(result, hand_run, Path(args.figures), example)]
     text = json.dumps(result, indent=1)
+    if args.json_out == "-":
+        print(text)
+        return 0
     if args.json_out:
         from pifhands._util.atomic import write_text_atomic
         write_text_atomic(args.json_out, text)
