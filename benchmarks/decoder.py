@@ -2,7 +2,7 @@
 
     python benchmarks/decoder.py [--json] [--scenes 5] [--repeats 15] [--peer-python PATH]
 
-For `hand` and `hand-body-nzl`, and bench-preset 641x641 scenes with 1, 6 and 20 people, the
+For `hand` and `hand-body-nzl`, and bench-preset 641x641 scenes with 1, 6, 20 and 40 people, the
 ground truth is encoded to fields (stride 8), a background level drawn from U(0.01, 0.05) is
 added to every confidence channel, and both decoders decode those fields with the same
 thresholds (the recipe's, see configs/). The peer runs in its own virtual environment
@@ -33,7 +33,7 @@ from pifhands.synthetic import scene as synthetic  # noqa: E402
 from pifhands.annotations.sample import Annotation  # noqa: E402
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig  # noqa: E402
 from pifhands.evaluation.coco import evaluate_oks  # noqa: E402
-from pifhands.fields.encoder import encode_sample
+from pifhands.fields.encoder import encode_sample  # noqa: E402
 from pifhands.fields.oracle import targets_to_fields  # noqa: E402
 from pifhands.training.recipe import decoder_config_for  # noqa: E402
 from pifhands.skeletons import get_model  # noqa: E402
@@ -148,7 +148,7 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=15, help="timed decodes per scene")
     parser.add_argument("--rounds", type=int, default=3, help="alternations of ours and the peer per row")
     parser.add_argument("--models", nargs="+", default=["hand", "hand-body-nzl"])
-    parser.add_argument("--people", nargs="+", type=int, default=[1, 6, 20])
+    parser.add_argument("--people", nargs="+", type=int, default=[1, 6, 20, 40])
     parser.add_argument("--peer-python", help=f"python of the OpenPifPaf venv (default: ${PEER_ENV}; "
                                               "neither: no peer row)")
     args = parser.parse_args()

@@ -38,14 +38,12 @@ Steps (each in the module named in brackets; `CompositeFieldDecoder` composes th
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from pifhands.annotations.sample import Annotation
 from pifhands.decoder.config import FIT_MIN_JOINTS, MERGE_MAX_HOPS, DecoderConfig
 from pifhands.decoder.fragments import gap_paths, merge_fragments
-from pifhands.decoder.growth import Grown, grow_all, prepare, seeds
+from pifhands.decoder.growth import Grown, grow
 from pifhands.decoder.scoring import scored_annotations
 from pifhands.decoder.skeleton import SkeletonTables
 from pifhands.skeletons import KeypointModel, get_model
@@ -79,17 +77,7 @@ class CompositeFieldDecoder:
         cif = np.asarray(cif, dtype=np.float32)
         caf = np.asarray(caf, dtype=np.float32)
         self._check_fields(cif, caf)
-        t0 = time.perf_counter()
-        index, votes = prepare(cif, caf, self.stride, self.config)
-        seed_list = seeds(index, votes, self.config.seed_threshold, self.skeleton.weights)
-        t1 = time.perf_counter()
-        instances, seed_scores = grow_all(cif, index, seed_list, self.skeleton, self.config)
-        order = [s for s, _, _, _ in seed_list]
-        monotone = all(a >= b for a, b in zip(order, order[1:]))
-        gh, gw = index.grid
-        extent = ((gw - 1) * self.stride, (gh - 1) * self.stride)
-        timing = {"prepare_ms": (t1 - t0) * 1e3, "grow_ms": (time.perf_counter() - t1) * 1e3}
-        return Grown(instances, seed_scores, self.config.seed_threshold, monotone, extent, timing)
+        return grow(cif, caf, self.stride, self.skeleton, self.config)
 
     def finish(self, grown: Grown, seed_threshold: float | None = None, keep_all: bool = False) -> list[Annotation]:
         """Steps 4-5 on grown instances; a `seed_threshold` above the one they grew with keeps

@@ -102,13 +102,20 @@ def keypoint_nms(data: np.ndarray, scales: np.ndarray, min_radius: float) -> Non
     Instances come best first; a keypoint covers those within its scale (at least `min_radius`).
     """
     conf = data[:, :, 2]
+    n, k = conf.shape
     alive = conf > 0  # (N, K); suppressed keypoints still suppress lower ones, as they stand
     radius2 = np.maximum(scales, min_radius) ** 2
+    above = np.tri(n, k=-1, dtype=bool)[:, :, None]  # [j, i]: i ranks above j
     suppressed = np.zeros_like(alive)
-    for t in np.nonzero(alive.sum(axis=0) > 1)[0]:
-        idx = np.nonzero(alive[:, t])[0]  # instances holding type t, best first
-        xy = data[idx, t, :2]
-        d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)  # [j, i]
-        near = np.tril(d2 < radius2[idx, t][None, :], k=-1)  # i ranks above j and covers it
-        suppressed[idx[near.any(axis=1)], t] = True
+    step = max(1, _NMS_CHUNK // max(n * n, 1))  # types per batch, to bound the (N, N, types) arrays
+    for t0 in range(0, k, step):
+        t = slice(t0, t0 + step)
+        xy = data[:, t, :2]
+        d2 = ((xy[:, None] - xy[None, :]) ** 2).sum(axis=3)  # [j, i, type]
+        near = (d2 < radius2[None, :, t]) & alive[None, :, t] & above
+        suppressed[:, t] = near.any(axis=1) & alive[:, t]
     conf[suppressed] = 0.0
+
+
+#: elements of the pairwise arrays keypoint NMS builds at once
+_NMS_CHUNK = 1 << 20
