@@ -4,8 +4,10 @@ Modules, in the order of the algorithm (described step by step in `greedy`):
 
 - `config`: `DecoderConfig` (the knobs) and the fixed constants of the rules;
 - `skeleton`: what is computed once per keypoint model (bone arrays, adjacency, hop distances);
-- `cells`: field cells as lookup keys, and the CIF vote map (step 1);
-- `growth`: seeds, the CAF index and growing instances along the bones (steps 2-3), `Grown`;
+- `cells`: field cells as lookup keys, the two ways rows are filed by them, and the CIF vote map (step 1);
+- `growth`: the vote map, seeds and growing instances along the bones (steps 1-3), `Grown`, with
+  `onebyone` (seed after seed, plain Python: few instances, skeletons with cycles) and `waves`
+  (crowds: many seeds at once, every connection of a step in one vectorised batch);
 - `fragments`: joining fragments split apart by missing joints (step 4);
 - `scoring`: instance scores, keypoint NMS, thresholds and the fitted pose (steps 4-5);
 - `greedy`: `CompositeFieldDecoder` and `decode`, which compose the steps.
