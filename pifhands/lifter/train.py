@@ -78,8 +78,10 @@ def validation_mm(net: torch.nn.Module, x: torch.Tensor, y: torch.Tensor, bone_m
 
 def train_lifter(lifter: LifterConfig = LifterConfig(), train: TrainConfig = TrainConfig(),
                  synth: SynthConfig = SynthConfig(), model: str = "hand",
-                 progress: Callable[[int, float, float], None] | None = None) -> TrainResult:
-    """Train one lifter network; `progress(step, fraction_of_budget, loss)` is called as it goes."""
+                 progress: Callable[[int, float, float], None] | None = None,
+                 should_stop: Callable[[], bool] | None = None) -> TrainResult:
+    """Train one lifter network; `progress(step, fraction_of_budget, loss)` is called as it goes;
+    `should_stop()` True ends the training early (the network so far is validated and kept)."""
     torch.manual_seed(train.seed)
     km = get_model(model)
     idx = HandIndex.of(km)
@@ -99,7 +101,7 @@ def train_lifter(lifter: LifterConfig = LifterConfig(), train: TrainConfig = Tra
         frac = used / budget if budget > 0 else 1.0
         if train.max_steps is not None:
             frac = max(frac, step / train.max_steps) if budget > 0 else step / train.max_steps
-        if frac >= 1.0:
+        if frac >= 1.0 or (should_stop is not None and should_stop()):
             break
         for g in opt.param_groups:  # cosine decay over the budget, a short warm-up
             g["lr"] = train.lr * min(1.0, (step + 1) / 100) * 0.5 * (1.0 + math.cos(math.pi * min(frac, 1.0)))
