@@ -136,3 +136,26 @@ def test_a_global_batch_that_does_not_split_is_refused():
     with pytest.raises(UserError, match="multiple of 4"):
         per_process_batch(6, DistContext(world_size=4, backend="gloo"))
     assert per_process_batch(6, DistContext()) == 6
+
+
+def test_mixed_precision_settings_and_the_process_environment(caplog):
+    from pifhands.cli.main import build_parser
+    from pifhands.cli.train import build_config
+    from pifhands.training.distributed import init_from_env
+    from pifhands.training.trainer import autocast_dtype
+
+    cpu = torch.device("cpu")
+    assert autocast_dtype(True, cpu) is None  # the default recipe's amp stays off on CPUs
+    assert autocast_dtype(False, torch.device("cuda")) is None
+    assert autocast_dtype(True, torch.device("cuda")) == torch.float16
+    assert autocast_dtype("bf16", cpu) == torch.bfloat16
+    assert autocast_dtype("fp16", cpu) is None and "float32" in caplog.text
+    with pytest.raises(UserError, match="fp16 or bf16"):
+        autocast_dtype("fp8", cpu)
+    args = build_parser().parse_args(["train", "--out", "x", "--amp", "off", "--channels-last", "--max-steps", "3"])
+    config = build_config(args)
+    assert (config["optim"]["amp"], config["train"]["channels_last"], config["train"]["max_steps"]) == (False, True, 3)
+    assert init_from_env("cpu", env={}) == DistContext()  # not under torchrun: one process, nothing joined
+    assert init_from_env("cpu", env={"WORLD_SIZE": "1", "RANK": "0"}) == DistContext()
+    with pytest.raises(UserError, match="MASTER_ADDR"):
+        init_from_env("cpu", env={"WORLD_SIZE": "2", "RANK": "1"})
