@@ -127,8 +127,11 @@ def format_3d(report: Mapping) -> str:
         for variant in ("absolute", "root_relative", "procrustes"):
             if variant in m:
                 v = m[variant]
+                if not np.isfinite(v["mpjpe"]):
+                    cells.append(f"{variant}: no joint lifted ({v['n_missed']} missed)")
+                    continue
                 cells.append(f"{variant} MPJPE {v['mpjpe']:.1f} mm (AUC 0-50 {v['auc']['0_50']:.3f}, "
-                             f"20-50 {v['auc']['20_50']:.3f})")
+                             f"20-50 {v['auc']['20_50']:.3f}; {v['n_missed']} of {v['n_joints']} joints missed)")
         lines.append(f"  {name}: " + "; ".join(cells))
     if report.get("statuses_of_labelled_joints"):
         total = sum(report["statuses_of_labelled_joints"].values())
