@@ -107,6 +107,9 @@ def test_bank_and_training_learn_joint_positions():
     net, run = train_zoom(bank, config, steps=60, seed=0)
     assert run.steps == 60 and run.crops_seen == 60 * 12
     assert error(net) < 0.6 * error(start)
+    # a time budget already spent (the crop cutting used the whole share) ends at once, never hangs
+    spent, run0 = train_zoom(bank, config, minutes=0.0, seed=0)
+    assert run0.steps == 0 and error(spent) == error(start)
 
 
 def test_hands_without_enough_labels_are_not_crops():

@@ -161,7 +161,9 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
             next_eval += evaluate_every * 60
             paused += time.perf_counter() - t_eval
             continue
-        frac = max(elapsed / budget if budget else 0.0, run.steps / steps if steps else 0.0)
+        # a budget of 0 (the crop cutting used the whole share) is spent, not "no budget"
+        by_time = 0.0 if budget is None else (elapsed / budget if budget > 0 else 1.0)
+        frac = max(by_time, run.steps / steps if steps else 0.0)
         if frac >= 1.0:
             break
         warm = min(1.0, (run.steps + 1) / max(1, config.warmup_steps))
