@@ -6,7 +6,6 @@ Points are in millimetres in the camera frame: x right, y down, z forward (away 
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,15 +101,10 @@ def intrinsics_from_dict(data: Any, source: str = "intrinsics") -> Intrinsics:
 
 def read_intrinsics(path: str | Path) -> Intrinsics:
     """Read an intrinsics JSON file; a missing or malformed file raises a one-line UserError."""
+    from pifhands._util.json_file import read_json
+
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"intrinsics file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(f"cannot read intrinsics file {path}: {e}") from None
-    except json.JSONDecodeError as e:
-        raise UserError(f"intrinsics file {path} is not valid JSON: {e.msg} (line {e.lineno})") from None
+    data = read_json(path, "intrinsics file")
     return intrinsics_from_dict(data, source=str(path))
 
 

@@ -10,7 +10,6 @@ unknown) and `keypoints_3d_status` (one of `lifting.STATUSES` per keypoint).
 """
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from pifhands._util.atomic import write_json_atomic
+from pifhands._util.json_file import read_json
 from pifhands.annotations.sample import Annotation
 from pifhands.depth.camera import Intrinsics
 from pifhands.depth.config import LiftConfig
@@ -190,14 +190,7 @@ def lift_file(predictions: str | Path, depth: str | Path, intr: Intrinsics, out:
     predictions, out = Path(predictions), Path(out)
     if out.resolve() == predictions.resolve():
         raise UserError(f"the output {out} is the predictions file itself; write the lifted results elsewhere")
-    try:
-        data = json.loads(predictions.read_text())
-    except FileNotFoundError:
-        raise UserError(f"predictions file {predictions} does not exist") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(f"cannot read predictions file {predictions}: {e}") from None
-    except json.JSONDecodeError as e:
-        raise UserError(f"predictions file {predictions} is not valid JSON: {e.msg} (line {e.lineno})") from None
+    data = read_json(predictions, "predictions file")
     lifted = lift_predictions(data, depth, intr, config, model, where=str(predictions))
     try:
         write_json_atomic(out, lifted)

@@ -1,7 +1,6 @@
 """The keypoint model: one plain-data description read by encoders, losses, decoder, drawing and metrics."""
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -247,16 +246,9 @@ def _from_dict(data: Mapping[str, Any]) -> KeypointModel:
 
 def load(path: str | Path) -> KeypointModel:
     """Read a keypoint model from a JSON file."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise KeypointModelError(f"keypoint model file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise KeypointModelError(f"cannot read keypoint model file {path}: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise KeypointModelError(f"keypoint model file {path} is not valid JSON: {exc}") from None
-    return from_dict(data)
+    from pifhands._util.json_file import read_json
+
+    return from_dict(read_json(path, "keypoint model file", KeypointModelError))
 
 
 def _palette(n: int) -> list[str]:
