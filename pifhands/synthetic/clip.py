@@ -23,8 +23,8 @@ import numpy as np
 from pifhands.skeletons import get_model
 from pifhands.synthetic.body import Figure, plan_scene
 from pifhands.synthetic.config import SceneConfig
-from pifhands.synthetic.render import PART_LEFT, draw_body, draw_hand, finish, owner_id, render_background
-from pifhands.synthetic.scene import Scene, _seed_list, _visibility
+from pifhands.synthetic.render import render_background
+from pifhands.synthetic.scene import Scene, _seed_list, paint_scene
 
 
 @dataclass(frozen=True)
@@ -119,16 +119,7 @@ def figures_at(plan: ClipPlan, t: int, motion: ClipMotion) -> list[Figure]:
 def render_frame(figs: list[Figure], background: np.ndarray, config: SceneConfig, rng: np.random.Generator,
                  seed: object) -> Scene:
     """One frame drawn like `generate_scene` draws a still: bodies, hands in front, camera effects."""
-    img = background.copy()
-    own = np.zeros((config.height, config.width), np.uint16)
-    for p, fig in enumerate(figs):
-        draw_body(img, own, fig, p, with_hands=not fig.hands_front)
-    for p, fig in enumerate(figs):
-        if fig.hands_front:
-            for side in fig.hand_order:
-                draw_hand(img, own, fig, side, owner_id(p, PART_LEFT + side))
-    image = finish(rng, config, img)
-    return Scene(image=image, people=_visibility(figs, own), config=config, seed=seed, owner=own, figures=figs)
+    return paint_scene(figs, background.copy(), config, rng, seed)
 
 
 def generate_clip(config: SceneConfig, seed: int, n_frames: int, motion: ClipMotion = ClipMotion()

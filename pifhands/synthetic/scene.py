@@ -144,6 +144,12 @@ def generate_scene(config: SceneConfig, seed: int | Sequence[int]) -> Scene:
     people_rng, bg_rng, fx_rng = (np.random.default_rng(s) for s in seq.spawn(3))
     figs = plan_scene(people_rng, config)
     img = render_background(bg_rng, config)
+    return paint_scene(figs, img, config, fx_rng, seed)
+
+
+def paint_scene(figs: list[Figure], img: np.ndarray, config: SceneConfig, fx_rng: np.random.Generator,
+                seed: object) -> Scene:
+    """Draw the figures onto `img` (bodies, then the hands held in front), apply the camera effects."""
     own = np.zeros((config.height, config.width), np.uint16)
     for p, fig in enumerate(figs):
         draw_body(img, own, fig, p, with_hands=not fig.hands_front)
