@@ -52,7 +52,7 @@ class FieldsModule(nn.Module):
 
     def forward(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = pixels.permute(0, 3, 1, 2).float() / 255.0
-        fields = self.net.decode(self.net(x))
+        fields = self.net.fields(x)  # the network contract the predictor has always used
         return fields["cif"], fields["caf"]
 
 
