@@ -172,6 +172,16 @@ def checkpoint_recipe(path: str) -> dict[str, Any]:
     return dict(checkpoint_meta(path).get("config") or {})
 
 
+def predictor_from_args(args: argparse.Namespace, device: str, batch_size: int):
+    """The Predictor of `predict` (images or video): the checkpoint, its thresholds, size, backend, zoom."""
+    from pifhands.inference.predictor import Predictor
+
+    decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
+    return Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
+                     batch_size=batch_size, device=device, hand_zoom=args.hand_zoom,
+                     backend=args.backend, onnx_model=args.onnx)
+
+
 def set_threads(args: argparse.Namespace) -> None:
     if getattr(args, "threads", None):
         import torch

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Iterable
 
 from pifhands.errors import UserError
-from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, checkpoint_recipe, decoder_config_from_args, positive_float,
-                                 positive_int, print_table)
+from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, positive_float, positive_int,
+                                 predictor_from_args, print_table)
 from pifhands.cli.predict_video import add_video_arguments, is_video_request, run_video
 
 LOG = logging.getLogger(__name__)
@@ -295,7 +295,6 @@ def _plural(n: int, word: str) -> str:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from pifhands.inference.predictor import Predictor
     from pifhands.network.checkpoint import resolve_device
 
     if is_video_request(args):
@@ -312,11 +311,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"no images found in {' '.join(args.paths)}")
     names = output_names(paths)
     lift = _learned_lifting(args, _depth_lifting(args, paths))
-    # thresholds: the command line, then the checkpoint's recipe for --dataset
-    decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
-    predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
-                          batch_size=args.batch_size, device=str(device), hand_zoom=args.hand_zoom,
-                          backend=args.backend, onnx_model=args.onnx)
+    predictor = predictor_from_args(args, str(device), args.batch_size)
     model = predictor.model
     done = skipped = instances = 0
     stopped: _WriteStopped | None = None

@@ -28,8 +28,7 @@ def is_video_request(args: argparse.Namespace) -> bool:
 def run_video(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from pifhands.cli.common import checkpoint_recipe, decoder_config_from_args
-    from pifhands.inference.predictor import Predictor
+    from pifhands.cli.common import predictor_from_args
     from pifhands.network.checkpoint import resolve_device
     from pifhands.video.frames import VIDEO_SUFFIXES, FrameSource, VideoSink
     from pifhands.video.run import predict_video
@@ -51,10 +50,7 @@ def run_video(args: argparse.Namespace) -> int:
             raise UserError(f"-o/--json-output {json_dir} is a file, not a folder")
         json_dir.mkdir(parents=True, exist_ok=True)
         jsonl = json_dir / f"{name}.jsonl"
-    decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
-    predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
-                          batch_size=1, device=str(device), hand_zoom=args.hand_zoom,
-                          backend=args.backend, onnx_model=args.onnx)
+    predictor = predictor_from_args(args, str(device), 1)
     sink = None
     first = None
     frames = iter(source)
