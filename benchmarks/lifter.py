@@ -34,12 +34,18 @@ sys.path.insert(0, str(ROOT))
 TEST_SEED = 7_000_001
 
 
-#: benchmark variants: name -> (network kind, per-joint modulation, learnable adjacency offset)
-VARIANTS = {"graph": ("graph", True, True), "mlp": ("mlp", False, False),
-            "graph_plain": ("graph", False, False)}
+#: benchmark variants: name -> LifterConfig settings besides the size
+VARIANTS = {"graph": {"kind": "graph", "per_joint": True, "learn_adjacency": True},
+            "mlp": {"kind": "mlp", "per_joint": False, "learn_adjacency": False},
+            "graph_plain": {"kind": "graph", "per_joint": False, "learn_adjacency": False},
+            # a weight matrix per joint (no sharing) with the adjacency offset
+            "graph_jw": {"kind": "graph", "learn_adjacency": True, "joint_weights": True},
+            # the graph network with a final fully connected correction from all joints' features
+            "graph_refine": {"kind": "graph", "per_joint": True, "learn_adjacency": True, "refine": True}}
 
 
-def _train(name: str, minutes: float, seed: int, out_dir: str, hidden: int, blocks: int) -> dict:
+def _train(name: str, minutes: float, seed: int, out_dir: str, hidden: int, blocks: int,
+           lr: float, batch_size: int) -> dict:
     import signal
 
     import torch
@@ -51,13 +57,14 @@ def _train(name: str, minutes: float, seed: int, out_dir: str, hidden: int, bloc
     from pifhands.lifter.network import LifterConfig
     from pifhands.lifter.train import TrainConfig, train_lifter
 
-    kind, per_joint, learn_adjacency = VARIANTS[name.partition("@")[0]]
-    res = train_lifter(LifterConfig(kind=kind, hidden=hidden, blocks=blocks, per_joint=per_joint,
-                                    learn_adjacency=learn_adjacency),
-                       TrainConfig(minutes=minutes, seed=seed, eval_every=250), should_stop=lambda: bool(stop))
+    cfg = LifterConfig(hidden=hidden, blocks=blocks, **VARIANTS[name.partition("@")[0]])
+    res = train_lifter(cfg,
+                       TrainConfig(minutes=minutes, seed=seed, eval_every=250, lr=lr, batch_size=batch_size), should_stop=lambda: bool(stop))
     path = Path(out_dir) / f"lifter_{name.replace('@', '_')}.pt"
     save_lifter(res.bundle, path)
-    return {"kind": name, "per_joint": per_joint, "learn_adjacency": learn_adjacency, "stopped_early": bool(stop), "hidden": hidden, "blocks": blocks, "path": str(path), "steps": res.steps,
+    return {"kind": name, "per_joint": cfg.per_joint, "learn_adjacency": cfg.learn_adjacency,
+            "joint_weights": cfg.joint_weights, "refine": cfg.refine, "parameters": sum(v.numel() for v in res.bundle.network().parameters()),
+            "stopped_early": bool(stop), "hidden": hidden, "blocks": blocks, "lr": lr, "batch_size": batch_size, "path": str(path), "steps": res.steps,
             "cpu_min": res.cpu_s / 60, "wall_min": res.wall_s / 60, "val_mpjpe_mm": res.val_mpjpe_gt_scale_mm,
             "curve": res.history}
 
@@ -144,6 +151,7 @@ def _score(paths: dict, test_hands: int, fixtures: Path | None) -> dict:
 
 
 def main() -> int:
+    from pifhands.lifter.train import TrainConfig
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--minutes", type=float, default=15.0, help="CPU minutes of training per network")
     p.add_argument("--seed", type=int, default=0)
@@ -152,12 +160,15 @@ def main() -> int:
     p.add_argument("--graph-blocks", type=int, default=3)
     p.add_argument("--mlp-hidden", type=int, default=64)
     p.add_argument("--mlp-blocks", type=int, default=4)
+    p.add_argument("--lr", type=float, default=TrainConfig.lr, help="peak learning rate (cosine to 0 over the budget)")
+    p.add_argument("--batch-size", type=int, default=TrainConfig.batch_size)
     p.add_argument("--fixtures", type=Path, default=ROOT.parent / "shared" / "fixtures" / "mmpose_samples")
     p.add_argument("--out-dir", type=Path, default=Path("outputs/lifter_bench"))
     p.add_argument("--sequential", action="store_true", help="train one network after the other")
     p.add_argument("--variants", default="graph,mlp",
                    help="networks to train, comma-separated: graph, mlp, graph_plain (a plain shared-weight "
-                        "graph convolution, no per-joint modulation or adjacency offset); NAME@HxB for another "
+                        "graph convolution, no per-joint modulation or adjacency offset), graph_jw (a weight matrix "
+                        "per joint), graph_refine (a final fully connected correction); NAME@HxB for another "
                         "size (hidden x blocks)")
     p.add_argument("--json", dest="json_out", type=Path, help="write the results here")
     args = p.parse_args()
@@ -174,10 +185,11 @@ def main() -> int:
             hidden, blocks = (int(v) for v in size.split("x"))
         jobs.append((n, hidden, blocks))
     if args.sequential:
-        runs = [_train(k, args.minutes, args.seed, str(args.out_dir), h, b) for k, h, b in jobs]
+        runs = [_train(k, args.minutes, args.seed, str(args.out_dir), h, b, args.lr, args.batch_size) for k, h, b in jobs]
     else:
         with ProcessPoolExecutor(len(jobs)) as pool:
-            futures = [pool.submit(_train, k, args.minutes, args.seed, str(args.out_dir), h, b) for k, h, b in jobs]
+            futures = [pool.submit(_train, k, args.minutes, args.seed, str(args.out_dir), h, b,
+                                   args.lr, args.batch_size) for k, h, b in jobs]
             runs = [f.result() for f in futures]
     scores = _score({r["kind"]: r["path"] for r in runs}, args.test_hands, args.fixtures)
     result = {"benchmark": "lifter", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),

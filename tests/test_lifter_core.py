@@ -6,10 +6,10 @@ import pytest
 import torch
 
 from pifhands.errors import UserError
-from pifhands.lifter.checkpoint import load_lifter, lift_hands, save_lifter
+from pifhands.lifter.checkpoint import LifterBundle, load_lifter, lift_hands, save_lifter
 from pifhands.lifter.features import HandIndex, input_features, targets
 from pifhands.lifter.graph import adjacency, normalised_adjacency
-from pifhands.lifter.network import LifterConfig
+from pifhands.lifter.network import LifterConfig, create_lifter
 from pifhands.lifter.results import lift_record
 from pifhands.lifter.synth import SynthConfig, chirality, sample_hands
 from pifhands.lifter.train import TrainConfig, train_lifter
@@ -99,3 +99,44 @@ def test_a_file_that_is_no_lifter_is_a_user_error(tmp_path):
         load_lifter(other)
     with pytest.raises(UserError, match="does not exist"):
         load_lifter(tmp_path / "missing.pt")
+
+
+def test_graph_options_per_joint_weights_and_refinement_round_trip(tmp_path):
+    """Per-joint weight matrices and the final correction: they build, learn a little, save and load;
+    the correction starts at zero (the network starts as the plain graph network)."""
+    torch.set_num_threads(1)
+    a = normalised_adjacency(adjacency(get_model("hand")))
+    x = torch.from_numpy(input_features(*(sample_hands(4, 5)[k] for k in ("uv", "present", "side")),
+                                        HandIndex.of(get_model("hand"))))
+    torch.manual_seed(0)
+    plain = create_lifter(LifterConfig(hidden=8, blocks=1), a)
+    torch.manual_seed(0)
+    refined = create_lifter(LifterConfig(hidden=8, blocks=1, refine=True), a)
+    with torch.no_grad():
+        assert torch.allclose(plain(x), refined(x))
+    jw = create_lifter(LifterConfig(hidden=8, blocks=1, joint_weights=True), a)
+    assert jw.inp.weight.shape == (21, 4, 8) and jw.inp.modulation is None
+    result = train_lifter(LifterConfig(hidden=8, blocks=1, joint_weights=True, refine=True),
+                          TrainConfig(batch_size=32, pool=100, val_hands=50, minutes=0, max_steps=5, eval_every=5))
+    save_lifter(result.bundle, tmp_path / "l.pt")
+    bundle = load_lifter(tmp_path / "l.pt")
+    assert bundle.lifter.joint_weights and bundle.lifter.refine
+    h = sample_hands(3, 8)
+    assert np.allclose(lift_hands(bundle, h["uv"], h["present"], h["side"]),
+                       lift_hands(result.bundle, h["uv"], h["present"], h["side"]), atol=1e-5)
+
+
+def test_lifter_files_without_the_newer_settings_load_and_unknown_ones_are_refused(tmp_path):
+    torch.set_num_threads(1)
+    a = normalised_adjacency(adjacency(get_model("hand")))
+    net = create_lifter(LifterConfig(hidden=8, blocks=1), a)
+    old = {k: v for k, v in LifterConfig(hidden=8, blocks=1).to_dict().items()
+           if k not in ("joint_weights", "refine")}  # the settings of a file written before they existed
+    bundle = LifterBundle(LifterConfig.from_dict(old), get_model("hand"), net.state_dict())
+    assert not bundle.lifter.joint_weights and not bundle.lifter.refine
+    bundle.network()  # the old state dict fits the network those defaults build
+    raw = bundle.to_dict()
+    raw["lifter"]["wings"] = 2
+    torch.save(raw, tmp_path / "new.pt")
+    with pytest.raises(UserError, match="wings are unknown to this pifhands"):
+        load_lifter(tmp_path / "new.pt")
