@@ -1,12 +1,13 @@
-"""Growth in waves (vectorised, for crowds) gives what one-by-one growth gives; the vectorised finish
-steps equal their plain definitions."""
+"""Growth in waves (vectorised, for crowds) and compiled growth (Numba) give what one-by-one growth
+gives; the vectorised finish steps equal their plain definitions."""
 import numpy as np
 import pytest
 
 from pifhands.annotations.sample import Sample
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
 from pifhands.decoder.fragments import _row_medians
-from pifhands.decoder.growth import grow, in_waves
+from pifhands.decoder import compiled
+from pifhands.decoder.growth import engine_for, grow, in_waves
 from pifhands.decoder.cells import vote_map
 from pifhands.decoder import scoring
 from pifhands.fields.encoder import encode_sample
@@ -41,21 +42,58 @@ def test_waves_grow_what_one_by_one_grows(model, n, size):
     configs = [dec.config, DecoderConfig(reverse_match=False), DecoderConfig(refine_with_cif=False, min_sigma=3.0),
                DecoderConfig(max_instances=2)]
     for config in configs if model == "hand" else configs[:1]:
-        assert_same_growth(grow(cif, caf, 8, dec.skeleton, config, waves=True),
-                           grow(cif, caf, 8, dec.skeleton, config, waves=False))
+        assert_same_growth(grow(cif, caf, 8, dec.skeleton, config, engine="waves"),
+                           grow(cif, caf, 8, dec.skeleton, config, engine="onebyone"))
+
+
+needs_numba = pytest.mark.skipif(not compiled.available(), reason="Numba not installed (or $PIFHANDS_NO_JIT set)")
+
+
+@needs_numba
+@pytest.mark.parametrize("model,n,size", [("hand-body-nzl", 8, 160), ("hand", 10, 60), ("body-mpii", 1, 200)])
+def test_compiled_growth_grows_what_one_by_one_grows(model, n, size):
+    """The same noisy crowds, and one person, under every setting that changes a growth step."""
+    cif, caf = crowd(model, n, size, seed=n)
+    dec = CompositeFieldDecoder(model)
+    configs = [dec.config, DecoderConfig(reverse_match=False), DecoderConfig(refine_with_cif=False, min_sigma=3.0),
+               DecoderConfig(max_instances=2), DecoderConfig(seed_threshold=0.05, occupancy_min_radius=12.0)]
+    for config in configs:
+        assert_same_growth(grow(cif, caf, 8, dec.skeleton, config, engine="compiled"),
+                           grow(cif, caf, 8, dec.skeleton, config, engine="onebyone"))
+    assert engine_for(dec.skeleton, vote_map(cif, 8, dec.config)[2]) == "compiled"
+
+
+def test_without_numba_crowds_grow_in_waves(monkeypatch):
+    """$PIFHANDS_NO_JIT (or no Numba) falls back to NumPy: waves in crowds, one by one for a few people."""
+    monkeypatch.setenv(compiled.DISABLE_ENV, "1")
+    compiled._kernel.cache_clear()
+    try:
+        assert not compiled.available()
+        dec = CompositeFieldDecoder("hand")
+        cif, caf = crowd("hand", 10, 60, seed=10)
+        assert engine_for(dec.skeleton, vote_map(cif, 8, dec.config)[2]) == "waves"
+        one = Sample(1, "x", 481, 481, "hand", [posed_instance("hand", (200.0, 200.0), 60)])
+        cif1, _ = targets_to_fields(encode_sample(one), 8)
+        assert engine_for(dec.skeleton, vote_map(cif1, 8, dec.config)[2]) == "onebyone"
+        with pytest.raises(RuntimeError, match="Numba"):
+            grow(cif, caf, 8, dec.skeleton, dec.config, engine="compiled")
+        assert dec.decode(cif, caf)
+    finally:
+        compiled._kernel.cache_clear()
 
 
 def test_waves_give_each_seed_threshold_a_prefix():
     """The wave a seed falls in differs between seed thresholds; what it grows does not."""
     cif, caf = crowd("hand", 8, 60, seed=3)
     low = CompositeFieldDecoder("hand", 8, DecoderConfig(seed_threshold=0.05))
-    grown = grow(cif, caf, 8, low.skeleton, low.config, waves=True)
-    for t in (0.2, 0.5):
-        high = grow(cif, caf, 8, low.skeleton, DecoderConfig(seed_threshold=t), waves=True)
-        n = grown.prefix(t)
-        assert n == len(high.instances)
-        for (da, _), (db, _) in zip(grown.instances[:n], high.instances):
-            np.testing.assert_array_equal(da, db)
+    for engine in ("waves", "compiled") if compiled.available() else ("waves",):
+        grown = grow(cif, caf, 8, low.skeleton, low.config, engine=engine)
+        for t in (0.2, 0.5):
+            high = grow(cif, caf, 8, low.skeleton, DecoderConfig(seed_threshold=t), engine=engine)
+            n = grown.prefix(t)
+            assert n == len(high.instances)
+            for (da, _), (db, _) in zip(grown.instances[:n], high.instances):
+                np.testing.assert_array_equal(da, db)
 
 
 def test_skeleton_with_a_cycle_grows_one_by_one():
@@ -68,8 +106,10 @@ def test_skeleton_with_a_cycle_grows_one_by_one():
     assert not dec.skeleton.is_forest
     cif = np.zeros((4, 5, 9, 9), np.float32)
     caf = np.zeros((4, 9, 9, 9), np.float32)
-    with pytest.raises(ValueError, match="cycles"):
-        grow(cif, caf, 8, dec.skeleton, dec.config, waves=True)
+    for engine in ("waves", "compiled"):
+        with pytest.raises(ValueError, match="cycles"):
+            grow(cif, caf, 8, dec.skeleton, dec.config, engine=engine)
+    assert engine_for(dec.skeleton, vote_map(cif, 8, dec.config)[2]) == "onebyone"
     assert dec.decode(cif, caf) == []
 
 

@@ -1,12 +1,14 @@
 """Steps 1-3 for one image: the vote map, seeds, and instances grown along the bones (`grow`).
 
-Growth is one rule with two implementations: `onebyone` grows the seeds one at a time in plain
-Python, the cheapest for a few instances and the one for skeletons with cycles; `waves` grows
-many at once, vectorised, for crowds. They give the same instances (to the last bits of the
-exponentials); `grow` takes waves where an image holds more than WAVE_VOTES CIF votes per
-keypoint type. That choice depends on the fields and the CIF threshold only, never on the seed
-threshold, so a decoding at a higher seed threshold still grows exactly a prefix of the
-instances grown at a lower one (see `Grown`). Nothing of an image is kept between calls.
+Growth is one rule with three implementations (engines): `compiled` runs it as machine code
+(Numba), the fastest at every scene size, on skeletons without cycles; `onebyone` grows the
+seeds one at a time in plain Python, the one for skeletons with cycles; `waves` grows many at
+once, vectorised NumPy, for crowds when Numba is missing or disabled ($PIFHANDS_NO_JIT=1). They
+give the same instances (to the last bits of the exponentials). Without Numba, `grow` takes
+waves where an image holds more than WAVE_VOTES CIF votes per keypoint type; that choice depends
+on the fields and the CIF threshold only, never on the seed threshold, so a decoding at a higher
+seed threshold still grows exactly a prefix of the instances grown at a lower one (see `Grown`).
+Nothing of an image is kept between calls.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pifhands.decoder import compiled
 from pifhands.decoder.cells import Votes, vote_map
 from pifhands.decoder.config import DecoderConfig
 from pifhands.decoder.onebyone import cell_lists, grow_one_by_one
@@ -26,6 +29,8 @@ Instance = tuple[np.ndarray, np.ndarray]
 #: CIF votes per keypoint type above which an image grows in waves (a person leaves about 9 per
 #: joint in the 3x3 cells around it, so about two people)
 WAVE_VOTES = 20
+#: the growth implementations `grow` can be asked for
+ENGINES = ("auto", "compiled", "waves", "onebyone")
 
 
 @dataclass
@@ -104,29 +109,40 @@ def seed_scales(cif: np.ndarray, t: np.ndarray, x: np.ndarray, y: np.ndarray, st
 
 
 def in_waves(skeleton: SkeletonTables, votes: Votes) -> bool:
-    """Whether `grow` grows this image in waves (see the module's docstring)."""
+    """Whether NumPy growth (no Numba) takes waves for this image (see the module's docstring)."""
     return skeleton.is_forest and len(votes.t) > WAVE_VOTES * skeleton.n_keypoints
 
 
+def engine_for(skeleton: SkeletonTables, votes: Votes, engine: str = "auto") -> str:
+    """The implementation `grow` uses: `engine`, or for "auto" compiled where it can run, else waves or one by one."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown growth engine {engine!r}; choose one of {', '.join(ENGINES)}")
+    if engine in ("compiled", "waves") and not skeleton.is_forest:
+        raise ValueError(f"keypoint model {skeleton.name!r} has cycles: it cannot grow {engine!r} (only one by one)")
+    if engine != "auto":
+        return engine
+    if skeleton.is_forest and compiled.available():
+        return "compiled"
+    return "waves" if in_waves(skeleton, votes) else "onebyone"
+
+
 def grow(cif: np.ndarray, caf: np.ndarray, stride: int, skeleton: SkeletonTables, config: DecoderConfig,
-         waves: bool | None = None) -> Grown:
+         engine: str = "auto") -> Grown:
     """Steps 1-3: every instance grown from the seeds above `config.seed_threshold`, in seed order.
 
-    `waves` forces one implementation (None: `in_waves` chooses; waves need a forest).
+    `engine` forces one implementation (see `ENGINES` and `engine_for`).
     """
     t0 = time.perf_counter()
     hr, cell, votes = vote_map(cif, stride, config)
     found = seeds(hr, cell, votes, cif, stride, config.seed_threshold, skeleton.weights, config.min_sigma)
-    if waves is None:
-        waves = in_waves(skeleton, votes)
-    elif waves and not skeleton.is_forest:
-        raise ValueError(f"keypoint model {skeleton.name!r} has cycles: it cannot grow in waves")
+    engine = engine_for(skeleton, votes, engine)
     args = (found.score, found.t, found.x, found.y, found.scale)
     cap = 4 * config.max_instances
-    if waves:
+    if engine in ("compiled", "waves"):
         index = wave_index(hr, cell, votes, caf, stride, config)
         t1 = time.perf_counter()
-        instances, seed_scores = grow_in_waves(*args, index, skeleton, config, cap)
+        grow_with = compiled.grow_compiled if engine == "compiled" else grow_in_waves
+        instances, seed_scores = grow_with(*args, index, skeleton, config, cap)
     else:
         lists = cell_lists(hr, cell, votes, caf, stride, config)
         t1 = time.perf_counter()
