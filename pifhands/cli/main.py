@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "export",
     "lift",
     "train_lifter",
+    "ring_size",
 )
 
 

@@ -218,7 +218,7 @@ def _capsules(points: np.ndarray, aux: np.ndarray, radii: np.ndarray, factors: n
               person: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Capsules (A (C, 3), B (C, 3), radius (C,), owner id (C,)) of one person: spheres at the joints,
     capsules along the bones, palm and head."""
-    body, hand = get_model("body-mpii"), get_model("hand")
+    body = get_model("body-mpii")
     a_list, b_list, r_list, o_list = [], [], [], []
 
     def add(a: np.ndarray, b: np.ndarray, r: np.ndarray, oid: int) -> None:
@@ -232,18 +232,28 @@ def _capsules(points: np.ndarray, aux: np.ndarray, radii: np.ndarray, factors: n
     un, ht = points[n["upper_neck"]], points[n["head_top"]]
     add((0.5 * (un + ht))[None], (0.5 * (un + ht))[None],
         np.array([HEAD_RADIUS * np.linalg.norm(ht - un)]), body_oid)
-    hb = np.asarray(hand.bones)
-    palm = np.asarray(_PALM_CAPSULES)
     for k in range(2):
         sl = slice(16 + 21 * k, 37 + 21 * k)
-        pts, r = points[sl], radii[sl]
-        oid = owner_id(person, PART_LEFT + k)
-        allp = np.concatenate([pts, aux[k]])
-        add(pts, pts, r, oid)
-        add(pts[hb[:, 0]], pts[hb[:, 1]], np.minimum(r[hb[:, 0]], r[hb[:, 1]]), oid)
-        add(allp[palm[:, 0]], allp[palm[:, 1]], np.array(_PALM_RADIUS_MM * factors[1 + k]), oid)
+        for c, part in zip(hand_capsules(points[sl], aux[k], radii[sl], _PALM_RADIUS_MM * factors[1 + k]),
+                           (a_list, b_list, r_list)):
+            part.append(c)
+        o_list.append(np.full(len(a_list[-1]), owner_id(person, PART_LEFT + k)))
     return (np.concatenate(a_list), np.concatenate(b_list), np.concatenate(r_list).astype(np.float64),
             np.concatenate(o_list))
+
+
+def hand_capsules(points: np.ndarray, aux: np.ndarray, radii: np.ndarray, palm_radius_mm: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Capsules (A (C, 3), B (C, 3), radius (C,)) of one hand: a sphere at each of its 21 joints (`radii`),
+    a capsule along each bone of the `hand` model (the smaller radius of its two ends) and the palm's
+    capsules through the `N_AUX` helper points `aux` (4, 3) of `synthetic.hand`."""
+    hb = np.asarray(get_model("hand").bones)
+    palm = np.asarray(_PALM_CAPSULES)
+    allp = np.concatenate([points, aux])
+    a = np.concatenate([points, points[hb[:, 0]], allp[palm[:, 0]]])
+    b = np.concatenate([points, points[hb[:, 1]], allp[palm[:, 1]]])
+    r = np.concatenate([radii, np.minimum(radii[hb[:, 0]], radii[hb[:, 1]]), np.full(len(palm), palm_radius_mm)])
+    return a, b, r.astype(np.float64)
 
 
 # ---- rendering ---------------------------------------------------------------------------------
@@ -484,5 +494,5 @@ def write_rgbd(out_dir: str | Path, n_images: int, seed: int | None = None, pres
 
 
 __all__ = ["DepthWorldConfig", "RGBDScene", "camera_for", "generate_rgbd_scene", "rgbd_from_scene", "rgbd_to_sample",
-           "write_rgbd", "capsule_depth", "render_capsules", "sensor", "DEPTH_VERSION"]
+           "write_rgbd", "capsule_depth", "render_capsules", "hand_capsules", "sensor", "wall", "DEPTH_VERSION"]
 _ = replace  # dataclasses.replace: the documented way to change a DepthWorldConfig

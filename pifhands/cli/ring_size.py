@@ -1,0 +1,171 @@
+"""`pifhands ring-size FRAMES... --depth DEPTH --intrinsics cam.json`: the ring-finger width and ring size
+from RGB-D frames (docs/ring_size.md)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, fraction, positive_float,
+                                 positive_int, print_table)
+from pifhands.errors import UserError
+
+HELP = "ring-finger width and ring size from RGB-D frames"
+DESCRIPTION = ("For each frame (an image with its depth map: the file of the same name in DEPTH, 16-bit PNG in mm "
+               "unless the intrinsics give depth_scale_mm), find the hand's ring finger (keypoints from a "
+               "predictions file, or a checkpoint's 2D network lifted with the depth), measure the finger's width "
+               "in the depth map's point cloud, combine the frames and give the ring size (ISO 8653, US, UK and "
+               "the thesis's rule). Frames that cannot be measured are reported with the reason and left out. "
+               "See docs/ring_size.md.")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from pifhands.ringsize.config import COMBINERS, SIZE_RULES, RingSizeConfig
+
+    d = RingSizeConfig()
+    p = sub.add_parser("ring-size", help=HELP, description=DESCRIPTION)
+    p.add_argument("frames", nargs="+", help="image files or folders of them (searched recursively)")
+    p.add_argument("--depth", required=True, metavar="DEPTH", help="folder of depth maps named like the images (or one map)")
+    p.add_argument("--intrinsics", required=True, metavar="JSON",
+                   help="camera intrinsics: fx, fy, cx, cy, optional distortion and depth_scale_mm")
+    p.add_argument("--hand", choices=("left", "right"), default=None,
+                   help="which hand (needed with a two-hand model; with the `hand` model, from the lifted joints' handedness)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--predictions", metavar="JSON", help="keypoints: a predictions file (COCO results style, "
+                                                           "or a `pifhands predict` record)")
+    src.add_argument("--checkpoint", help="keypoints: run this checkpoint's 2D network on the frames")
+    p.add_argument("--model", help="keypoint model of entries that do not name one (default: hand)")
+    p.add_argument("--json", metavar="OUT", help="write the per-frame and combined results here")
+    g = p.add_argument_group("measurement (defaults: docs/ring_size.md)")
+    g.add_argument("--centre-fraction", type=fraction, default=d.centre_fraction,
+                   help=f"the ring's place from the finger's base joint to the next (default {d.centre_fraction})")
+    g.add_argument("--inner-radius", type=positive_float, default=d.inner_radius,
+                   help=f"inner sphere radius x the proximal bone (default {d.inner_radius})")
+    g.add_argument("--outer-radius", type=positive_float, default=d.outer_radius,
+                   help=f"outer sphere radius x the proximal bone (default {d.outer_radius})")
+    g.add_argument("--spacing-multiple", type=positive_float, default=d.spacing_multiple,
+                   help=f"growth step x the inner points' mean spacing (default {d.spacing_multiple}, the thesis's)")
+    g.add_argument("--points-per-side", type=positive_int, default=d.points_per_side,
+                   help=f"L, edge points per side (default {d.points_per_side})")
+    g.add_argument("--min-view-angle", type=float, default=d.min_view_angle_deg,
+                   help=f"degrees between finger and viewing ray below which a frame is edge-on (default {d.min_view_angle_deg:g})")
+    g.add_argument("--no-edge-correction", action="store_true",
+                   help="the thesis's raw mean of the edge points (no pixel-edge correction)")
+    g.add_argument("--no-silhouette", action="store_true", help="do not add the grazing silhouette pixels to the region")
+    g.add_argument("--combine", choices=COMBINERS, default=d.combine,
+                   help="thesis: mode of the averaged KDE and skew-normal densities (default); median: with a bootstrap interval")
+    g.add_argument("--size-rule", choices=SIZE_RULES, default=d.size_rule,
+                   help="size table lookup: nearest size (default) or the next size up")
+    n = p.add_argument_group("with --checkpoint")
+    n.add_argument("--long-edge", type=positive_int, help="resize so that the longer side has this many pixels")
+    n.add_argument("--scale", type=positive_float, help="resize factor (default: the recipe's training resolution)")
+    n.add_argument("--device", default="cpu")
+    n.add_argument("--dataset", default=None, help="the recipe's decoder thresholds for this dataset")
+    add_decoder_arguments(p)
+    add_hand_zoom_argument(p)
+    p.set_defaults(func=run, backend="torch", onnx=None)
+
+
+def config_from_args(args: argparse.Namespace):
+    from pifhands.ringsize.config import RingSizeConfig
+
+    try:
+        return RingSizeConfig(centre_fraction=args.centre_fraction, inner_radius=args.inner_radius,
+                              outer_radius=args.outer_radius, spacing_multiple=args.spacing_multiple,
+                              points_per_side=args.points_per_side,
+                              min_scanlines=min(RingSizeConfig.min_scanlines, args.points_per_side),
+                              min_view_angle_deg=args.min_view_angle, edge_correction=not args.no_edge_correction,
+                              silhouette=not args.no_silhouette, combine=args.combine, size_rule=args.size_rule)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+
+def _entries_by_frame(path: str, frames: list[Path]) -> dict[Path, list[dict]]:
+    """The predictions file's entries per frame: by file name, else by image_id = the frame's numeric stem."""
+    from pifhands._util.json_file import read_json
+
+    data = read_json(path, "predictions file")
+    if isinstance(data, dict) and isinstance(data.get("annotations"), list):
+        name = data.get("file_name") or Path(str(data.get("image", ""))).name
+        data = [{**e, "file_name": e.get("file_name") or name, "model": e.get("model") or data.get("model")}
+                for e in data["annotations"]]
+    if not isinstance(data, list) or not all(isinstance(e, dict) for e in data):
+        raise UserError(f"{path}: expected a list of result entries (or a pifhands predict record)")
+    by_name: dict[str, list[dict]] = {}
+    by_id: dict[int, list[dict]] = {}
+    for e in data:
+        if e.get("file_name"):
+            by_name.setdefault(Path(str(e["file_name"])).name, []).append(e)
+        elif isinstance(e.get("image_id"), int):
+            by_id.setdefault(e["image_id"], []).append(e)
+    return {f: by_name.get(f.name) or (by_id.get(int(f.stem), []) if f.stem.isdigit() else []) for f in frames}
+
+
+def _entries_from_checkpoint(args: argparse.Namespace, frames: list[Path]) -> dict[Path, list[dict]]:
+    from pifhands.cli.common import predictor_from_args
+    from pifhands.network.checkpoint import resolve_device
+
+    predictor = predictor_from_args(args, str(resolve_device(args.device)), 1)
+    out: dict[Path, list[dict]] = {}
+    for frame, pred in zip(frames, predictor.predict_paths(frames)):
+        if pred.error:
+            print(f"skipped {frame}: {pred.error}", file=sys.stderr)
+            out[frame] = []
+            continue
+        out[frame] = [{"keypoints": a.keypoints.reshape(-1).tolist(), "score": float(a.score), "model": a.model}
+                      for a in pred.annotations]
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from pifhands._util.atomic import write_json_atomic
+    from pifhands.cli.predict import collect_inputs
+    from pifhands.depth.camera import read_intrinsics
+    from pifhands.depth.depth_io import read_depth
+    from pifhands.depth.results import depth_file_for
+    from pifhands.ringsize.measure import FrameResult, combine_frames, measure_frame
+
+    config = config_from_args(args)
+    intr = read_intrinsics(args.intrinsics)
+    frames, problems = collect_inputs(args.frames)
+    for path, reason in problems:
+        print(f"skipped {path}: {reason}", file=sys.stderr)
+    if not frames:
+        raise UserError(f"no frames found in {' '.join(args.frames)}")
+    depth = Path(args.depth)
+    depth_files = {f: depth_file_for({"file_name": f.name}, depth) for f in frames}  # every map found first
+    entries = (_entries_by_frame(args.predictions, frames) if args.predictions
+               else _entries_from_checkpoint(args, frames))
+    results = []
+    for frame in frames:
+        depth_mm = read_depth(depth_files[frame], intr.depth_scale_mm)
+        width, entry = measure_frame(depth_mm, intr, entries[frame], args.hand, config, args.model)
+        results.append(FrameResult(name=str(frame), width=width, entry=entry, depth=str(depth_files[frame])))
+    result = combine_frames(results, config)
+    data = result.to_dict()
+    for r in results:
+        line = f"{r.width.width_mm:.2f} mm" if r.width.ok else f"failed, {r.width.reason}"
+        print(f"  {Path(r.name).name}: {line}")
+    rows = [("frames measured", f"{data['frames_ok']} of {data['frames_total']}")]
+    rows += [(f"failed: {k}", v) for k, v in sorted(data["failures"].items())]
+    if data["width_mm"] is not None:
+        spread = data["spread"]
+        lo, hi = spread["median_interval_mm"]
+        rows += [(f"width ({data['method']})", f"{data['width_mm']:.2f} mm"),
+                 ("spread of frames", f"std {spread['std_mm']:.2f} mm, MAD {spread['mad_mm']:.2f} mm"),
+                 ("median", f"{data['median']['width_mm']:.2f} mm ({100 * config.interval:.0f} % bootstrap "
+                            f"{lo:.2f} to {hi:.2f})"),
+                 ("inner diameter / circumference", f"{data['inner_diameter_mm']:.2f} / {data['inner_circumference_mm']:.1f} mm"),
+                 ("ISO 8653 / US / UK", f"{data['iso_8653']} / {data['us']} / {data['uk']} ({config.size_rule})"),
+                 ("thesis rule", f"{data['thesis_diameter_mm']} mm diameter (ISO {data['thesis_iso_8653']})")]
+    print_table(rows, title="ring size")
+    if args.json:
+        try:
+            write_json_atomic(args.json, data)
+        except OSError as e:
+            raise UserError(f"cannot write {args.json}: {e}") from None
+        print(f"wrote {args.json}")
+    if data["width_mm"] is None:
+        print("pifhands ring-size: error: no frame could be measured (see the reasons above)", file=sys.stderr)
+        return 1
+    return 0

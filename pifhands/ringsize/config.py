@@ -1,0 +1,102 @@
+"""`RingSizeConfig`: every knob of the ring-finger width measurement (docs/ring_size.md explains each)."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+COMBINERS = ("thesis", "median")
+SIZE_RULES = ("nearest", "up")
+
+
+@dataclass(frozen=True)
+class RingSizeConfig:
+    """Parameters of one frame's measurement and of combining frames.
+
+    Lengths marked "x bone" are multiples of the ring finger's proximal bone (its base joint
+    `ring1` to `ring2`, the MCP to the PIP joint), measured in 3D on each frame, so the region
+    of interest scales with the hand.
+
+    - `centre_fraction`: the centre of the region of interest lies this far from the base joint
+      towards the next one (the ring's place on the proximal phalanx), on the skin the depth map sees.
+    - `inner_radius`, `outer_radius` (x bone): the two concentric spheres around the centre: the
+      inner one's points are the seed and give the reference spacing; the region grows within the outer one.
+    - `spacing_multiple`: a point joins the region when it lies closer than this times the
+      reference spacing (the mean nearest-neighbour distance within the inner sphere) to a point of
+      the region (the thesis: 5).
+    - `silhouette`: after growing, add the pixels next to the region in the image that lie no deeper
+      than the finger's axis (grazing pixels at the silhouette, one long step in depth away); off: the thesis's region.
+    - `points_per_side` (L): the width is the mean distance between L edge points on each side
+      across the width axis, one per image scanline, the L scanlines nearest the centre.
+    - `edge_correction`: add to each side the expected gap between its outermost sample and the
+      true edge (the extreme of L samples of an edge seen through pixels, missing pixels and holes
+      falls short of it); off gives the thesis's raw mean of the edge points.
+    - `min_inner_points`, `min_region_points`, `min_scanlines`: fewer means "too few points".
+    - `max_width_ratio` (x bone), `max_aspect`, `max_gap`: leak checks: a width beyond this
+      fraction of the bone, a region wider than `max_aspect` times its length, an empty stretch on a
+      scanline near the centre wider than the growth step or `max_gap` spacings (whichever is larger),
+      an empty band across the whole region or edge points bulging out by more than `max_gap`
+      spacings mean the region leaked into a neighbouring finger.
+    - `max_axis_angle_deg`: the region's long axis more than this off the bone (from the keypoints)
+      means it grew into the palm or another finger: a leak.
+    - `occlusion_margin_mm`: an edge point whose outward pixels read nearer than its depth minus this
+      is an occluding edge (a nearer finger hides the true edge); more than half of a side: failed.
+    - `min_view_angle_deg`: a finger whose proximal bone lies within this angle of the viewing ray is
+      seen edge-on (end-on) and not measured.
+    - `combine`: 'thesis' (the mode of the average of a Gaussian-kernel density and a fitted
+      skew-normal density of the frames' widths) or 'median' (with a bootstrap interval).
+    - `bootstrap`, `interval`, `seed`: resamples, coverage and seed of the bootstrap interval.
+    - `size_rule`: table lookup of the finger's circumference, 'nearest' size or the next size 'up'.
+    """
+
+    centre_fraction: float = 0.6
+    inner_radius: float = 0.2
+    outer_radius: float = 0.35
+    spacing_multiple: float = 5.0
+    silhouette: bool = True
+    points_per_side: int = 10
+    edge_correction: bool = True
+    min_inner_points: int = 10
+    min_region_points: int = 40
+    min_scanlines: int = 4
+    max_width_ratio: float = 0.8
+    max_aspect: float = 1.3
+    max_axis_angle_deg: float = 25.0
+    max_gap: float = 6.0
+    occlusion_margin_mm: float = 10.0
+    min_view_angle_deg: float = 30.0
+    centre_window: float = 0.1
+    combine: str = "thesis"
+    bootstrap: int = 2000
+    interval: float = 0.95
+    seed: int = 0
+    size_rule: str = "nearest"
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.centre_fraction <= 1.0:
+            raise ValueError(f"RingSizeConfig.centre_fraction must lie in [0, 1], got {self.centre_fraction}")
+        if not (0.0 < self.inner_radius < self.outer_radius and math.isfinite(self.outer_radius)):
+            raise ValueError("RingSizeConfig: need 0 < inner_radius < outer_radius")
+        for name in ("spacing_multiple", "max_width_ratio", "max_aspect", "max_gap", "centre_window",
+                     "occlusion_margin_mm"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"RingSizeConfig.{name} must be > 0, got {v}")
+        for name in ("points_per_side", "min_inner_points", "min_region_points", "min_scanlines", "bootstrap"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"RingSizeConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.min_scanlines > self.points_per_side:
+            raise ValueError("RingSizeConfig: min_scanlines cannot exceed points_per_side")
+        if not 0.0 < self.max_axis_angle_deg <= 90.0:
+            raise ValueError(f"RingSizeConfig.max_axis_angle_deg must lie in (0, 90], got {self.max_axis_angle_deg}")
+        if not 0.0 <= self.min_view_angle_deg < 90.0:
+            raise ValueError(f"RingSizeConfig.min_view_angle_deg must lie in [0, 90), got {self.min_view_angle_deg}")
+        if not 0.0 < self.interval < 1.0:
+            raise ValueError(f"RingSizeConfig.interval must lie in (0, 1), got {self.interval}")
+        if self.combine not in COMBINERS:
+            raise ValueError(f"RingSizeConfig.combine must be one of {', '.join(COMBINERS)}, got {self.combine!r}")
+        if self.size_rule not in SIZE_RULES:
+            raise ValueError(f"RingSizeConfig.size_rule must be one of {', '.join(SIZE_RULES)}, got {self.size_rule!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)

@@ -1,0 +1,353 @@
+"""One frame's ring-finger width from a depth map (thesis section 4.5), with the reason when it fails.
+
+Steps (`measure_width`):
+
+1. the ring finger's proximal bone: its base joint (`ring1`, the MCP knuckle) and next joint
+   (`ring2`, the PIP) in 2D and 3D; a bone within `min_view_angle_deg` of the viewing ray is
+   edge-on (the camera looks along the finger) and is not measured;
+2. the centre of the region of interest: the pixel `centre_fraction` of the way from the base to
+   the next joint (the ring's place, between the palm and the PIP joint), at the depth the map
+   reads there (the median of a small window): a point on the finger's skin;
+3. two concentric spheres around it, of `inner_radius` and `outer_radius` x the bone length; the
+   frame's depth is back-projected within the outer one (`cloud.depth_to_cloud`);
+4. the reference spacing: the mean nearest-neighbour distance of the points in the inner sphere;
+5. region growing: the inner points, then every point of the outer sphere joined to them through a
+   chain of points closer than `spacing_multiple` x the spacing (a k-d tree's pairs and the connected
+   components of that graph, no loop over points); with `silhouette`, the pixels next to the region
+   in the image no deeper than the finger's axis join it too (at the silhouette the surface turns
+   away and one pixel across is a long step in depth, longer than the growth step on a wide, near finger);
+6. the region's principal axes: the largest spread is the finger's length, the second its width;
+7. the width: image scanlines (rows, or columns when the finger lies across the image) cross the
+   finger; each gives one edge point per side (its outermost point along the width axis), and each
+   side takes the `points_per_side` edge points nearest the centre's cross-section (inside the
+   outer sphere); each side is a straight line along the length (fitted); the
+   thesis's width is the distance between the two sides' mean edge points. With `edge_correction`
+   (`side_edge`): edge points more than one pixel step inside the outermost lost their edge pixel
+   (flying pixels, holes) and are left out, the edge points are slid along their rays to the plane of
+   the finger's axis (half the width behind the centre: the silhouette is where pixel rays stop
+   meeting the finger, and rays fan out with depth), and half a pixel step is added per side (the
+   last ray that meets the finger passes on average half a step inside its edge).
+
+Failures (`FrameWidth.reason`): too few points (inner sphere, region or scanlines), leaks into a
+neighbouring finger or the palm (the region's long axis off the bone, a scanline near the centre crossing an empty stretch wider than the growth
+step, a width beyond `max_width_ratio` x the bone, a region wider than long, an empty band across it,
+edge points bulging outwards), an edge occluded by something nearer (the pixels just beyond it read
+nearer), edge-on views, no depth at the ring's place.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pifhands.depth.camera import Intrinsics, back_project, project
+from pifhands.ringsize.cloud import depth_to_cloud
+from pifhands.ringsize.config import RingSizeConfig
+
+#: failure kinds, the first word of every `FrameWidth.reason`
+FAILURES = ("no-finger", "edge-on", "no-depth", "too-few-points", "leak", "occluded")
+
+
+@dataclass
+class FrameWidth:
+    """One frame's measurement: `width_mm` when `ok`, else `reason` (its first word in `FAILURES`).
+
+    `raw_width_mm` is the width without the edge correction (the thesis's mean of the edge points);
+    `steps` holds the arrays the per-step figure draws (cloud, masks, axes, edge points)."""
+
+    ok: bool
+    reason: str = ""
+    width_mm: float = float("nan")
+    raw_width_mm: float = float("nan")
+    bone_mm: float = float("nan")
+    spacing_mm: float = float("nan")
+    pixel_step_mm: float = float("nan")
+    view_angle_deg: float = float("nan")
+    region_points: int = 0
+    scanlines: int = 0
+    steps: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def kind(self) -> str:
+        return "ok" if self.ok else self.reason.split(":")[0]
+
+    def to_dict(self) -> dict[str, Any]:
+        def num(v: float) -> float | None:
+            return None if not np.isfinite(v) else round(float(v), 4)
+        return {"status": "ok" if self.ok else "failed", "reason": self.reason or None,
+                "width_mm": num(self.width_mm), "raw_width_mm": num(self.raw_width_mm),
+                "bone_mm": num(self.bone_mm), "spacing_mm": num(self.spacing_mm),
+                "pixel_step_mm": num(self.pixel_step_mm),
+                "view_angle_deg": num(self.view_angle_deg), "region_points": self.region_points,
+                "scanlines": self.scanlines}
+
+
+def _fail(kind: str, detail: str, **values: Any) -> FrameWidth:
+    return FrameWidth(ok=False, reason=f"{kind}: {detail}", **values)
+
+
+def surface_centre(depth_mm: np.ndarray, intr: Intrinsics, uv: np.ndarray, radius_px: float) -> np.ndarray | None:
+    """The skin point at pixel `uv`: the median valid depth within `radius_px`, back-projected (None: no depth)."""
+    h, w = depth_mm.shape
+    r = max(int(np.ceil(radius_px)), 1)
+    x, y = int(round(uv[0])), int(round(uv[1]))
+    if not (0 <= x < w and 0 <= y < h):
+        return None
+    win = depth_mm[max(y - r, 0):y + r + 1, max(x - r, 0):x + r + 1]
+    z = win[np.isfinite(win) & (win > 0)]
+    if len(z) == 0:
+        return None
+    return back_project(np.asarray(uv, np.float64)[None], np.array([np.median(z)]), intr)[0]
+
+
+def grow_region(points: np.ndarray, seed: np.ndarray, threshold: float) -> np.ndarray:
+    """Mask of the points joined to any `seed` point through steps shorter than `threshold` (seeds included)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    pairs = cKDTree(points).query_pairs(threshold, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    return np.isin(labels, np.unique(labels[seed])) | seed
+
+
+def silhouette_points(pixels: np.ndarray, z: np.ndarray, region: np.ndarray, max_z: float) -> np.ndarray:
+    """Points next to the region in the image (4-neighbours of a region pixel), not in it, and no farther
+    than `max_z`: the grazing pixels at a finger's silhouette, whose 3D step from their inner neighbour
+    (one pixel across, but steeply deeper) exceeds the growth step."""
+    lo = pixels.min(axis=0) - 1
+    grid = np.zeros(tuple(pixels.max(axis=0) - lo + 2)[::-1], bool)
+    q = pixels - lo
+    grid[q[region, 1], q[region, 0]] = True
+    near = grid[q[:, 1] - 1, q[:, 0]] | grid[q[:, 1] + 1, q[:, 0]] | grid[q[:, 1], q[:, 0] - 1] | grid[q[:, 1], q[:, 0] + 1]
+    return near & ~region & (z <= max_z)
+
+
+def onto_plane(points: np.ndarray, origin: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Each point slid along its camera ray (through the camera centre) onto the plane through `origin`
+    with `normal`."""
+    t = float(origin @ normal) / (points @ normal)
+    return points * t[:, None]
+
+
+def principal_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean (3,), axes (3, 3) as rows by decreasing spread, and their standard deviations (3,)."""
+    mean = points.mean(axis=0)
+    values, vectors = np.linalg.eigh(np.cov((points - mean).T))
+    order = np.argsort(values)[::-1]
+    return mean, vectors[:, order].T, np.sqrt(np.maximum(values[order], 0.0))
+
+
+def scanline_edges(scan: np.ndarray, w: np.ndarray, l: np.ndarray, min_count: int = 3
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per scanline id (vectorised): its mean l, the index of its lowest and highest w, and the widest
+    empty stretch between its points along w; scanlines with fewer than `min_count` points are left out.
+    Returns (l_mean, i_min, i_max, max_gap, counts)."""
+    order = np.lexsort((w, scan))
+    ids, starts, counts = np.unique(scan[order], return_index=True, return_counts=True)
+    inverse = np.repeat(np.arange(len(ids)), counts)
+    l_mean = np.bincount(inverse, weights=l[order], minlength=len(ids)) / counts
+    i_min, i_max = order[starts], order[starts + counts - 1]
+    steps = np.diff(w[order], prepend=w[order][0])
+    steps[starts] = 0.0  # no step across two scanlines
+    max_gap = np.maximum.reduceat(steps, starts)
+    keep = counts >= min_count
+    return l_mean[keep], i_min[keep], i_max[keep], max_gap[keep], counts[keep]
+
+
+def occluded_edges(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray, z: np.ndarray,
+                   margin_mm: float, reach: int = 2) -> np.ndarray:
+    """Per edge point: does a pixel just beyond it (1..`reach` px along `outward`, (N, 2) unit steps)
+    read nearer than its own depth minus `margin_mm` (the edge is where something in front begins)?"""
+    h, w = depth_mm.shape
+    hit = np.zeros(len(pixels), bool)
+    for k in range(1, reach + 1):
+        q = pixels + k * outward
+        inside = (q[:, 0] >= 0) & (q[:, 0] < w) & (q[:, 1] >= 0) & (q[:, 1] < h)
+        d = np.full(len(pixels), np.nan)
+        d[inside] = depth_mm[q[inside, 1], q[inside, 0]]
+        hit |= np.nan_to_num(d, nan=np.inf) < z - margin_mm
+    return hit
+
+
+def scanline_step(scan: np.ndarray, w: np.ndarray, chosen: np.ndarray) -> float:
+    """The median step along w between neighbouring points of the `chosen` scanlines (one pixel across,
+    seen along the width axis)."""
+    sel = np.isin(scan, chosen)
+    order = np.lexsort((w[sel], scan[sel]))
+    ws, ss = w[sel][order], scan[sel][order]
+    steps = np.diff(ws)[ss[1:] == ss[:-1]]
+    steps = steps[steps > 0]
+    return float(np.median(steps)) if len(steps) else float("nan")
+
+
+def side_edge(values: np.ndarray, l: np.ndarray, spacing: float, step: float, correct: bool
+              ) -> tuple[float, float, np.ndarray, float]:
+    """One side's edge at l = 0 from its edge points (outwards positive, one per scanline).
+
+    A line is fitted along l to the points within 2 spacings of the median residual (holes inside,
+    bulges outside left out): its value at l = 0 is the thesis's mean of the edge points. With
+    `correct`: the points within one pixel `step` of the outermost are the edge's own pixels (those
+    further in lost theirs: a flying pixel, a hole), and the true edge lies on average half a step
+    beyond the last pixel whose ray meets the finger (the edge falls anywhere between two pixels),
+    so the edge is their mean plus half a step.
+    Returns (edge, uncorrected edge, kept mask, bulge: how far the outermost point lies beyond the kept ones)."""
+    keep = np.ones(len(values), bool)
+    for _ in range(2):
+        slope, intercept = np.polyfit(l[keep], values[keep], 1)
+        resid = values - (intercept + slope * l)
+        centre = np.median(resid[keep])
+        new = np.abs(resid - centre) <= 2.0 * spacing
+        if new.sum() < 3:
+            break
+        keep = new
+    slope, intercept = np.polyfit(l[keep], values[keep], 1)
+    resid = values - (intercept + slope * l)
+    top = float(resid[keep].max())
+    bulge = float(resid.max()) - top
+    if not correct or not np.isfinite(step):
+        return float(intercept), float(intercept), keep, bulge
+    own = keep & (resid > top - step)
+    spread = top - float(resid[own].min())
+    return float(intercept + top + 0.5 * (step - spread)), float(intercept), keep, bulge
+
+
+def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, next_uv: np.ndarray,
+                  base_xyz: np.ndarray, next_xyz: np.ndarray, config: RingSizeConfig = RingSizeConfig(),
+                  keep_steps: bool = False) -> FrameWidth:
+    """The ring finger's width in one frame (module doc); `base`/`next` are the ring finger's first two
+    joints (MCP, PIP) in pixels and in camera-frame mm; `keep_steps` keeps the arrays for drawing."""
+    base_uv, next_uv = np.asarray(base_uv, np.float64)[:2], np.asarray(next_uv, np.float64)[:2]
+    base_xyz, next_xyz = np.asarray(base_xyz, np.float64), np.asarray(next_xyz, np.float64)
+    if not (np.isfinite(base_uv).all() and np.isfinite(next_uv).all() and np.isfinite(base_xyz).all()
+            and np.isfinite(next_xyz).all()):
+        return _fail("no-finger", "the ring finger's base or middle joint has no position")
+    bone_vec = next_xyz - base_xyz
+    bone = float(np.linalg.norm(bone_vec))
+    if bone < 5.0:
+        return _fail("no-finger", f"the ring finger's proximal bone is {bone:.1f} mm long", bone_mm=bone)
+    axis = bone_vec / bone
+    middle = base_xyz + config.centre_fraction * bone_vec
+    ray = middle / max(float(np.linalg.norm(middle)), 1e-9)
+    view = float(np.degrees(np.arccos(min(abs(float(axis @ ray)), 1.0))))
+    if view < config.min_view_angle_deg:
+        return _fail("edge-on", f"the finger lies {view:.0f} deg from the viewing ray (< {config.min_view_angle_deg:g})",
+                     bone_mm=bone, view_angle_deg=view)
+    centre_uv = base_uv + config.centre_fraction * (next_uv - base_uv)
+    bone_px = float(np.linalg.norm(next_uv - base_uv))
+    centre = surface_centre(depth_mm, intr, centre_uv, max(2.0, config.centre_window * bone_px))
+    values = dict(bone_mm=bone, view_angle_deg=view)
+    if centre is None:
+        return _fail("no-depth", "no depth reading at the ring's place", **values)
+    t = np.clip((centre - base_xyz) @ axis, 0.0, bone)
+    off_axis = float(np.linalg.norm(centre - (base_xyz + t * axis)))
+    if off_axis > config.outer_radius * bone:
+        return _fail("no-depth", f"the depth at the ring's place lies {off_axis:.0f} mm from the finger "
+                     "(something in front of it, or the keypoints are off)", **values)
+    r_in, r_out = config.inner_radius * bone, config.outer_radius * bone
+    r_px = r_out * max(intr.fx, intr.fy) / max(float(centre[2]) - r_out, 1.0) + 2.0
+    cu, cv = project(centre[None], intr)[0]
+    cloud = depth_to_cloud(depth_mm, intr, (int(cu - r_px), int(cv - r_px), int(cu + r_px) + 1, int(cv + r_px) + 1))
+    dist = np.linalg.norm(cloud.points - centre, axis=1)
+    outer = cloud.subset(dist <= r_out)
+    inner = dist[dist <= r_out] <= r_in
+    steps: dict[str, Any] = {"centre": centre, "centre_uv": centre_uv, "r_inner": r_in, "r_outer": r_out,
+                             "outer": outer, "inner": inner} if keep_steps else {}
+    if inner.sum() < config.min_inner_points:
+        return _fail("too-few-points", f"{int(inner.sum())} points in the inner sphere (< {config.min_inner_points})",
+                     steps=steps, **values)
+    from scipy.spatial import cKDTree
+    nn, _ = cKDTree(outer.points[inner]).query(outer.points[inner], k=2)
+    spacing = float(nn[:, 1].mean())
+    values["spacing_mm"] = spacing
+    region = grow_region(outer.points, inner, config.spacing_multiple * spacing)
+    if config.silhouette:
+        # the finger's silhouette lies at about the depth of its axis: no farther than the centre plus its radius
+        radius = 0.5 * float(np.ptp(outer.points[region] @ np.cross(axis, ray / np.linalg.norm(ray))))
+        region |= silhouette_points(outer.pixels, outer.points[:, 2], region, float(centre[2]) + 1.2 * radius)
+    steps["region"] = region
+    n_region = int(region.sum())
+    values["region_points"] = n_region
+    if n_region < config.min_region_points:
+        return _fail("too-few-points", f"{n_region} points in the grown region (< {config.min_region_points})",
+                     steps=steps, **values)
+    pts = outer.points[region]
+    mean, axes, spread = principal_axes(pts)
+    e_l, e_w = axes[0], axes[1]
+    rel = pts - centre
+    l, w = rel @ e_l, rel @ e_w
+    steps.update(mean=mean, axes=axes, spread=spread)
+    off = float(np.degrees(np.arccos(min(abs(float(e_l @ axis)), 1.0))))
+    if off > config.max_axis_angle_deg:
+        return _fail("leak", f"the region's long axis lies {off:.0f} deg off the finger's bone (grown into the palm "
+                     "or a neighbouring finger)", steps=steps, **values)
+    extent_l, extent_w = float(np.ptp(l)), float(np.ptp(w))
+    if extent_w > config.max_aspect * extent_l:
+        return _fail("leak", f"the region is {extent_w:.0f} mm wide for {extent_l:.0f} mm of length "
+                     "(grown into a neighbouring finger?)", steps=steps, **values)
+    ws = np.sort(w)
+    gap = float(np.diff(ws).max()) if len(ws) > 1 else 0.0
+    if gap > config.max_gap * spacing:
+        return _fail("leak", f"an empty band {gap:.1f} mm wide across the region (two objects side by side)",
+                     steps=steps, **values)
+    du, dv = np.abs(next_uv - base_uv)
+    pix = outer.pixels[region]
+    scan = pix[:, 1] if dv >= du else pix[:, 0]  # rows cross a finger that runs up or down the image
+    l_mean, i_min, i_max, scan_gap, _ = scanline_edges(scan, w, l)
+    # each side's L edge points: the scanlines whose edge point on that side lies nearest the centre's
+    # cross-section, inside the outer sphere (an oblique scanline's edges lie far along the finger)
+    dist_region = np.linalg.norm(rel, axis=1)
+    inside = lambda i: dist_region[i] <= r_out - 2.0 * spacing  # noqa: E731
+    pick_hi = np.flatnonzero(inside(i_max))[np.argsort(np.abs(l[i_max][inside(i_max)]))][:config.points_per_side]
+    pick_lo = np.flatnonzero(inside(i_min))[np.argsort(np.abs(l[i_min][inside(i_min)]))][:config.points_per_side]
+    values["scanlines"] = int(min(len(pick_hi), len(pick_lo)))
+    if min(len(pick_hi), len(pick_lo)) < config.min_scanlines and len(l_mean) >= config.min_scanlines:
+        return _fail("leak", f"only {values['scanlines']} of {len(l_mean)} scanlines end inside the outer sphere: "
+                     "the region runs across the finger to its border (into a neighbouring finger)",
+                     steps=steps, **values)
+    if min(len(pick_hi), len(pick_lo)) < config.min_scanlines:
+        return _fail("too-few-points", f"{values['scanlines']} scanlines reach the finger's edge inside the region "
+                     f"(< {config.min_scanlines})", steps=steps, **values)
+    chosen = np.union1d(pick_hi, pick_lo)
+    widest = float(scan_gap[chosen].max())
+    if widest > max(config.spacing_multiple, config.max_gap) * spacing:
+        return _fail("leak", f"a scanline crosses an empty stretch of {widest:.1f} mm inside the region "
+                     "(it reaches a neighbouring finger)", steps=steps, **values)
+    along = 0 if dv >= du else 1  # the pixel coordinate that runs along a scanline
+    for name, pick, ends, sign in (("one", pick_hi, i_max, 1), ("other", pick_lo, i_min, -1)):
+        outward = np.zeros((len(pick), 2), np.int64)
+        outward[:, along] = sign * np.sign(pix[i_max[pick], along] - pix[i_min[pick], along])
+        hidden = occluded_edges(depth_mm, pix[ends[pick]], outward, pts[ends[pick], 2], config.occlusion_margin_mm)
+        if hidden.mean() > 0.5:
+            return _fail("occluded", f"the finger's edge on the {name} side is where something nearer begins "
+                         f"({int(hidden.sum())} of {len(pick)} edge points)", steps=steps, **values)
+    i_hi, i_lo = i_max[pick_hi], i_min[pick_lo]
+    raw_hi, _, _, _ = side_edge(w[i_hi], l[i_hi], spacing, np.nan, False)
+    raw_lo, _, _, _ = side_edge(-w[i_lo], l[i_lo], spacing, np.nan, False)
+    wp, lp = w, l
+    if config.edge_correction:
+        # the silhouette is where pixel rays stop meeting the finger: measure rays where they pass the
+        # finger's axis (a plane half the width behind the centre, facing the camera), not where they hit
+        normal = axes[2] if axes[2] @ centre < 0 else -axes[2]  # towards the camera
+        plane = onto_plane(pts, centre - 0.5 * (raw_hi + raw_lo) * normal, normal) - centre
+        wp, lp = plane @ e_w, plane @ e_l
+    pixel_step = scanline_step(scan, wp, scan[np.union1d(i_hi, i_lo)])
+    values["pixel_step_mm"] = pixel_step
+    hi, hi_raw, keep_hi, bulge_hi = side_edge(wp[i_hi], lp[i_hi], spacing, pixel_step, config.edge_correction)
+    lo, lo_raw, keep_lo, bulge_lo = side_edge(-wp[i_lo], lp[i_lo], spacing, pixel_step, config.edge_correction)
+    hi_raw, lo_raw = raw_hi, raw_lo
+    width, raw = hi + lo, hi_raw + lo_raw
+    region_idx = np.flatnonzero(region)
+    steps.update(edge_hi=region_idx[i_hi], edge_lo=region_idx[i_lo], keep_hi=keep_hi, keep_lo=keep_lo)
+    values.update(width_mm=width, raw_width_mm=raw)
+    for name, bulge in (("one", bulge_hi), ("other", bulge_lo)):
+        if bulge > config.max_gap * spacing:
+            return _fail("leak", f"edge points on the {name} side bulge {bulge:.1f} mm beyond the finger's "
+                         "edge (a neighbouring finger touching?)", steps=steps, **values)
+    if width > config.max_width_ratio * bone:
+        return _fail("leak", f"a width of {width:.1f} mm is beyond {config.max_width_ratio:g} x the "
+                     f"{bone:.0f} mm bone", steps=steps, **values)
+    return FrameWidth(ok=True, steps=steps, **values)
