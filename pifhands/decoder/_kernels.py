@@ -28,6 +28,15 @@ def cell_offset(x, y, stride, gh, gw):
 
 
 @njit
+def weight(rows, e, x, y, floor):
+    """Row e's confidence x Gaussian of its source end's distance from (x, y) (sigma: its spread, at least `floor`)."""
+    dx = rows[e, 1] - x
+    dy = rows[e, 2] - y
+    sig = rows[e, 3] if rows[e, 3] > floor else floor
+    return rows[e, 0] * np.exp(-0.5 * (dx * dx + dy * dy) / (sig * sig))
+
+
+@njit
 def connect(keys, rows, base, x, y, floor, stride, gh, gw, average):
     """Best association from (x, y) in the group of key `base`: score, destination x, y, scale."""
     key = base + cell_offset(x, y, stride, gh, gw)
@@ -38,10 +47,7 @@ def connect(keys, rows, base, x, y, floor, stride, gh, gw, average):
     for di in range(-reach, reach + 1):
         lo, hi = span(keys, key + di * step, reach)
         for e in range(lo, hi):
-            dx = rows[e, 1] - x
-            dy = rows[e, 2] - y
-            sig = rows[e, 3] if rows[e, 3] > floor else floor
-            w = rows[e, 0] * np.exp(-0.5 * (dx * dx + dy * dy) / (sig * sig))
+            w = weight(rows, e, x, y, floor)
             if w > best_w:
                 best_w = w
                 best = e
@@ -59,10 +65,7 @@ def connect(keys, rows, base, x, y, floor, stride, gh, gw, average):
     for di in range(-reach, reach + 1):
         lo, hi = span(keys, key + di * step, reach)
         for e in range(lo, hi):
-            dx = rows[e, 1] - x
-            dy = rows[e, 2] - y
-            sig = rows[e, 3] if rows[e, 3] > floor else floor
-            w = rows[e, 0] * np.exp(-0.5 * (dx * dx + dy * dy) / (sig * sig))
+            w = weight(rows, e, x, y, floor)
             if w > cut:
                 px = rows[e, 4]
                 py = rows[e, 5]
