@@ -21,7 +21,9 @@ def test_train_lifter_then_predict_with_it(tmp_path, capsys):
                  "--batch-size", "16", "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "train-lifter" in out and "steps" in out and lifter.is_file()
-    assert torch.load(lifter, weights_only=True)["training"]["steps"] == 3
+    saved = torch.load(lifter, weights_only=True)
+    assert saved["training"]["steps"] == 3
+    assert saved["lifter"]["joint_weights"] and saved["lifter"]["learn_adjacency"]  # the default: per-joint weights
     with pytest.raises(UserError, match="exists"):
         from pifhands.cli import train_lifter
         import argparse
@@ -44,3 +46,13 @@ def test_train_lifter_then_predict_with_it(tmp_path, capsys):
     assert main(["predict", str(image), "--checkpoint", str(ck), "--lifter", str(tmp_path / "none.pt"),
                  "-o", str(tmp_path / "q"), "--no-progress"]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_train_lifter_graph_weights_and_refine_reach_the_file(tmp_path, capsys):
+    lifter = tmp_path / "lifter.pt"
+    assert main(["train-lifter", "-o", str(lifter), "--steps", "2", "--hidden", "4", "--blocks", "1",
+                 "--batch-size", "8", "--weights", "shared", "--refine", "--no-progress"]) == 0
+    assert "shared weights, refined" in capsys.readouterr().out
+    saved = torch.load(lifter, weights_only=True)["lifter"]
+    assert {k: saved[k] for k in ("joint_weights", "per_joint", "learn_adjacency", "refine")} == {
+        "joint_weights": False, "per_joint": False, "learn_adjacency": False, "refine": True}

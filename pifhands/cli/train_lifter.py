@@ -8,6 +8,12 @@ from pifhands.errors import UserError
 from pifhands.cli.common import positive_float, positive_int, print_table
 
 
+#: --weights -> the graph convolution's LifterConfig settings
+GRAPH_WEIGHTS = {"per-joint": {"joint_weights": True, "per_joint": False, "learn_adjacency": True},
+                 "modulated": {"joint_weights": False, "per_joint": True, "learn_adjacency": True},
+                 "shared": {"joint_weights": False, "per_joint": False, "learn_adjacency": False}}
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train-lifter", help="train a 2D -> 3D hand lifter on synthetic hands",
                        description="Trains a residual graph network (or the MLP control) that lifts 21 2D hand "
@@ -22,6 +28,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hidden", type=positive_int, default=None, help="channels per joint (graph; default 64) "
                                                                     "or width / 8 (mlp; default 64)")
     p.add_argument("--blocks", type=positive_int, default=None, help="residual blocks (default: 3 graph, 4 mlp)")
+    p.add_argument("--weights", choices=tuple(GRAPH_WEIGHTS), default="per-joint",
+                   help="graph: per-joint (a weight matrix per joint, with a learnable adjacency offset; the "
+                        "default), modulated (one shared matrix, a per-joint modulation of its output and the "
+                        "adjacency offset) or shared (a plain shared-weight graph convolution)")
+    p.add_argument("--refine", action="store_true",
+                   help="graph: a final fully connected correction from all joints' features")
     p.add_argument("--batch-size", type=positive_int, default=256)
     p.add_argument("--lr", type=positive_float, default=2e-3)
     p.add_argument("--seed", type=int, default=0, help="training seed (validation uses a disjoint one)")
@@ -44,7 +56,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{out} exists; pass --force to overwrite it")
     torch.set_num_threads(args.threads)
     defaults = {"graph": (64, 3), "mlp": (64, 4)}[args.kind]
-    lifter = LifterConfig(kind=args.kind, hidden=args.hidden or defaults[0], blocks=args.blocks or defaults[1])
+    graph = {**GRAPH_WEIGHTS[args.weights], "refine": args.refine} if args.kind == "graph" else {}
+    lifter = LifterConfig(kind=args.kind, hidden=args.hidden or defaults[0], blocks=args.blocks or defaults[1],
+                          **graph)
     train = TrainConfig(batch_size=args.batch_size, lr=args.lr, seed=args.seed, minutes=args.minutes,
                         max_steps=args.steps)
     bar = tqdm(total=1000, desc=f"train-lifter {args.kind}", unit="‰", disable=args.no_progress)
@@ -58,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
     bar.n = 1000
     bar.close()
     save_lifter(result.bundle, out)
-    print_table([("network", f"{args.kind} (hidden {lifter.hidden}, {lifter.blocks} blocks)"),
+    shape = f"{args.weights} weights{', refined' if args.refine else ''}, " if args.kind == "graph" else ""
+    print_table([("network", f"{args.kind} ({shape}hidden {lifter.hidden}, {lifter.blocks} blocks)"),
                  ("steps", result.steps), ("cpu minutes", round(result.cpu_s / 60, 2)),
                  ("wall minutes", round(result.wall_s / 60, 2)),
                  ("validation MPJPE, root-relative at GT scale (mm)", round(result.val_mpjpe_gt_scale_mm, 2)),

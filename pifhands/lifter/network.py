@@ -43,12 +43,16 @@ class LifterConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "LifterConfig":
-        """Fields missing from an older file take their defaults (the network it was trained as)."""
+        """Settings missing from an older file take the values it was trained with (`SETTINGS_BEFORE`)."""
         unknown = sorted(set(data) - {f.name for f in fields(cls)})
         if unknown:
             raise UserError(f"lifter network settings {', '.join(unknown)} are unknown to this pifhands "
                             f"(a file from a newer version?)")
-        return cls(**data)
+        return cls(**{**SETTINGS_BEFORE, **data})
+
+
+#: settings added after the first lifter files, with the value those files were trained with
+SETTINGS_BEFORE = {"joint_weights": False, "refine": False}
 
 
 class GraphConv(nn.Module):
