@@ -31,6 +31,10 @@ class RingSizeConfig:
     - `edge_correction`: add to each side the expected gap between its outermost sample and the
       true edge (the extreme of L samples of an edge seen through pixels, missing pixels and holes
       falls short of it); off gives the thesis's raw mean of the edge points.
+    - `clean_jump_mm`, `clean_continuity_mm`: a clean silhouette edge point (preferred by the edge
+      correction) has a next pixel outwards at least `clean_jump_mm` behind it and the pixel after
+      that within `clean_continuity_mm` of the next (a background surface, not a mixed pixel); a side
+      with at least `min_clean_points` of them uses those alone (else all its edge points, see `width.side_edge`).
     - `min_inner_points`, `min_region_points`, `min_scanlines`: fewer means "too few points".
     - `max_width_ratio` (x bone), `max_aspect`, `max_gap`: leak checks: a width beyond this
       fraction of the bone, a region wider than `max_aspect` times its length, an empty stretch on a
@@ -56,6 +60,9 @@ class RingSizeConfig:
     silhouette: bool = True
     points_per_side: int = 10
     edge_correction: bool = True
+    clean_jump_mm: float = 30.0
+    clean_continuity_mm: float = 15.0
+    min_clean_points: int = 3
     min_inner_points: int = 10
     min_region_points: int = 40
     min_scanlines: int = 4
@@ -77,12 +84,13 @@ class RingSizeConfig:
             raise ValueError(f"RingSizeConfig.centre_fraction must lie in [0, 1], got {self.centre_fraction}")
         if not (0.0 < self.inner_radius < self.outer_radius and math.isfinite(self.outer_radius)):
             raise ValueError("RingSizeConfig: need 0 < inner_radius < outer_radius")
-        for name in ("spacing_multiple", "max_width_ratio", "max_aspect", "max_gap", "centre_window",
+        for name in ("spacing_multiple", "max_width_ratio", "max_aspect", "max_gap", "centre_window", "clean_jump_mm",
+                     "clean_continuity_mm",
                      "occlusion_margin_mm"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"RingSizeConfig.{name} must be > 0, got {v}")
-        for name in ("points_per_side", "min_inner_points", "min_region_points", "min_scanlines", "bootstrap"):
+        for name in ("points_per_side", "min_clean_points", "min_inner_points", "min_region_points", "min_scanlines", "bootstrap"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RingSizeConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.min_scanlines > self.points_per_side:

@@ -22,8 +22,11 @@ Steps (`measure_width`):
    side takes the `points_per_side` edge points nearest the centre's cross-section (inside the
    outer sphere); each side is a straight line along the length (fitted); the
    thesis's width is the distance between the two sides' mean edge points. With `edge_correction`
-   (`side_edge`): edge points more than one pixel step inside the outermost lost their edge pixel
-   (flying pixels, holes) and are left out, the edge points are slid along their rays to the plane of
+   (`side_edge`): each side takes its L clean silhouette edge points nearest the centre (the next
+   pixel outwards is a background surface that continues beyond, `clean_edges`: not a mixed or
+   flying pixel or a hole, which hide where the edge lies; with fewer than `min_clean_points` of them,
+   all its edge points, those more than a pixel step inside the outermost left out), the edge points
+   are slid along their rays to the plane of
    the finger's axis (half the width behind the centre: the silhouette is where pixel rays stop
    meeting the finger, and rays fan out with depth), and half a pixel step is added per side (the
    last ray that meets the finger passes on average half a step inside its edge).
@@ -173,6 +176,24 @@ def occluded_edges(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray
     return hit
 
 
+def clean_edges(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray, z: np.ndarray,
+                jump_mm: float, continuity_mm: float) -> np.ndarray:
+    """Per edge point: is it a clean silhouette edge: the next pixel outwards reads at least `jump_mm`
+    behind it, and the one after reads within `continuity_mm` of that (a background surface begins
+    there, not a mixed or flying pixel, nor a hole, that hides where the edge lies)?"""
+    h, w = depth_mm.shape
+    out = []
+    for k in (1, 2):
+        q = pixels + k * outward
+        inside = (q[:, 0] >= 0) & (q[:, 0] < w) & (q[:, 1] >= 0) & (q[:, 1] < h)
+        d = np.full(len(pixels), np.nan)
+        d[inside] = depth_mm[q[inside, 1], q[inside, 0]]
+        out.append(d)
+    d1, d2 = out
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(d1) & np.isfinite(d2) & (d1 > z + jump_mm) & (np.abs(d2 - d1) < continuity_mm)
+
+
 def scanline_step(scan: np.ndarray, w: np.ndarray, chosen: np.ndarray) -> float:
     """The median step along w between neighbouring points of the `chosen` scanlines (one pixel across,
     seen along the width axis)."""
@@ -184,17 +205,18 @@ def scanline_step(scan: np.ndarray, w: np.ndarray, chosen: np.ndarray) -> float:
     return float(np.median(steps)) if len(steps) else float("nan")
 
 
-def side_edge(values: np.ndarray, l: np.ndarray, spacing: float, step: float, correct: bool
-              ) -> tuple[float, float, np.ndarray, float]:
+def side_edge(values: np.ndarray, l: np.ndarray, spacing: float, step: float, mode: str = "raw"
+              ) -> tuple[float, np.ndarray, float]:
     """One side's edge at l = 0 from its edge points (outwards positive, one per scanline).
 
     A line is fitted along l to the points within 2 spacings of the median residual (holes inside,
-    bulges outside left out): its value at l = 0 is the thesis's mean of the edge points. With
-    `correct`: the points within one pixel `step` of the outermost are the edge's own pixels (those
-    further in lost theirs: a flying pixel, a hole), and the true edge lies on average half a step
-    beyond the last pixel whose ray meets the finger (the edge falls anywhere between two pixels),
-    so the edge is their mean plus half a step.
-    Returns (edge, uncorrected edge, kept mask, bulge: how far the outermost point lies beyond the kept ones)."""
+    bulges outside left out); 'raw': its value at l = 0, the thesis's mean of the edge points.
+    'clean' (clean silhouette edge points): plus half a pixel `step`, since the last ray that meets
+    the finger passes on average half a step inside its edge (the edge falls anywhere between two
+    pixels). 'top' (edge points that may have lost their edge pixel): the points within one step of
+    the outermost are the edge's own pixels, the outermost lies on average (step - their spread) / 2
+    inside the edge.
+    Returns (edge, kept mask, bulge: how far the outermost point lies beyond the kept ones)."""
     keep = np.ones(len(values), bool)
     for _ in range(2):
         slope, intercept = np.polyfit(l[keep], values[keep], 1)
@@ -208,11 +230,13 @@ def side_edge(values: np.ndarray, l: np.ndarray, spacing: float, step: float, co
     resid = values - (intercept + slope * l)
     top = float(resid[keep].max())
     bulge = float(resid.max()) - top
-    if not correct or not np.isfinite(step):
-        return float(intercept), float(intercept), keep, bulge
+    if mode == "raw" or not np.isfinite(step):
+        return float(intercept), keep, bulge
+    if mode == "clean":
+        return float(intercept + 0.5 * step), keep, bulge
     own = keep & (resid > top - step)
     spread = top - float(resid[own].min())
-    return float(intercept + top + 0.5 * (step - spread)), float(intercept), keep, bulge
+    return float(intercept + top + 0.5 * (step - spread)), keep, bulge
 
 
 def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, next_uv: np.ndarray,
@@ -325,8 +349,10 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
             return _fail("occluded", f"the finger's edge on the {name} side is where something nearer begins "
                          f"({int(hidden.sum())} of {len(pick)} edge points)", steps=steps, **values)
     i_hi, i_lo = i_max[pick_hi], i_min[pick_lo]
-    raw_hi, _, _, _ = side_edge(w[i_hi], l[i_hi], spacing, np.nan, False)
-    raw_lo, _, _, _ = side_edge(-w[i_lo], l[i_lo], spacing, np.nan, False)
+    raw_hi = side_edge(w[i_hi], l[i_hi], spacing, np.nan)[0]
+    raw_lo = side_edge(-w[i_lo], l[i_lo], spacing, np.nan)[0]
+    hi_raw, lo_raw = raw_hi, raw_lo
+    modes = {"hi": "raw", "lo": "raw"}
     wp, lp = w, l
     if config.edge_correction:
         # the silhouette is where pixel rays stop meeting the finger: measure rays where they pass the
@@ -334,11 +360,28 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
         normal = axes[2] if axes[2] @ centre < 0 else -axes[2]  # towards the camera
         plane = onto_plane(pts, centre - 0.5 * (raw_hi + raw_lo) * normal, normal) - centre
         wp, lp = plane @ e_w, plane @ e_l
+        # prefer clean silhouette edge points (a background surface just beyond): mixed and flying
+        # pixels at an edge, and holes, hide which pixel the edge crossed
+        for side, ends, sign in (("hi", i_max, 1), ("lo", i_min, -1)):
+            cand = np.flatnonzero(inside(ends))
+            outward = np.zeros((len(cand), 2), np.int64)
+            outward[:, along] = sign * np.sign(pix[i_max[cand], along] - pix[i_min[cand], along])
+            clean = clean_edges(depth_mm, pix[ends[cand]], outward, pts[ends[cand], 2], config.clean_jump_mm,
+                                config.clean_continuity_mm)
+            good = cand[clean][np.argsort(np.abs(l[ends[cand[clean]]]))][:config.points_per_side]
+            if len(good) >= config.min_clean_points:
+                modes[side] = "clean"
+                if side == "hi":
+                    i_hi = i_max[good]
+                else:
+                    i_lo = i_min[good]
+            else:
+                modes[side] = "top"
     pixel_step = scanline_step(scan, wp, scan[np.union1d(i_hi, i_lo)])
     values["pixel_step_mm"] = pixel_step
-    hi, hi_raw, keep_hi, bulge_hi = side_edge(wp[i_hi], lp[i_hi], spacing, pixel_step, config.edge_correction)
-    lo, lo_raw, keep_lo, bulge_lo = side_edge(-wp[i_lo], lp[i_lo], spacing, pixel_step, config.edge_correction)
-    hi_raw, lo_raw = raw_hi, raw_lo
+    hi, keep_hi, bulge_hi = side_edge(wp[i_hi], lp[i_hi], spacing, pixel_step, modes["hi"])
+    lo, keep_lo, bulge_lo = side_edge(-wp[i_lo], lp[i_lo], spacing, pixel_step, modes["lo"])
+    steps["edge_modes"] = modes
     width, raw = hi + lo, hi_raw + lo_raw
     region_idx = np.flatnonzero(region)
     steps.update(edge_hi=region_idx[i_hi], edge_lo=region_idx[i_lo], keep_hi=keep_hi, keep_lo=keep_lo)
