@@ -53,3 +53,24 @@ def test_ring_size_errors(capture, tmp_path, capsys):
     rc = main(["ring-size", str(paths["images"]), "--depth", str(tmp_path / "nowhere"), "--intrinsics",
                str(paths["intrinsics"]), "--predictions", str(paths["predictions"])])
     assert rc == 2 and "neither a depth map nor a folder" in capsys.readouterr().err
+
+
+def test_ring_size_with_a_checkpoint_runs_the_2d_network(capture, tmp_path):
+    import torch
+
+    from pifhands.network.checkpoint import save_checkpoint
+    from pifhands.network.model import create_network
+
+    paths, _ = capture
+    torch.manual_seed(0)
+    ck = tmp_path / "hand.pt"
+    save_checkpoint(ck, create_network("hand", backbone="compact-tiny").eval(),
+                    {"model": "hand", "augment": {"base_scale": 0.5}})
+    out = tmp_path / "net.json"
+    rc = main(["ring-size", str(paths["images"]), "--depth", str(paths["depth"]), "--intrinsics",
+               str(paths["intrinsics"]), "--checkpoint", str(ck), "--no-hand-zoom", "--json", str(out)])
+    data = json.loads(out.read_text())
+    assert data["frames_total"] == 5
+    # an untrained network: whatever it finds is measured or reported, never silently averaged
+    assert rc == (0 if data["frames_ok"] else 1)
+    assert all(f["status"] == "ok" or f["reason"] for f in data["frames"])
