@@ -1,8 +1,9 @@
 """The learned lifter against the MLP control and the flat-at-root-depth baseline.
 
-    nice -n 19 env OMP_NUM_THREADS=1 python benchmarks/lifter.py --minutes 15 --json docs/lifter_2026-12-20.json
+    nice -n 19 env OMP_NUM_THREADS=1 python benchmarks/lifter.py --minutes 10 --variants graph_jw,mlp,graph_plain \
+        --json docs/lifter_2026-12-20_10min.json
 
-Trains the graph lifter and the MLP control (same data, same budget: `--minutes` of CPU time
+Trains the graph lifter (by default `graph_jw`, a weight matrix per joint) and the MLP control (same data, same budget: `--minutes` of CPU time
 each, one thread, run side by side in two processes), then scores both with
 `pifhands.evaluation.metrics3d`:
 
@@ -165,7 +166,7 @@ def main() -> int:
     p.add_argument("--fixtures", type=Path, default=ROOT.parent / "shared" / "fixtures" / "mmpose_samples")
     p.add_argument("--out-dir", type=Path, default=Path("outputs/lifter_bench"))
     p.add_argument("--sequential", action="store_true", help="train one network after the other")
-    p.add_argument("--variants", default="graph,mlp",
+    p.add_argument("--variants", default="graph_jw,mlp",
                    help="networks to train, comma-separated: graph, mlp, graph_plain (a plain shared-weight "
                         "graph convolution, no per-joint modulation or adjacency offset), graph_jw (a weight matrix "
                         "per joint), graph_refine (a final fully connected correction); NAME@HxB for another "

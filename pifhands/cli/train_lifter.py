@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--refine", action="store_true",
                    help="graph: a final fully connected correction from all joints' features")
     p.add_argument("--batch-size", type=positive_int, default=256)
-    p.add_argument("--lr", type=positive_float, default=2e-3)
+    p.add_argument("--lr", type=positive_float, default=8e-3, help="peak learning rate (default: 8e-3)")
     p.add_argument("--seed", type=int, default=0, help="training seed (validation uses a disjoint one)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads (default: 1)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
