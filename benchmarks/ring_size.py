@@ -1,6 +1,6 @@
 """Ring-finger width on the synthetic RGB-D hand: accuracy against depth noise, and the ring size.
 
-    nice -n 19 env OMP_NUM_THREADS=1 python benchmarks/ring_size.py --json docs/ring_size_2026-12-20.json
+    nice -n 19 env OMP_NUM_THREADS=1 python benchmarks/ring_size.py --json docs/ring_size_2026-12-20_interval.json
 
 For each depth-noise level (sigma at 50 cm, growing with the square of the distance as in the RGB-D
 world) `--hands` hands of true ring-finger widths spread evenly over 14-22 mm (a random offset
@@ -12,7 +12,8 @@ the ground-truth 2D keypoints through the 3D stage's depth lifting instead of th
 
 Per hand: the frames measured and the reasons of those that failed; the combined width by the
 thesis's density mode and by the median, for the default measurement and for the thesis's raw
-edge-point mean (no edge correction, no silhouette pixels); whether the ring size (ISO 8653, US and
+edge-point mean (no edge correction, no silhouette pixels) and for the earlier 'clean' edge
+(RingSizeConfig(edge_method="clean"), the default before the 'interval' edge); whether the ring size (ISO 8653, US and
 UK half sizes, the thesis's rule) from the combined width equals the one from the true width.
 Writes the JSON, the error-against-noise figure and the per-step figure of one frame.
 """
@@ -33,7 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-VARIANTS = ("default", "raw", "lifted")
+VARIANTS = ("default", "clean", "raw", "lifted")
 
 
 def _widths(width_lo: float, width_hi: float, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -48,7 +49,8 @@ def run_hand(task: tuple[float, float, int, bool, int]) -> dict:
 
     width, noise, seed, left, n_frames = task
     frames = render_frames(RingHandConfig(ring_width_mm=width, noise_mm_at_50cm=noise, left=left), n_frames, seed)
-    configs = {"default": RingSizeConfig(), "raw": RingSizeConfig(edge_correction=False, silhouette=False)}
+    configs = {"default": RingSizeConfig(), "clean": RingSizeConfig(edge_method="clean"),
+               "raw": RingSizeConfig(edge_correction=False, silhouette=False)}
     per: dict[str, list] = {v: [] for v in VARIANTS}
     t0 = time.process_time()
     for f in frames:
@@ -61,7 +63,7 @@ def run_hand(task: tuple[float, float, int, bool, int]) -> dict:
         per["lifted"].append(r)
     out = {"true_width_mm": round(float(width), 4), "noise_mm_at_50cm": noise, "seed": seed,
            "side": "left" if left else "right", "frames": n_frames, "variants": {},
-           "measure_cpu_s_per_frame": round((time.process_time() - t0) / n_frames / 3, 4)}
+           "measure_cpu_s_per_frame": round((time.process_time() - t0) / n_frames / len(VARIANTS), 4)}
     truth = {"iso": size_for(width, ISO_8653), "us": size_for(width, US), "uk": size_for(width, UK),
              "thesis": thesis_size(width)}
     for name, rs in per.items():
@@ -164,14 +166,14 @@ def main() -> int:
             f"frames ok {s[v]['frames_ok']}/{s[v]['frames']}" for v in VARIANTS if "thesis" in s[v]), flush=True)
     from pifhands.viz.ringsize import ring_error_figure
     series = {}
-    for v in ("default", "raw"):
+    for v in ("default", "clean", "raw"):
         for est in ("thesis", "median"):
             series[f"{v} / {est}"] = {"bias": [lv["summary"][v][est]["bias_mm"] for lv in levels],
                                       "mae": [lv["summary"][v][est]["mae_mm"] for lv in levels]}
     mid = min(levels, key=lambda lv: abs(lv["noise_mm_at_50cm"] - 1.5))
     ring_error_figure(args.figure, args.noise, series, [h["true_width_mm"] for h in mid["hands"]],
                       {f"{v} / thesis": [h["variants"][v].get("thesis_mm", np.nan) for h in mid["hands"]]
-                       for v in ("default", "raw", "lifted")}, mid["noise_mm_at_50cm"])
+                       for v in ("default", "clean", "raw", "lifted")}, mid["noise_mm_at_50cm"])
     step = steps_figure(Path(args.steps_figure), 1.5, args.seed)
     report = {"benchmark": "ring_size", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load": os.getloadavg(),

@@ -132,3 +132,40 @@ def test_thesis_rule():
     s = sizes_for(17.7)
     assert s["thesis_diameter_mm"] == 18 and s["thesis_iso_8653"] == "57"
     assert s["inner_circumference_mm"] == pytest.approx(math.pi * 17.7, abs=1e-3)
+
+
+# ---- the 'interval' silhouette edge ----------------------------------------------------------------
+def test_interval_edges_on_constructed_scanlines():
+    from pifhands.ringsize.edges import interval_edges
+    nan = np.nan
+    rows = [[500, 900, 900, 900, 900, 900, 900, 900, 900, 900],   # clean: the edge half a pixel out
+            [500, 700, 900, 900, 900, 900, 900, 900, 900, 900],   # one mixed pixel: a full pixel
+            [500, nan, nan, 900, 900, 900, 900, 900, 900, 900],   # two holes: 1.5 pixels
+            [500, 503, 900, 900, 900, 900, 900, 900, 900, 900],   # a grazing finger pixel: 1.5
+            [500, 650, 750, 900, 900, 900, 900, 900, 900, 900],   # both edge pixels mixed: 1.5
+            [500, 450, 900, 900, 900, 900, 900, 900, 900, 900],   # something nearer: left out
+            [500, 800, 500, 500, 900, 900, 900, 900, 900, 900],   # something beside it: left out
+            [500, nan, nan, nan, nan, nan, nan, nan, nan, nan]]   # no background: left out
+    depth = np.array(rows, float)
+    pixels = np.stack([np.zeros(len(rows), int), np.arange(len(rows))], axis=1)
+    outward = np.tile([1, 0], (len(rows), 1))
+    offset, ok, beyond, _ = interval_edges(depth, pixels, outward, depth[:, 0], 1.0, 4.0, 15.0, 10.0, reach=6)
+    assert ok.tolist() == [True] * 5 + [False] * 3
+    assert offset[:5].tolist() == [0.5, 1.0, 1.5, 1.5, 1.5]
+    assert beyond[:5].tolist() == [0, 0, 0, 1, 0]
+
+
+def test_interval_edge_under_flying_pixels():
+    from pifhands.synthetic.depth import DepthWorldConfig, sensor
+    clean = scene([finger(BASE, NEXT)])
+    widths = {"interval": [], "clean": []}
+    for seed in range(3):
+        depth = sensor(clean, np.random.default_rng(seed), DepthWorldConfig(noise_mm_at_1m=0.0, hole_share=0.0,
+                                                                             flying_share=0.5))
+        for method in widths:
+            r = measure(depth, BASE, NEXT, RingSizeConfig(edge_method=method))
+            assert r.ok, r.reason
+            widths[method].append(r.width_mm)
+    assert abs(np.mean(widths["interval"]) - 18.0) < 0.2 and min(widths["interval"]) > 17.6
+    with pytest.raises(ValueError):
+        RingSizeConfig(edge_method="nope")

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 COMBINERS = ("thesis", "median")
+EDGE_METHODS = ("interval", "clean")
 SIZE_RULES = ("nearest", "up")
 
 
@@ -31,6 +32,10 @@ class RingSizeConfig:
     - `edge_correction`: add to each side the expected gap between its outermost sample and the
       true edge (the extreme of L samples of an edge seen through pixels, missing pixels and holes
       falls short of it); off gives the thesis's raw mean of the edge points.
+    - `edge_method` (with `edge_correction`): 'interval' (default): on each scanline the edge lies midway
+      between the last finger pixel and the first pixel of the background's surface, the mixed pixels
+      and holes between them unknown, searched up to `edge_reach_px` pixels out (`edges.py`); 'clean':
+      clean edge points plus half a pixel, else the outermost points' spread (`width.side_edge`).
     - `clean_jump_mm`, `clean_continuity_mm`: a clean silhouette edge point (preferred by the edge
       correction) has a next pixel outwards at least `clean_jump_mm` behind it and the pixel after
       that within `clean_continuity_mm` of the next (a background surface, not a mixed pixel); a side
@@ -60,6 +65,8 @@ class RingSizeConfig:
     silhouette: bool = True
     points_per_side: int = 10
     edge_correction: bool = True
+    edge_method: str = "interval"
+    edge_reach_px: int = 6
     clean_jump_mm: float = 30.0
     clean_continuity_mm: float = 15.0
     min_clean_points: int = 3
@@ -90,7 +97,8 @@ class RingSizeConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"RingSizeConfig.{name} must be > 0, got {v}")
-        for name in ("points_per_side", "min_clean_points", "min_inner_points", "min_region_points", "min_scanlines", "bootstrap"):
+        for name in ("points_per_side", "min_clean_points", "min_inner_points", "min_region_points", "min_scanlines", "bootstrap",
+                     "edge_reach_px"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RingSizeConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.min_scanlines > self.points_per_side:
@@ -101,6 +109,8 @@ class RingSizeConfig:
             raise ValueError(f"RingSizeConfig.min_view_angle_deg must lie in [0, 90), got {self.min_view_angle_deg}")
         if not 0.0 < self.interval < 1.0:
             raise ValueError(f"RingSizeConfig.interval must lie in (0, 1), got {self.interval}")
+        if self.edge_method not in EDGE_METHODS:
+            raise ValueError(f"RingSizeConfig.edge_method must be one of {', '.join(EDGE_METHODS)}, got {self.edge_method!r}")
         if self.combine not in COMBINERS:
             raise ValueError(f"RingSizeConfig.combine must be one of {', '.join(COMBINERS)}, got {self.combine!r}")
         if self.size_rule not in SIZE_RULES:

@@ -22,7 +22,10 @@ Steps (`measure_width`):
    side takes the `points_per_side` edge points nearest the centre's cross-section (inside the
    outer sphere); each side is a straight line along the length (fitted); the
    thesis's width is the distance between the two sides' mean edge points. With `edge_correction`
-   (`side_edge`): each side takes its L clean silhouette edge points nearest the centre (the next
+   and `edge_method` 'interval' (the default, `interval_width`, `edges.py`): per scanline the
+   silhouette edge midway between its last finger pixel and its first background pixel (mixed pixels
+   and holes between them unknown), on the rays' crossing of the finger's axis plane, each side's L
+   located scanlines nearest the centre, a line through them. With 'clean' (`side_edge`): each side takes its L clean silhouette edge points nearest the centre (the next
    pixel outwards is a background surface that continues beyond, `clean_edges`: not a mixed or
    flying pixel or a hole, which hide where the edge lies; with fewer than `min_clean_points` of them,
    all its edge points, those more than a pixel step inside the outermost left out), the edge points
@@ -47,6 +50,7 @@ import numpy as np
 from pifhands.depth.camera import Intrinsics, back_project, project
 from pifhands.ringsize.cloud import depth_to_cloud
 from pifhands.ringsize.config import RingSizeConfig
+from pifhands.ringsize.edges import finger_tolerance, interval_edges, plane_offsets, surface_noise
 
 #: failure kinds, the first word of every `FrameWidth.reason`
 FAILURES = ("no-finger", "edge-on", "no-depth", "too-few-points", "leak", "occluded")
@@ -239,6 +243,49 @@ def side_edge(values: np.ndarray, l: np.ndarray, spacing: float, step: float, mo
     return float(intercept + top + 0.5 * (step - spread)), keep, bulge
 
 
+def interval_width(depth_mm: np.ndarray, intr: Intrinsics, pix: np.ndarray, pts: np.ndarray, scan: np.ndarray,
+                   l: np.ndarray, i_max: np.ndarray, i_min: np.ndarray, along: int, centre: np.ndarray,
+                   axes: np.ndarray, half_width: float, spacing: float, config: RingSizeConfig
+                   ) -> tuple[tuple[float, np.ndarray, float, np.ndarray], ...] | None:
+    """Both sides' edges at the centre's cross-section by the 'interval' edge (`edges.interval_edges`):
+    per scanline the edge between its last finger pixel and its first background pixel, on the rays'
+    crossing of the plane through the finger's axis facing the camera (the axis lies r / sin(theta)
+    behind the centre's skin point along its ray, theta the angle between ray and finger; r half the
+    width, placed again once with the width found); a line along the finger through each side's L located edges nearest the centre.
+    Per side (edge, kept mask, bulge, region indices of its edge pixels); None: too few located edges."""
+    e_l, e_w = axes[0], axes[1]
+    normal = axes[2] if axes[2] @ centre < 0 else -axes[2]  # towards the camera
+    noise = surface_noise(pix, pts[:, 2])
+    step = scanline_step(scan, pts @ e_w, scan[np.union1d(i_max, i_min)])
+    tol = finger_tolerance(noise if np.isfinite(noise) else 0.0, half_width, step if np.isfinite(step) else 1.0)
+    sides = []
+    # the L scanlines nearest the centre's cross-section among those where the region reaches the finger's
+    # edge: no finger pixel beyond its edge point (there the outer sphere cut the region, or the growth left
+    # grazing pixels out; beyond the sphere the finger may meet the palm); choosing by each edge point's
+    # distance from the centre instead would favour the edge points that lost their last pixel
+    for ends, sign in ((i_max, 1), (i_min, -1)):
+        outward = np.zeros((len(ends), 2), np.int64)
+        outward[:, along] = sign * np.sign(pix[i_max, along] - pix[i_min, along])
+        offset, ok, beyond, _ = interval_edges(depth_mm, pix[ends], outward, pts[ends, 2], *tol, config.clean_continuity_mm,
+                                               config.occlusion_margin_mm, config.edge_reach_px)
+        ok &= beyond == 0
+        good = np.flatnonzero(ok)[np.argsort(np.abs(l[ends[ok]]))][:config.points_per_side]
+        if len(good) < config.min_scanlines:
+            return None
+        sides.append((ends[good], outward[good], offset[good], sign))
+    ray = centre / np.linalg.norm(centre)
+    sin_theta = max(float(np.linalg.norm(np.cross(ray, e_l))), 0.5)
+    for _ in range(2):
+        origin = centre + half_width / sin_theta * ray
+        out = []
+        for idx, outward, offset, sign in sides:
+            rel = plane_offsets(pix[idx], outward, offset, intr, origin, normal) - centre
+            edge, keep, bulge = side_edge(sign * (rel @ e_w), rel @ e_l, spacing, np.nan)
+            out.append((edge, keep, bulge, idx))
+        half_width = 0.5 * (out[0][0] + out[1][0])
+    return tuple(out)
+
+
 def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, next_uv: np.ndarray,
                   base_xyz: np.ndarray, next_xyz: np.ndarray, config: RingSizeConfig = RingSizeConfig(),
                   keep_steps: bool = False) -> FrameWidth:
@@ -354,7 +401,7 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
     hi_raw, lo_raw = raw_hi, raw_lo
     modes = {"hi": "raw", "lo": "raw"}
     wp, lp = w, l
-    if config.edge_correction:
+    if config.edge_correction and config.edge_method == "clean":
         # the silhouette is where pixel rays stop meeting the finger: measure rays where they pass the
         # finger's axis (a plane half the width behind the centre, facing the camera), not where they hit
         normal = axes[2] if axes[2] @ centre < 0 else -axes[2]  # towards the camera
@@ -379,8 +426,17 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
                 modes[side] = "top"
     pixel_step = scanline_step(scan, wp, scan[np.union1d(i_hi, i_lo)])
     values["pixel_step_mm"] = pixel_step
-    hi, keep_hi, bulge_hi = side_edge(wp[i_hi], lp[i_hi], spacing, pixel_step, modes["hi"])
-    lo, keep_lo, bulge_lo = side_edge(-wp[i_lo], lp[i_lo], spacing, pixel_step, modes["lo"])
+    if config.edge_correction and config.edge_method == "interval":
+        located = interval_width(depth_mm, intr, pix, pts, scan, l, i_max, i_min, along, centre, axes,
+                                 0.5 * (raw_hi + raw_lo), spacing, config)
+        if located is None:
+            return _fail("too-few-points", f"fewer than {config.min_scanlines} scanlines per side with a located "
+                         "silhouette edge (holes or mixed pixels at the edge)", steps=steps, **values)
+        (hi, keep_hi, bulge_hi, i_hi), (lo, keep_lo, bulge_lo, i_lo) = located
+        modes = {"hi": "interval", "lo": "interval"}
+    else:
+        hi, keep_hi, bulge_hi = side_edge(wp[i_hi], lp[i_hi], spacing, pixel_step, modes["hi"])
+        lo, keep_lo, bulge_lo = side_edge(-wp[i_lo], lp[i_lo], spacing, pixel_step, modes["lo"])
     steps["edge_modes"] = modes
     width, raw = hi + lo, hi_raw + lo_raw
     region_idx = np.flatnonzero(region)

@@ -70,7 +70,7 @@ def ring_error_figure(path: str | Path, noise: Sequence[float], series: dict[str
     import matplotlib.pyplot as plt
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.6))
-    for (name, s), col in zip(series.items(), ("C0", "C1", "C2", "C3", "C4")):
+    for (name, s), col in zip(series.items(), ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C7")):
         a.plot(noise, s["bias"], "o-", color=col, label=f"{name}: mean error")
         a.plot(noise, s["mae"], "s--", color=col, alpha=0.7, label=f"{name}: mean |error|")
     a.axhline(0.0, color="k", lw=0.8)
@@ -80,7 +80,7 @@ def ring_error_figure(path: str | Path, noise: Sequence[float], series: dict[str
     a.legend(fontsize=7)
     t = np.asarray(true_w)
     b.plot([t.min() - 0.5, t.max() + 0.5], [t.min() - 0.5, t.max() + 0.5], "k-", lw=0.8)
-    for (name, m), col in zip(measured.items(), ("C0", "C1", "C2", "C3")):
+    for (name, m), col in zip(measured.items(), ("C0", "C1", "C2", "C3", "C4")):
         b.plot(t, m, "o", color=col, label=name)
     b.set_xlabel("true ring-finger width (mm)"), b.set_ylabel("combined width (mm)")
     b.set_title(f"measured against true width (sigma {scatter_noise:g} mm at 50 cm)")
