@@ -6,6 +6,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from pifhands.viz.figure import new_figure, save_figure
+
 
 def ring_steps_figure(path: str | Path, depth_mm: np.ndarray, joints_2d: np.ndarray, bones: Sequence[tuple[int, int]],
                       steps: dict[str, Any], title: str = "") -> Path:
@@ -15,14 +17,11 @@ def ring_steps_figure(path: str | Path, depth_mm: np.ndarray, joints_2d: np.ndar
     `steps` holds pixel arrays: `outer_px` (N, 2), `inner` (N,) and `region` (N,) masks, `centre_uv`,
     `edge_hi_px` / `edge_lo_px` (L, 2), `axes_uv` (2, 2) unit image directions of the length and width axes,
     `axis_len_px` (2,) their half lengths to draw."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     px = steps["outer_px"]
     c = np.asarray(steps["centre_uv"], float)
     span = max(float(np.abs(px - c).max()) + 6.0, 20.0) if len(px) else 40.0
-    fig, axes = plt.subplots(1, 4, figsize=(16, 4.4))
+    fig = new_figure(16, 4.4, dpi=90)
+    axes = fig.subplots(1, 4)
     valid = depth_mm[np.isfinite(depth_mm)]
     near = float(np.percentile(valid, 1)) if len(valid) else 0.0
     axes[0].imshow(depth_mm, cmap="viridis", vmin=near, vmax=near + 150.0)
@@ -53,23 +52,15 @@ def ring_steps_figure(path: str | Path, depth_mm: np.ndarray, joints_2d: np.ndar
         ax.legend(loc="lower left", fontsize=7, markerscale=2)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, tight_layout=True)
 
 
 def ring_error_figure(path: str | Path, noise: Sequence[float], series: dict[str, dict[str, Sequence[float]]],
                       true_w: Sequence[float], measured: dict[str, Sequence[float]], scatter_noise: float) -> Path:
     """Left: combined-width error (mean signed and mean absolute, mm) against the depth noise for each
     series; right: combined width against true width at `scatter_noise`."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.6))
+    fig = new_figure(12, 4.6, dpi=90)
+    a, b = fig.subplots(1, 2)
     for (name, s), col in zip(series.items(), ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C7")):
         a.plot(noise, s["bias"], "o-", color=col, label=f"{name}: mean error")
         a.plot(noise, s["mae"], "s--", color=col, alpha=0.7, label=f"{name}: mean |error|")
@@ -85,9 +76,4 @@ def ring_error_figure(path: str | Path, noise: Sequence[float], series: dict[str
     b.set_xlabel("true ring-finger width (mm)"), b.set_ylabel("combined width (mm)")
     b.set_title(f"measured against true width (sigma {scatter_noise:g} mm at 50 cm)")
     b.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, tight_layout=True)
