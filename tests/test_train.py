@@ -261,7 +261,8 @@ def test_resume_after_the_process_is_killed(tmp_path):
     args = [sys.executable, "-m", "pifhands.cli.main", "train", "--model", "hand", "--dataset", "synthetic",
             "--backbone", "compact-tiny", "--train-images", "8", "--val-images", "2", "--crop-size", "65",
             "--batch-size", "2", "--epochs", "4", "--workers", "0", "--threads", "1", "--checkpoint-every", "1",
-            "--warmup-steps", "2", "--no-progress", "--set", f"data.cache_dir={tmp_path / 'cache'}"]
+            "--warmup-steps", "2", "--no-progress", "--no-hand-zoom",  # the scene network's resume is what is checked
+            "--set", f"data.cache_dir={tmp_path / 'cache'}"]
     full = tmp_path / "full"
     subprocess.run(args + ["--out", str(full)], check=True, capture_output=True, timeout=300)
     part = tmp_path / "part"
