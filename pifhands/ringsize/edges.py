@@ -31,7 +31,7 @@ import numpy as np
 from pifhands.depth.camera import Intrinsics, back_project
 
 
-def _samples(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray, n: int) -> np.ndarray:
+def outward_samples(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray, n: int) -> np.ndarray:
     """(N, n) depth at pixels + k * outward for k = 1..n (NaN outside the map or no reading)."""
     h, w = depth_mm.shape
     k = np.arange(1, n + 1)
@@ -81,7 +81,7 @@ def interval_edges(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray
     """Per edge point (pixel (N, 2) int, unit `outward` step (N, 2) int, depth `z` (N,) mm): the
     silhouette edge's offset from the pixel in pixel steps along `outward`, (a + b) / 2 (module doc),
     whether it was found, `a` (finger pixels beyond the edge point), and the background noise used."""
-    d = _samples(depth_mm, pixels, outward, reach + 4)
+    d = outward_samples(depth_mm, pixels, outward, reach + 4)
     n = len(d)
     last = np.asarray(z, np.float64).copy()  # the depth of the last finger pixel so far
     a = np.zeros(n, np.int64)

@@ -55,13 +55,14 @@ def _flat(values: Any, k: int) -> np.ndarray | None:
 
 
 def hand_side(points_3d: np.ndarray, model: KeypointModel) -> str | None:
-    """'right' or 'left' from the 3D joints' handedness (camera frame, y down; see lifter.synth.chirality)."""
-    idx = [list(model.keypoints).index(n) for n in CHIRALITY_JOINTS]
-    w, i, l, t = points_3d[idx]
-    det = float(np.linalg.det(np.stack([i - w, l - w, t - w])))
-    if not np.isfinite(det) or det == 0:
+    """'right' or 'left' from the 3D joints' handedness (camera frame, y down): `lifter.synth.chirality`'s sign."""
+    from pifhands.lifter.synth import chirality
+
+    idx = tuple(list(model.keypoints).index(n) for n in CHIRALITY_JOINTS)
+    sign = float(chirality(np.asarray(points_3d, dtype=np.float64)[None], idx)[0])
+    if not np.isfinite(sign) or sign == 0:
         return None
-    return "right" if det > 0 else "left"
+    return "right" if sign > 0 else "left"
 
 
 @dataclass

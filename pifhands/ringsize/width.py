@@ -50,7 +50,7 @@ import numpy as np
 from pifhands.depth.camera import Intrinsics, back_project, project
 from pifhands.ringsize.cloud import depth_to_cloud
 from pifhands.ringsize.config import RingSizeConfig
-from pifhands.ringsize.edges import finger_tolerance, interval_edges, plane_offsets, surface_noise
+from pifhands.ringsize.edges import finger_tolerance, interval_edges, outward_samples, plane_offsets, surface_noise
 
 #: failure kinds, the first word of every `FrameWidth.reason`
 FAILURES = ("no-finger", "edge-on", "no-depth", "too-few-points", "leak", "occluded")
@@ -169,15 +169,8 @@ def occluded_edges(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray
                    margin_mm: float, reach: int = 2) -> np.ndarray:
     """Per edge point: does a pixel just beyond it (1..`reach` px along `outward`, (N, 2) unit steps)
     read nearer than its own depth minus `margin_mm` (the edge is where something in front begins)?"""
-    h, w = depth_mm.shape
-    hit = np.zeros(len(pixels), bool)
-    for k in range(1, reach + 1):
-        q = pixels + k * outward
-        inside = (q[:, 0] >= 0) & (q[:, 0] < w) & (q[:, 1] >= 0) & (q[:, 1] < h)
-        d = np.full(len(pixels), np.nan)
-        d[inside] = depth_mm[q[inside, 1], q[inside, 0]]
-        hit |= np.nan_to_num(d, nan=np.inf) < z - margin_mm
-    return hit
+    d = outward_samples(depth_mm, pixels, outward, reach)
+    return (np.nan_to_num(d, nan=np.inf) < (z - margin_mm)[:, None]).any(axis=1)
 
 
 def clean_edges(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray, z: np.ndarray,
@@ -185,15 +178,7 @@ def clean_edges(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray, z
     """Per edge point: is it a clean silhouette edge: the next pixel outwards reads at least `jump_mm`
     behind it, and the one after reads within `continuity_mm` of that (a background surface begins
     there, not a mixed or flying pixel, nor a hole, that hides where the edge lies)?"""
-    h, w = depth_mm.shape
-    out = []
-    for k in (1, 2):
-        q = pixels + k * outward
-        inside = (q[:, 0] >= 0) & (q[:, 0] < w) & (q[:, 1] >= 0) & (q[:, 1] < h)
-        d = np.full(len(pixels), np.nan)
-        d[inside] = depth_mm[q[inside, 1], q[inside, 0]]
-        out.append(d)
-    d1, d2 = out
+    d1, d2 = outward_samples(depth_mm, pixels, outward, 2).T
     with np.errstate(invalid="ignore"):
         return np.isfinite(d1) & np.isfinite(d2) & (d1 > z + jump_mm) & (np.abs(d2 - d1) < continuity_mm)
 
