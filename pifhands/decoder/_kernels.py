@@ -18,6 +18,12 @@ def span(keys, key, reach):
 
 
 @njit
+def group_base(group, gh, gw):
+    """The key of cell (0, 0) of a group (as `cells.group_bases`)."""
+    return (float(group) * (gh + 2 * PAD) + PAD) * (gw + 2 * PAD) + PAD
+
+
+@njit
 def cell_offset(x, y, stride, gh, gw):
     """Key offset of the field cell nearest to (x, y) within its group (as `cells.cell_keys`)."""
     ci = np.floor(y / stride + 0.5)
@@ -107,8 +113,6 @@ def refine(keys, rows, base, x, y, radius, stride, gh, gw):
 def grow(keys, rows, hr, cell, stride, gh, gw, vote_group, t_start, t_count, t_src, t_dst, t_out, t_back,
          scores, types, xs, ys, scales, min_sigma, min_r, reverse_match, refine_with_cif, cap):
     k, hh, hw = hr.shape
-    row_step = float(gw + 2 * PAD)
-    group_step = float(gh + 2 * PAD)
     out = np.zeros((cap, k, 4))
     taken = np.empty(cap, dtype=np.int64)
     claim = np.empty((k, cap, 3))
@@ -131,7 +135,7 @@ def grow(keys, rows, hr, cell, stride, gh, gw, vote_group, t_start, t_count, t_s
             continue
         state = out[n]
         if refine_with_cif:
-            base = ((vote_group + t) * group_step + PAD) * row_step + PAD
+            base = group_base(vote_group + t, gh, gw)
             x, y = refine(keys, rows, base, x, y, max(min_sigma, 0.5 * scales[s]), stride, gh, gw)
         state[t, 0] = x
         state[t, 1] = y
@@ -145,20 +149,20 @@ def grow(keys, rows, hr, cell, stride, gh, gw, vote_group, t_start, t_count, t_s
             sy = state[src, 1]
             ss = state[src, 3]
             floor = max(0.5 * ss, min_sigma)
-            base = (t_out[e] * group_step + PAD) * row_step + PAD
+            base = group_base(t_out[e], gh, gw)
             score, nx, ny, nscale = connect(keys, rows, base, sx, sy, floor, stride, gh, gw, True)
             if score <= 0.0:
                 continue
             nfloor = max(0.5 * nscale, min_sigma)
             if reverse_match:
-                base = (t_back[e] * group_step + PAD) * row_step + PAD
+                base = group_base(t_back[e], gh, gw)
                 rs, rx, ry, _ = connect(keys, rows, base, nx, ny, nfloor, stride, gh, gw, False)
                 tol = max(max(3.0 * floor, ss), 2.0)
                 if rs <= 0.0 or (rx - sx) * (rx - sx) + (ry - sy) * (ry - sy) > tol * tol:
                     continue
             dst = t_dst[e]
             if refine_with_cif:
-                base = ((vote_group + dst) * group_step + PAD) * row_step + PAD
+                base = group_base(vote_group + dst, gh, gw)
                 nx, ny = refine(keys, rows, base, nx, ny, nfloor, stride, gh, gw)
             ix = min(max(int(nx / cell + 0.5), 0), hw - 1)
             iy = min(max(int(ny / cell + 0.5), 0), hh - 1)
