@@ -33,6 +33,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 MODELS = ("hand", "body-mpii")
+RADIUS_ERROR = 0.2
+#: what the 2D side gives the lifting besides positions: nothing, the ground truth's COCO visibility
+#: (covered by another part in the image), the learned lifter's hand shapes (--lifter), both
+SIGNALS = {"depth": (False, False), "visibility": (True, False), "lifter": (False, True), "visibility+lifter": (True, True)}
+OCCLUSION_KEYS = ("visible_accepted_mean_error_mm", "visible_accepted_median_error_mm", "visible_flagged", "occluded",
+                  "occluded_flagged_share", "flags_correct_share", "occluded_flagged_mean_error_mm",
+                  "occluded_flagged_median_error_mm", "occluded_unflagged_mean_error_mm", "statuses")
 
 
 def scenes(n: int, config) -> list:
@@ -43,9 +50,12 @@ def scenes(n: int, config) -> list:
     return [generate_rgbd_scene(cfg, (cfg.val_seed, i), config) for i in range(n)]
 
 
-def gt_lift(rgbds: list, model: str) -> dict:
+def gt_lift(rgbds: list, model: str, prior=None, visibility: bool = False) -> dict:
     """Arrays over all labelled keypoints of all instances: error, z error, status, occluded, depth, joint index,
-    and the error and z error of the raw surface read (no surface correction)."""
+    and the error and z error of the raw surface read (no surface correction). `prior`: a
+    `depth.lifting.PriorFn` (the learned lifter's shapes judge the readings); `visibility`: the ground
+    truth's COCO visibility goes in (v = 1, covered in the image by another part: occluded, not read)."""
+    from pifhands.depth.results import covered_by_visibility
     from pifhands.depth.camera import back_project
     from pifhands.depth.config import LiftConfig
     from pifhands.depth.lifting import lift_keypoints
@@ -64,7 +74,9 @@ def gt_lift(rgbds: list, model: str) -> dict:
         occ = np.stack([np.asarray(a.extra["keypoints_3d_occluded"]) for a in s.annotations]).astype(bool)
         inp = kps.copy()
         inp[..., 2] = (kps[..., 2] > 0).astype(float)
-        res = lift_keypoints(inp, r.depth_mm, r.intrinsics, km, LiftConfig())
+        res = lift_keypoints(inp, r.depth_mm, r.intrinsics, km, LiftConfig(),
+                             hidden=covered_by_visibility(kps) if visibility else None,
+                             prior=prior(km, inp) if prior is not None else None)
         lab = kps[..., 2] > 0
         raw = back_project(kps[lab][:, :2], res.surface_mm[lab], r.intrinsics)
         cols["raw_err"].append(np.linalg.norm(raw - gt[lab], axis=1))
@@ -127,6 +139,14 @@ def summarise(a: dict, model: str) -> dict:
         "flags_correct_share": round(float(occ[flagged].mean()), 4) if flagged.any() else None,
         "occluded_unflagged_mean_error_mm": round(float(np.nanmean(a["err"][occ & ~flagged])), 2)
         if (occ & ~flagged).any() else None,
+        "occluded_flagged_mean_error_mm": round(float(np.nanmean(a["err"][occ & flagged])), 2)
+        if (occ & flagged).any() else None,
+        "occluded_flagged_median_error_mm": round(float(np.nanmedian(a["err"][occ & flagged])), 2)
+        if (occ & flagged).any() else None,
+        # the surface offsets are off by exactly radius_error of each joint's radius in these scenes: the
+        # mean error that mismatch alone leaves on the joints above, with everything else exact
+        "offset_mismatch_floor_mm": round(float(np.mean(RADIUS_ERROR * np.asarray(km.surface_offset_mm)[a["joint"][va]])),
+                                          2) if km.surface_offset_mm else None,
         "error_by_depth": bins,
         "error_by_joint_mm": per_joint,
         "pck3d_0_50": {"thresholds_mm": thresholds.round(2).tolist(), "pck": np.round(curve, 4).tolist(),
@@ -134,7 +154,7 @@ def summarise(a: dict, model: str) -> dict:
     }
 
 
-def end_to_end(rgbds: list, checkpoint: str, model_hint: str | None) -> dict:
+def end_to_end(rgbds: list, checkpoint: str, model_hint: str | None, prior=None) -> dict:
     from pifhands.depth.results import lift_annotations
     from pifhands.evaluation.coco import evaluate_oks
     from pifhands.evaluation.depth3d import score_3d
@@ -149,7 +169,7 @@ def end_to_end(rgbds: list, checkpoint: str, model_hint: str | None) -> dict:
         s = rgbd_to_sample(r, model, i + 1, f"{i:06d}.jpg")
         p = predictor.predict_arrays([r.scene.image])[0]
         samples.append(s)
-        preds[s.image_id] = lift_annotations(p.annotations, r.depth_mm, r.intrinsics)
+        preds[s.image_id] = lift_annotations(p.annotations, r.depth_mm, r.intrinsics, prior=prior)
     seconds = time.perf_counter() - t0
     report = score_3d(samples, preds, model)
     ap = evaluate_oks(samples, preds, model)
@@ -253,23 +273,40 @@ def main() -> int:
     ap.add_argument("--json", dest="json_out", nargs="?", const="-", metavar="FILE",
                     help="the results as JSON: to FILE, or to standard output without one")
     ap.add_argument("--figures", help="folder for the PNG figures")
+    ap.add_argument("--lifter", help="a lifter file (pifhands train-lifter): also lift with its hand shapes as the "
+                                     "prior that flags occluded joints, and end to end with it")
     args = ap.parse_args()
-    result = {"images": args.images, "world": {}, "variants": {}}
+    prior = None
+    if args.lifter:
+        from pifhands.lifter.checkpoint import load_lifter
+        from pifhands.lifter.results import depth_prior
+        prior = depth_prior(load_lifter(args.lifter))
+    result = {"images": args.images, "world": {}, "variants": {}, "occlusion_signals": {}, "lifter": args.lifter}
     hand_run = example = None
     t0 = time.perf_counter()
     for key, growth in (("flat_1mm", 0.0), ("growing_1mm_at_1m", 2.0)):
-        config = DepthWorldConfig(radius_mode="extreme", radius_error=0.2, hole_share=0.2, noise_mm_at_1m=1.0,
+        config = DepthWorldConfig(radius_mode="extreme", radius_error=RADIUS_ERROR, hole_share=0.2, noise_mm_at_1m=1.0,
                                   noise_growth=growth)
         result["world"][key] = config.to_dict()
         rgbds = scenes(args.images, config)
         result["variants"][key] = {}
+        result["occlusion_signals"][key] = {}
         for model in MODELS:
             a = gt_lift(rgbds, model)
             result["variants"][key][model] = summarise(a, model)
             if key == "flat_1mm" and model == "hand":
                 hand_run, example = a, rgbds[0]
+            signals = {}
+            for name, (visibility, use_prior) in SIGNALS.items():
+                if use_prior and prior is None:
+                    continue
+                full = summarise(gt_lift(rgbds, model, prior if use_prior else None, visibility), model)
+                signals[name] = {k: full[k] for k in OCCLUSION_KEYS}
+            result["occlusion_signals"][key][model] = signals
         if args.checkpoint and key == "flat_1mm":
             result["end_to_end"] = end_to_end(rgbds, args.checkpoint, None)
+            if prior is not None:
+                result["end_to_end_lifter"] = end_to_end(rgbds, args.checkpoint, None, prior)
     result["seconds"] = round(time.perf_counter() - t0, 1)
     if args.figures:
         result["figures"] = [str(p) for p in figures(result, hand_run, Path(args.figures), example)]
@@ -287,6 +324,11 @@ def main() -> int:
                   f"{r['visible_accepted_mean_error_uncorrected_mm']:.2f}, z bias {r['uncorrected_surface_bias_z_mm']:+.2f})"
                   f"  status coverage {100 * r['finite_or_status_share']:.0f} %  occluded {r['occluded']} flagged "
                   f"{r['occluded_flagged_share']}  flags right {r['flags_correct_share']}")
+    for key, per_model in result["occlusion_signals"].items():
+        for model, signals in per_model.items():
+            for name, r in signals.items():
+                print(f"{key:18s} {model:10s} {name:18s} occluded flagged {r['occluded_flagged_share']}  flags right "
+                      f"{r['flags_correct_share']}  visible accepted {r['visible_accepted_mean_error_mm']} mm")
     if "end_to_end" in result:
         print("end to end:", json.dumps(result["end_to_end"]["parts"]))
     return 0

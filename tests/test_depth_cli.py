@@ -127,3 +127,31 @@ def test_3d_scores_of_the_ground_truth_itself_are_zero():
     m = report["parts"]["hand"]
     assert m["absolute"]["mpjpe"] < 1e-3 and m["absolute"]["auc"]["0_50"] > 0.94
     assert m["root_relative"]["mpjpe"] < 1e-3
+
+
+def test_lift_cli_reads_coco_visibility_and_a_lifter_prior(tmp_path, capsys):
+    pred, cam = _setup(tmp_path)
+    entries = json.loads(pred.read_text())
+    values = entries[0]["keypoints"]
+    values[2::3] = [2 * v for v in values[2::3]]  # ground truth: v = 2 visible, 0 not labelled
+    values[3 * 8 + 2] = 1  # index4: labelled, covered (COCO v = 1)
+    pred.write_text(json.dumps(entries))
+    out = tmp_path / "out.json"
+    args = ["lift", str(pred), "--depth", str(tmp_path / "depth"), "--intrinsics", str(cam), "-o", str(out)]
+    assert main(args) == 0
+    assert json.loads(out.read_text())[0]["keypoints_3d_status"][8] == "measured"  # a score is no visibility
+    assert main(args + ["--visibility"]) == 0
+    status = json.loads(out.read_text())[0]["keypoints_3d_status"]
+    assert status[8] == "occluded" and status.count("measured") == 19
+    from pifhands.lifter.checkpoint import LifterBundle, save_lifter
+    from pifhands.lifter.graph import adjacency, normalised_adjacency
+    from pifhands.lifter.network import LifterConfig, create_lifter
+
+    lifter = tmp_path / "lifter.pt"  # an untrained lifter: its shapes are arbitrary, the path is what is tested
+    config = LifterConfig(hidden=8, blocks=1)
+    net = create_lifter(config, normalised_adjacency(adjacency(get_model("hand"))))
+    save_lifter(LifterBundle(config, get_model("hand"), net.state_dict()), lifter)
+    assert main(args + ["--lifter", str(lifter), "--prior-front-mm", "1e6"]) == 0  # a prior that judges nothing
+    assert json.loads(out.read_text())[0]["keypoints_3d_status"][:20] == ["measured"] * 20
+    assert main(args + ["--lifter", str(tmp_path / "none.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -6,8 +6,8 @@ import numpy as np
 
 from pifhands.depth.camera import Intrinsics
 from pifhands.depth.config import LiftConfig
-from pifhands.depth.lifting import (FILLED, MEASURED, MISSING, OCCLUDED, REJECTED, STATUSES, ValidPixels,
-                                    lift_keypoints, window_depths)
+from pifhands.depth.lifting import (FILLED, MEASURED, MISSING, OCCLUDED, REJECTED, STATUSES, PriorShape,
+                                    ValidPixels, lift_keypoints, place_prior, window_depths)
 from pifhands.skeletons import get_model
 
 INTR = Intrinsics(fx=500.0, fy=500.0, cx=160.0, cy=120.0)
@@ -114,3 +114,56 @@ def test_every_keypoint_gets_a_status():
     assert ok.any() and np.isfinite(res.points[ok]).all()
     assert (res.status == REJECTED).any()
     assert np.isnan(res.points[~has2d]).all()
+
+
+def _tilted_hand(kps: np.ndarray, km) -> tuple[np.ndarray, np.ndarray]:
+    """A depth map of the flat hand whose joints recede by 0.5 mm per pixel downwards (the fingers up, nearer),
+    and each joint's true depth."""
+    yy = np.arange(240, dtype=np.float64)[:, None].repeat(320, axis=1)
+    surface = 600.0 + 0.5 * (yy - 120.0)
+    joint_z = 600.0 + 0.5 * (kps[0, :, 1] - 120.0) + np.asarray(km.surface_offset_mm)
+    return surface, joint_z
+
+
+def test_a_covered_joint_is_occluded_and_not_read():
+    km = get_model("hand")
+    kps = _hand_keypoints()
+    depth, _ = _tilted_hand(kps, km)
+    tip = km.index("middle4")
+    x, y = np.round(kps[0, tip, :2]).astype(int)
+    depth[y - 4:y + 5, x - 4:x + 5] -= 25.0  # a thin occluder: its reading breaks no bone
+    plain = lift_keypoints(kps, depth, INTR, km, LiftConfig())
+    assert plain.status[0, tip] == MEASURED
+    hidden = np.zeros((1, km.n_keypoints), bool)
+    hidden[0, tip] = True
+    res = lift_keypoints(kps, depth, INTR, km, LiftConfig(), hidden=hidden)
+    assert res.status[0, tip] == OCCLUDED
+    assert (res.status[0, np.arange(km.n_keypoints) != tip] == MEASURED).all()
+    # its depth is its neighbour's (the only accepted one), not the occluder's
+    assert abs(res.points[0, tip, 2] - res.points[0, km.index("middle3"), 2]) < 1e-6
+
+
+def test_a_prior_shape_flags_a_joint_read_in_front_and_places_it():
+    km = get_model("hand")
+    kps = _hand_keypoints()
+    depth, joint_z = _tilted_hand(kps, km)
+    tip = km.index("ring4")
+    x, y = np.round(kps[0, tip, :2]).astype(int)
+    depth[y - 4:y + 5, x - 4:x + 5] -= 35.0
+    assert lift_keypoints(kps, depth, INTR, km, LiftConfig()).status[0, tip] == MEASURED  # no bone breaks
+    shape = np.zeros((1, km.n_keypoints, 3))
+    shape[0, :, 2] = joint_z - 1000.0  # the true relative depths, any origin
+    group = np.zeros(km.n_keypoints, np.int64)
+    mirrored = shape.copy()
+    mirrored[0, :, 2] = -(joint_z - 1000.0)
+    for candidates in (shape[None], np.stack([mirrored, shape])):  # the mirrored candidate must lose
+        res = lift_keypoints(kps, depth, INTR, km, LiftConfig(), prior=PriorShape(candidates, group))
+        assert res.status[0, tip] == OCCLUDED
+        assert (res.status[0, np.arange(km.n_keypoints) != tip] == MEASURED).all()
+        assert abs(res.points[0, tip, 2] - joint_z[tip]) < 1.5  # placed by the prior, not by the occluder
+    # the threshold: an offset under prior_front_mm stays measured
+    res = lift_keypoints(kps, depth, INTR, km, LiftConfig(prior_front_mm=40.0), prior=PriorShape(shape[None], group))
+    assert res.status[0, tip] == MEASURED
+    # too few accepted joints to place the prior: no judgement
+    placed = place_prior(joint_z[None], PriorShape(shape[None], group), np.arange(km.n_keypoints)[None] < 3, 4)
+    assert np.isnan(placed).all()

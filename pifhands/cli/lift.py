@@ -27,12 +27,15 @@ def add_lift_arguments(p: argparse.ArgumentParser, required: bool) -> None:
                    help=f"window half-side as a multiple of the keypoint scale (default {LiftConfig.window})")
     p.add_argument("--no-surface-correction", action="store_true",
                    help="report the depth surface itself, without the model's surface-to-joint offsets")
+    p.add_argument("--prior-front-mm", type=float, default=LiftConfig.prior_front_mm, metavar="MM",
+                   help="with --lifter: a joint read more than this in front of the lifter's shape is occluded "
+                        f"(default {LiftConfig.prior_front_mm:g})")
 
 
 def lift_config_from_args(args: argparse.Namespace) -> LiftConfig:
     try:
         return LiftConfig(window=args.depth_window, statistic=args.depth_statistic,
-                          surface_correction=not args.no_surface_correction)
+                          surface_correction=not args.no_surface_correction, prior_front_mm=args.prior_front_mm)
     except ValueError as e:
         raise UserError(str(e)) from None
 
@@ -43,6 +46,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--out", required=True, help="output JSON file (never the predictions file)")
     p.add_argument("--model", help="keypoint model of entries that do not name one (default: by keypoint count)")
     add_lift_arguments(p, required=True)
+    p.add_argument("--lifter", metavar="L",
+                   help="a lifter file (pifhands train-lifter): its hand shapes judge the depth readings (a joint read "
+                        "in front of its place in the shape is occluded) and place the joints without a reading")
+    p.add_argument("--hand-length-mm", type=float, default=None,
+                   help="with --lifter: the assumed hand length (default: the lifter's)")
+    p.add_argument("--visibility", action="store_true",
+                   help="the keypoints' third values are COCO visibility (ground truth: 0 none, 1 covered, "
+                        "2 visible), not scores: covered joints are occluded and not read")
     p.set_defaults(func=run)
 
 
@@ -51,7 +62,13 @@ def run(args: argparse.Namespace) -> int:
     from pifhands.depth.results import lift_file
 
     intr = read_intrinsics(args.intrinsics)
-    counts = lift_file(args.predictions, args.depth, intr, args.out, lift_config_from_args(args), args.model)
+    config = lift_config_from_args(args)
+    prior = None
+    if args.lifter:
+        from pifhands.lifter.checkpoint import load_lifter
+        from pifhands.lifter.results import depth_prior
+        prior = depth_prior(load_lifter(args.lifter), args.hand_length_mm)
+    counts = lift_file(args.predictions, args.depth, intr, args.out, config, args.model, prior, args.visibility)
     total = sum(counts.values())
     parts = ", ".join(f"{k} {v} ({100 * v / max(total, 1):.1f} %)" for k, v in counts.most_common())
     print(f"lifted {total} keypoints: {parts or 'none'}")

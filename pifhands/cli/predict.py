@@ -48,7 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_lift_arguments(p, required=False)  # --depth DIR --intrinsics cam.json: 3D joints too (docs/3d.md)
     p.add_argument("--lifter", default=None, metavar="L",
                    help="a lifter file (pifhands train-lifter): each hand gains keypoints_3d, palm-centred mm at the "
-                        "lifter's assumed hand length (docs/3d.md)")
+                        "lifter's assumed hand length; with --depth, depth lifting writes keypoints_3d and the "
+                        "lifter's shapes judge its readings (joints read in front of them: occluded; docs/3d.md)")
     p.add_argument("--lifter-side", choices=("right", "left"), default="right",
                    help="with --lifter: the side of hands whose model does not name it (the `hand` model); default right")
     p.add_argument("--hand-length-mm", type=positive_float, default=None,
@@ -271,15 +272,19 @@ def _depth_lifting(args: argparse.Namespace, paths: list[Path]):
     intr, config, depth = read_intrinsics(args.intrinsics), lift_config_from_args(args), Path(args.depth)
     for path in paths:
         depth_file_for({"file_name": path.name}, depth)
-    return lambda record: lift_predictions(record, depth, intr, config, where=str(record.get("image")))
+    prior = None
+    if getattr(args, "lifter", None) is not None:
+        from pifhands.lifter.checkpoint import load_lifter
+        from pifhands.lifter.results import depth_prior
+        prior = depth_prior(load_lifter(args.lifter), args.hand_length_mm)
+    return lambda record: lift_predictions(record, depth, intr, config, where=str(record.get("image")), prior=prior)
 
 
 def _learned_lifting(args: argparse.Namespace, depth_lift):
-    """With --lifter: the function that adds the learned lifter's keypoints_3d to a record, else `depth_lift`."""
-    if getattr(args, "lifter", None) is None:
+    """With --lifter alone: the function that adds the learned lifter's keypoints_3d to a record; with --depth
+    too, `depth_lift` (which then uses the lifter as its prior)."""
+    if getattr(args, "lifter", None) is None or depth_lift is not None:
         return depth_lift
-    if depth_lift is not None:
-        raise UserError("--lifter and --depth both write keypoints_3d: choose one")
     from pifhands.lifter.checkpoint import load_lifter
     from pifhands.lifter.results import lift_record
 

@@ -31,6 +31,10 @@ class LiftConfig:
     - `surface_correction`: add the keypoint model's `surface_offset_mm` to the measured depth
       (the camera sees the skin, in front of the joint); off: the raw surface depth.
     - `min_confidence`: keypoints whose 2D confidence is at most this have no 2D position.
+    - `prior_front_mm`: with a prior shape (the learned lifter's), an accepted joint read more than
+      this in front of where the prior, placed at the readings' median offset, puts it is occluded;
+      `prior_min_joints`: accepted joints the placing needs; `prior_fill`: joints without an
+      accepted reading take the placed prior's depth (else their neighbours').
     """
 
     window: float = 0.5
@@ -46,6 +50,9 @@ class LiftConfig:
     min_scale_mm: float = 60.0
     surface_correction: bool = True
     min_confidence: float = 0.0
+    prior_front_mm: float = 20.0
+    prior_min_joints: int = 4
+    prior_fill: bool = True
 
     def __post_init__(self) -> None:
         if self.statistic not in STATISTICS:
@@ -54,9 +61,12 @@ class LiftConfig:
             raise ValueError(f"LiftConfig.window must be >= 0, got {self.window}")
         if not (0 <= self.min_window_px <= self.max_window_px):
             raise ValueError("LiftConfig: need 0 <= min_window_px <= max_window_px")
+        if self.prior_min_joints < 1:
+            raise ValueError(f"LiftConfig.prior_min_joints must be >= 1, got {self.prior_min_joints}")
         if self.k < 1:
             raise ValueError(f"LiftConfig.k must be >= 1, got {self.k}")
-        for name in ("radius_cap", "min_scale_mm", "near_band_mm", "max_fill_px", "bone_tolerance", "bone_margin_mm"):
+        for name in ("radius_cap", "min_scale_mm", "near_band_mm", "max_fill_px", "bone_tolerance", "bone_margin_mm",
+                     "prior_front_mm"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"LiftConfig.{name} must be >= 0, got {v}")

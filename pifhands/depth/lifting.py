@@ -14,8 +14,14 @@ Per keypoint, vectorised over all the keypoints of an image:
    the one farthest in depth from its neighbours) loses its reading, repeatedly, until no bone
    is broken. A joint read in front of where its neighbours put it is *occluded* (something
    covers it), one read behind *rejected*;
-6. joints without an accepted reading take the mean depth of their accepted neighbours along
-   the bones (spreading through the tree), so they keep a 3D position when the skeleton gives one.
+6. covered joints: a joint the 2D source marks as covered (`hidden`, e.g. COCO visibility 1) is
+   not read; with a `prior` (a shape from the learned lifter, pifhands.lifter.results.depth_prior)
+   the prior's relative depths are placed at the median offset of the accepted readings, and an
+   accepted joint read more than `prior_front_mm` in front of its place there is *occluded*
+   (it reads what covers it: a finger behind its own palm breaks no bone);
+7. joints without an accepted reading take the placed prior's depth where there is one
+   (`prior_fill`), else the mean depth of their accepted neighbours along the bones (spreading
+   through the tree), so they keep a 3D position when the skeleton gives one.
 
 Statuses (`STATUSES`): measured (window read, accepted), filled (k-nearest fill, accepted),
 rejected, occluded, missing (no 2D position: its 3D position is NaN).
@@ -24,6 +30,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -273,13 +280,61 @@ def infer_from_neighbours(z: np.ndarray, known: np.ndarray, want: np.ndarray,
     return z, known
 
 
+@dataclass(frozen=True)
+class PriorShape:
+    """Relative 3D shapes of N instances from another source (the learned lifter).
+
+    `points` (C, N, K, 3) mm, NaN unknown: C candidate shapes per instance (a side-less hand's two
+    handednesses, say), of which each group takes the one its accepted readings fit best; `group`
+    (K,) int: joints of one group share an origin (a hand's palm), -1 none.
+    """
+
+    points: np.ndarray
+    group: np.ndarray
+
+
+#: what judges depth readings against a shape: (keypoint model, (N, K, 3) keypoints) -> a PriorShape or None
+PriorFn = Callable[[KeypointModel, np.ndarray], "PriorShape | None"]
+
+
+def place_prior(z: np.ndarray, prior: PriorShape, accepted: np.ndarray, min_joints: int) -> np.ndarray:
+    """(N, K) the prior's relative depths, each group moved to the median offset of its accepted readings.
+
+    Of several candidate shapes a group takes the one with the smallest median absolute residual
+    there. NaN where the prior has no value, or where fewer than `min_joints` of the group's
+    accepted joints have one to place it by.
+    """
+    n, k = z.shape
+    cand = np.asarray(prior.points, dtype=np.float64).reshape(-1, n, k, 3)[..., 2]
+    group = np.asarray(prior.group, dtype=np.int64).reshape(k)
+    placed = np.full((n, k), np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # groups without a usable joint give NaN
+        for g in np.unique(group[group >= 0]):
+            cols = group == g
+            pz, zz, ok = cand[:, :, cols], z[None, :, cols], accepted[None, :, cols]
+            usable = ok & np.isfinite(pz) & np.isfinite(zz)
+            offset = np.nanmedian(np.where(usable, zz - pz, np.nan), axis=2)  # (C, N)
+            misfit = np.nanmedian(np.where(usable, np.abs(zz - pz - offset[..., None]), np.nan), axis=2)
+            misfit = np.where(usable.sum(axis=2) >= max(min_joints, 1), misfit, np.inf)
+            best = np.argmin(misfit, axis=0)  # (N,)
+            rows = np.arange(n)
+            fits = np.isfinite(misfit[best, rows])
+            placed[np.ix_(fits, cols)] = offset[best, rows][fits, None] + pz[best, rows][fits]
+    return placed
+
+
 def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics, model: KeypointModel,
                    config: LiftConfig = LiftConfig(), areas: np.ndarray | None = None,
-                   pixels: ValidPixels | None = None) -> LiftResult:
+                   pixels: ValidPixels | None = None, hidden: np.ndarray | None = None,
+                   prior: PriorShape | None = None) -> LiftResult:
     """Lift (N, K, 3) keypoints (x, y, confidence or visibility) of one image to 3D with a status each.
 
     `areas` (N,) instance areas for the keypoint scales (default: the 2D keypoint boxes);
-    `pixels` a `ValidPixels` of this depth map to share its k-d tree between calls.
+    `pixels` a `ValidPixels` of this depth map to share its k-d tree between calls;
+    `hidden` (N, K) bool: joints the 2D source says something covers (status occluded, never read);
+    `prior` a relative 3D shape per instance (`PriorShape`), of which the depths judge and fill the
+    readings (steps 6 and 7 of the module doc).
     """
     kps = np.asarray(keypoints, dtype=np.float64).reshape(-1, model.n_keypoints, 3)
     n, k = kps.shape[:2]
@@ -309,13 +364,23 @@ def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics
         points[reading] = back_project(xy[reading], z[reading], intr)
     broken = check_skeleton(points, reading, model, config)
     broken |= reject_detached(points, xy, reading & ~broken, model, intr, config)
-    accepted = reading & ~broken
+    covered = np.zeros((n, k), bool) if hidden is None else has2d & np.asarray(hidden, bool).reshape(n, k)
+    accepted = reading & ~broken & ~covered
+    placed = None
+    if prior is not None:
+        placed = place_prior(z, prior, accepted, config.prior_min_joints)
+        behind_cover = accepted & np.isfinite(placed) & (z < placed - config.prior_front_mm)
+        covered |= behind_cover
+        accepted &= ~behind_cover
     z_inf, known = infer_from_neighbours(np.where(accepted, z, np.nan), accepted, has2d & ~accepted, model)
+    if placed is not None and config.prior_fill:
+        use = has2d & ~accepted & np.isfinite(placed)
+        z_inf, known = np.where(use, placed, z_inf), known | use
     status = np.where(accepted, kind, MISSING)
     unread = has2d & ~accepted
     status = np.where(unread, REJECTED, status)
-    # a reading in front of where the skeleton puts the joint: something covers it
-    in_front = broken & np.isfinite(z_inf) & (z < z_inf)
+    # a reading in front of where the skeleton (or the prior) puts the joint: something covers it
+    in_front = (broken & np.isfinite(z_inf) & (z < z_inf)) | covered
     status = np.where(in_front, OCCLUDED, status)
     fill = unread & known
     if fill.any():

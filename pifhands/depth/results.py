@@ -23,7 +23,7 @@ from pifhands.annotations.sample import Annotation
 from pifhands.depth.camera import Intrinsics
 from pifhands.depth.config import LiftConfig
 from pifhands.depth.depth_io import DEPTH_SUFFIXES, read_depth
-from pifhands.depth.lifting import STATUSES, LiftResult, ValidPixels, lift_keypoints
+from pifhands.depth.lifting import STATUSES, LiftResult, PriorFn, ValidPixels, lift_keypoints
 from pifhands.errors import UserError
 from pifhands.skeletons import KeypointModel, get_model, list_models
 
@@ -98,24 +98,38 @@ def _bbox_areas(entries: Sequence[dict]) -> np.ndarray | None:
     return np.asarray(areas)
 
 
+def covered_by_visibility(keypoints: np.ndarray) -> np.ndarray:
+    """(N, K) bool: keypoints whose third value is COCO visibility 1 (labelled, not visible)."""
+    return np.abs(np.nan_to_num(np.asarray(keypoints, dtype=np.float64)[..., 2], nan=0.0) - 1.0) < 1e-6
+
+
 def lift_entries(entries: Sequence[dict], depth_mm: np.ndarray, intr: Intrinsics, model: KeypointModel,
                  config: LiftConfig = LiftConfig(), pixels: ValidPixels | None = None,
-                 where: str = "predictions") -> list[dict]:
-    """Entries of one image and one model, each a copy with the 3D fields added."""
+                 where: str = "predictions", prior: PriorFn | None = None, visibility: bool = False) -> list[dict]:
+    """Entries of one image and one model, each a copy with the 3D fields added.
+
+    `prior`: a shape source judging the readings (`lifting.PriorFn`, e.g. the learned lifter's
+    `lifter.results.depth_prior`); `visibility`: the keypoints' third values are COCO visibility
+    (0 none, 1 covered, 2 visible; ground truth), so covered joints are occluded, never read.
+    """
     if not entries:
         return []
     kps = np.stack([_keypoints(e, where) for e in entries])
     if kps.shape[1] != model.n_keypoints:
         raise UserError(f"{where}: entries have {kps.shape[1]} keypoints but model {model.name} has "
                         f"{model.n_keypoints}")
-    result = lift_keypoints(kps, depth_mm, intr, model, config, areas=_bbox_areas(entries), pixels=pixels)
+    result = lift_keypoints(kps, depth_mm, intr, model, config, areas=_bbox_areas(entries), pixels=pixels,
+                            hidden=covered_by_visibility(kps) if visibility else None,
+                            prior=prior(model, kps) if prior is not None else None)
     return [{**e, **result_fields(result, i)} for i, e in enumerate(entries)]
 
 
 def lift_annotations(annotations: Sequence[Annotation], depth_mm: np.ndarray, intr: Intrinsics,
-                     config: LiftConfig = LiftConfig()) -> list[Annotation]:
+                     config: LiftConfig = LiftConfig(), prior: PriorFn | None = None,
+                     visibility: bool = False) -> list[Annotation]:
     """Copies of one image's annotations with `extra['keypoints_3d']` ((K, 3) mm lists, None unknown) and
-    `extra['keypoints_3d_status']`; instances of several models are lifted model by model."""
+    `extra['keypoints_3d_status']`; instances of several models are lifted model by model (`prior` and
+    `visibility` as in `lift_entries`)."""
     out = list(annotations)
     pixels = ValidPixels(depth_mm)
     by_model: dict[str, list[int]] = {}
@@ -125,7 +139,9 @@ def lift_annotations(annotations: Sequence[Annotation], depth_mm: np.ndarray, in
         km = get_model(name)
         kps = np.stack([annotations[i].keypoints for i in idx])
         areas = np.array([annotations[i].instance_area() for i in idx])
-        result = lift_keypoints(kps, depth_mm, intr, km, config, areas=areas, pixels=pixels)
+        result = lift_keypoints(kps, depth_mm, intr, km, config, areas=areas, pixels=pixels,
+                                hidden=covered_by_visibility(kps) if visibility else None,
+                                prior=prior(km, kps) if prior is not None else None)
         for j, i in enumerate(idx):
             fields = result_fields(result, j)
             flat = fields["keypoints_3d"]
@@ -136,8 +152,10 @@ def lift_annotations(annotations: Sequence[Annotation], depth_mm: np.ndarray, in
 
 
 def lift_predictions(data: Any, depth: str | Path, intr: Intrinsics, config: LiftConfig = LiftConfig(),
-                     model: str | None = None, where: str = "predictions") -> Any:
-    """A predictions list (or one `pifhands predict` record) with the 3D fields added to every entry.
+                     model: str | None = None, where: str = "predictions", prior: PriorFn | None = None,
+                     visibility: bool = False) -> Any:
+    """A predictions list (or one `pifhands predict` record) with the 3D fields added to every entry
+    (`prior` and `visibility` as in `lift_entries`).
 
     Each depth map is read once, and its size checked against the record's image where the record
     states one; any problem raises a UserError before anything is returned.
@@ -147,7 +165,8 @@ def lift_predictions(data: Any, depth: str | Path, intr: Intrinsics, config: Lif
         record = data
         entries = [{**e, "file_name": record.get("file_name") or Path(str(record.get("image", ""))).name}
                    for e in record["annotations"]]
-        lifted = lift_predictions(entries, depth, intr, config, model or record.get("model"), where)
+        lifted = lift_predictions(entries, depth, intr, config, model or record.get("model"), where, prior,
+                                  visibility)
         for e, orig in zip(lifted, record["annotations"]):
             if "file_name" not in orig:
                 e.pop("file_name", None)
@@ -173,7 +192,8 @@ def lift_predictions(data: Any, depth: str | Path, intr: Intrinsics, config: Lif
             d = read_depth(path, intr.depth_scale_mm)
             maps[path] = (d, ValidPixels(d))
         d, pixels = maps[path]
-        for i, e in zip(idx, lift_entries([data[i] for i in idx], d, intr, models[name], config, pixels, where)):
+        for i, e in zip(idx, lift_entries([data[i] for i in idx], d, intr, models[name], config, pixels, where,
+                                          prior, visibility)):
             out[i] = e
     return out
 
@@ -185,13 +205,14 @@ def status_counts(data: Any) -> Counter:
 
 
 def lift_file(predictions: str | Path, depth: str | Path, intr: Intrinsics, out: str | Path,
-              config: LiftConfig = LiftConfig(), model: str | None = None) -> Counter:
+              config: LiftConfig = LiftConfig(), model: str | None = None, prior: PriorFn | None = None,
+              visibility: bool = False) -> Counter:
     """Read a predictions file, lift it, write the result atomically to `out` (never over the input)."""
     predictions, out = Path(predictions), Path(out)
     if out.resolve() == predictions.resolve():
         raise UserError(f"the output {out} is the predictions file itself; write the lifted results elsewhere")
     data = read_json(predictions, "predictions file")
-    lifted = lift_predictions(data, depth, intr, config, model, where=str(predictions))
+    lifted = lift_predictions(data, depth, intr, config, model, str(predictions), prior, visibility)
     try:
         write_json_atomic(out, lifted)
     except OSError as e:

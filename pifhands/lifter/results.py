@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from pifhands.depth.lifting import PriorFn, PriorShape
 from pifhands.errors import UserError
 from pifhands.handzoom.groups import hand_groups
 from pifhands.lifter.checkpoint import LifterBundle, lift_hands
@@ -22,11 +23,8 @@ SIDES = {"right": 1.0, "left": -1.0}
 
 def group_side(part: str, default_side: str) -> float:
     """+1 right, -1 left, from the part's name or the default."""
-    name = part.lower()
-    for side, sign in SIDES.items():
-        if name.startswith(side):
-            return sign
-    return SIDES[default_side]
+    named = _named_side(part)
+    return SIDES[default_side] if named is None else named
 
 
 def lift_keypoints(bundle: LifterBundle, model: KeypointModel, keypoints: np.ndarray,
@@ -64,3 +62,34 @@ def lift_record(record: dict[str, Any], bundle: LifterBundle, default_side: str 
                     "keypoints_3d_source": "lifter", "keypoints_3d_frame": "palm-centred",
                     "keypoints_3d_hand_length_mm": float(length)})
     return {**record, "annotations": new}
+
+
+def _named_side(part: str) -> float | None:
+    name = part.lower()
+    return next((sign for side, sign in SIDES.items() if name.startswith(side)), None)
+
+
+def depth_prior(bundle: LifterBundle, hand_length_mm: float | None = None, net=None) -> PriorFn:
+    """The lifter as a prior of depth lifting (`depth.lifting.PriorShape`): each hand's palm-centred shape,
+    a group per hand; a hand whose part names no side gets both handednesses as candidates (the depth
+    readings choose). Models without a hand give no prior."""
+    net = bundle.network() if net is None else net
+
+    def prior(model: KeypointModel, keypoints: np.ndarray) -> PriorShape | None:
+        groups = hand_groups(model)
+        if not groups:
+            return None
+        kp = np.asarray(keypoints, dtype=np.float64).reshape(-1, model.n_keypoints, 3)
+        n = len(kp)
+        points = np.full((2, n, model.n_keypoints, 3), np.nan)
+        group = np.full(model.n_keypoints, -1, dtype=np.int64)
+        for g_id, g in enumerate(groups):
+            hand = kp[:, g.index]
+            named = _named_side(g.part)
+            for c, sign in enumerate((1.0, -1.0) if named is None else (named, named)):
+                points[c][:, g.index] = lift_hands(bundle, hand[..., :2], hand[..., 2] > 0, np.full(n, sign),
+                                                   hand_length_mm, net)
+            group[list(g.index)] = g_id
+        return PriorShape(points=points, group=group)
+
+    return prior
