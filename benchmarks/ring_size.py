@@ -12,8 +12,10 @@ the ground-truth 2D keypoints through the 3D stage's depth lifting instead of th
 
 Per hand: the frames measured and the reasons of those that failed; the combined width by the
 thesis's density mode and by the median, for the default measurement and for the thesis's raw
-edge-point mean (no edge correction, no silhouette pixels) and for the earlier 'clean' edge
-(RingSizeConfig(edge_method="clean"), the default before the 'interval' edge); whether the ring size (ISO 8653, US and
+edge-point mean (no edge correction, no silhouette pixels), for the 'interval' edge with each side's
+line through its scanlines' midpoints (RingSizeConfig(edge_fit="midpoint"), the default before the
+parallel-edge fit) and for the earlier 'clean' edge (RingSizeConfig(edge_method="clean"), the default
+before the 'interval' edge); whether the ring size (ISO 8653, US and
 UK half sizes, the thesis's rule) from the combined width equals the one from the true width.
 Writes the JSON, the error-against-noise figure and the per-step figure of one frame.
 """
@@ -34,7 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-VARIANTS = ("default", "clean", "raw", "lifted")
+VARIANTS = ("default", "midpoint", "clean", "raw", "lifted")
 
 
 def _widths(width_lo: float, width_hi: float, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -49,7 +51,8 @@ def run_hand(task: tuple[float, float, int, bool, int]) -> dict:
 
     width, noise, seed, left, n_frames = task
     frames = render_frames(RingHandConfig(ring_width_mm=width, noise_mm_at_50cm=noise, left=left), n_frames, seed)
-    configs = {"default": RingSizeConfig(), "clean": RingSizeConfig(edge_method="clean"),
+    configs = {"default": RingSizeConfig(), "midpoint": RingSizeConfig(edge_fit="midpoint"),
+               "clean": RingSizeConfig(edge_method="clean"),
                "raw": RingSizeConfig(edge_correction=False, silhouette=False)}
     per: dict[str, list] = {v: [] for v in VARIANTS}
     t0 = time.process_time()
@@ -166,14 +169,14 @@ def main() -> int:
             f"frames ok {s[v]['frames_ok']}/{s[v]['frames']}" for v in VARIANTS if "thesis" in s[v]), flush=True)
     from pifhands.viz.ringsize import ring_error_figure
     series = {}
-    for v in ("default", "clean", "raw"):
+    for v in ("default", "midpoint", "clean", "raw"):
         for est in ("thesis", "median"):
             series[f"{v} / {est}"] = {"bias": [lv["summary"][v][est]["bias_mm"] for lv in levels],
                                       "mae": [lv["summary"][v][est]["mae_mm"] for lv in levels]}
     mid = min(levels, key=lambda lv: abs(lv["noise_mm_at_50cm"] - 1.5))
     ring_error_figure(args.figure, args.noise, series, [h["true_width_mm"] for h in mid["hands"]],
                       {f"{v} / thesis": [h["variants"][v].get("thesis_mm", np.nan) for h in mid["hands"]]
-                       for v in ("default", "clean", "raw", "lifted")}, mid["noise_mm_at_50cm"])
+                       for v in ("default", "midpoint", "clean", "raw", "lifted")}, mid["noise_mm_at_50cm"])
     step = steps_figure(Path(args.steps_figure), 1.5, args.seed)
     report = {"benchmark": "ring_size", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load": os.getloadavg(),

@@ -20,7 +20,7 @@ DESCRIPTION = ("For each frame (an image with its depth map: the file of the sam
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from pifhands.ringsize.config import COMBINERS, EDGE_METHODS, SIZE_RULES, RingSizeConfig
+    from pifhands.ringsize.config import COMBINERS, EDGE_FITS, EDGE_METHODS, SIZE_RULES, RingSizeConfig
 
     d = RingSizeConfig()
     p = sub.add_parser("ring-size", help=HELP, description=DESCRIPTION)
@@ -55,6 +55,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="interval: the edge midway between the last finger and the first background pixel of each "
                         "scanline, mixed pixels and holes between them unknown (default); clean: clean edge points "
                         "plus half a pixel, the earlier rule")
+    g.add_argument("--edge-fit", choices=EDGE_FITS, default=d.edge_fit,
+                   help="with --edge interval: parallel: both edges as two parallel lines through every scanline's "
+                        "interval (default); midpoint: a line through each side's interval midpoints, the rule before")
+    g.add_argument("--fit-scanlines", type=positive_int, default=d.fit_scanlines,
+                   help=f"scanlines per side the parallel edges pass through (default {d.fit_scanlines})")
     g.add_argument("--no-silhouette", action="store_true", help="do not add the grazing silhouette pixels to the region")
     g.add_argument("--combine", choices=COMBINERS, default=d.combine,
                    help="thesis: mode of the averaged KDE and skew-normal densities (default); median: with a bootstrap interval")
@@ -79,7 +84,7 @@ def config_from_args(args: argparse.Namespace):
                               points_per_side=args.points_per_side,
                               min_scanlines=min(RingSizeConfig.min_scanlines, args.points_per_side),
                               min_view_angle_deg=args.min_view_angle, edge_correction=not args.no_edge_correction,
-                              edge_method=args.edge,
+                              edge_method=args.edge, edge_fit=args.edge_fit, fit_scanlines=args.fit_scanlines,
                               silhouette=not args.no_silhouette, combine=args.combine, size_rule=args.size_rule)
     except ValueError as e:
         raise UserError(str(e)) from None

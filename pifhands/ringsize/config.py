@@ -7,6 +7,7 @@ from typing import Any
 
 COMBINERS = ("thesis", "median")
 EDGE_METHODS = ("interval", "clean")
+EDGE_FITS = ("parallel", "midpoint")
 SIZE_RULES = ("nearest", "up")
 
 
@@ -36,6 +37,11 @@ class RingSizeConfig:
       between the last finger pixel and the first pixel of the background's surface, the mixed pixels
       and holes between them unknown, searched up to `edge_reach_px` pixels out (`edges.py`); 'clean':
       clean edge points plus half a pixel, else the outermost points' spread (`width.side_edge`).
+    - `edge_fit` (with the 'interval' edge): 'parallel' (default): both sides' edges at once as two
+      parallel lines on the finger's axis plane, each passing between every scanline's last finger pixel
+      and its first background pixel (the posterior mean, `edges.parallel_edges`), over the
+      `fit_scanlines` located scanlines per side nearest the centre; 'midpoint': a line through each
+      side's L located scanlines' midpoints on its own (the rule before).
     - `clean_jump_mm`, `clean_continuity_mm`: a clean silhouette edge point (preferred by the edge
       correction) has a next pixel outwards at least `clean_jump_mm` behind it and the pixel after
       that within `clean_continuity_mm` of the next (a background surface, not a mixed pixel); a side
@@ -67,6 +73,8 @@ class RingSizeConfig:
     edge_correction: bool = True
     edge_method: str = "interval"
     edge_reach_px: int = 6
+    edge_fit: str = "parallel"
+    fit_scanlines: int = 20
     clean_jump_mm: float = 30.0
     clean_continuity_mm: float = 15.0
     min_clean_points: int = 3
@@ -98,7 +106,7 @@ class RingSizeConfig:
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"RingSizeConfig.{name} must be > 0, got {v}")
         for name in ("points_per_side", "min_clean_points", "min_inner_points", "min_region_points", "min_scanlines", "bootstrap",
-                     "edge_reach_px"):
+                     "edge_reach_px", "fit_scanlines"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RingSizeConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.min_scanlines > self.points_per_side:
@@ -111,6 +119,8 @@ class RingSizeConfig:
             raise ValueError(f"RingSizeConfig.interval must lie in (0, 1), got {self.interval}")
         if self.edge_method not in EDGE_METHODS:
             raise ValueError(f"RingSizeConfig.edge_method must be one of {', '.join(EDGE_METHODS)}, got {self.edge_method!r}")
+        if self.edge_fit not in EDGE_FITS:
+            raise ValueError(f"RingSizeConfig.edge_fit must be one of {', '.join(EDGE_FITS)}, got {self.edge_fit!r}")
         if self.combine not in COMBINERS:
             raise ValueError(f"RingSizeConfig.combine must be one of {', '.join(COMBINERS)}, got {self.combine!r}")
         if self.size_rule not in SIZE_RULES:

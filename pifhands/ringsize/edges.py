@@ -23,6 +23,12 @@ edge; a sensor's holes do not know where the edge is), so the edge's expected pl
 (a + b) / 2: with no unknown pixel the edge lies uniformly between two pixel centres and the middle
 is half a step out from the last finger pixel. Scanlines with no background within `reach` pixels, or a
 finger pixel after a deeper one (something beside the finger), are left out.
+
+`parallel_edges` then places both edges of the finger at once: a cylinder's silhouette is two straight
+lines, parallel on the plane through its axis, and the pair of parallel lines passing between every
+scanline's last finger pixel and first background pixel (the posterior mean, every such pair equally
+likely) uses all scanlines of both sides for the common direction: a side located only on a few
+scanlines off the centre, or under a blob of holes, is not extrapolated along its own scanlines' slope.
 """
 from __future__ import annotations
 
@@ -65,13 +71,25 @@ def _next_valid(d: np.ndarray) -> np.ndarray:
 
 
 def background_noise(d: np.ndarray, deep: np.ndarray) -> float:
-    """The background's per-pixel depth noise (mm): 1.4826 x the median absolute difference of
-    neighbouring deep readings on a scanline, over sqrt 2 (NaN: too few pairs)."""
+    """The background's per-pixel depth noise (mm) from the differences of neighbouring deep readings on
+    a scanline (NaN: too few pairs): a first guess from their lower quartile of absolute values (a
+    Gaussian's is 0.3186 sqrt 2 sigma), then 1.4826 x the median absolute deviation, over sqrt 2, of the
+    pairs within 5 sqrt 2 first guesses (the pairs on one surface).
+
+    Pairs that straddle two surfaces (the wall and a neighbouring finger beyond a narrow gap, a mixed
+    pixel and the wall) only add large differences, and can be half of them or more where a neighbouring
+    finger lies a few pixels beyond the edge: a median's spread over all pairs then reads the jumps as
+    noise (tens of mm, and takes mixed pixels for background); the lower quartile stands up to three
+    quarters of them, and the second step drops them."""
     pair = deep[:, 1:] & deep[:, :-1]
     diff = (d[:, 1:] - d[:, :-1])[pair]
     if len(diff) < 5:
         return float("nan")
-    return float(1.4826 * np.median(np.abs(diff - np.median(diff))) / np.sqrt(2.0))
+    guess = float(np.quantile(np.abs(diff), 0.25)) / (0.3186 * np.sqrt(2.0))
+    same = diff[np.abs(diff) <= 5.0 * np.sqrt(2.0) * max(guess, 1e-6)]
+    if len(same) < 5:
+        return guess
+    return float(1.4826 * np.median(np.abs(same - np.median(same))) / np.sqrt(2.0))
 
 
 def interval_edges(depth_mm: np.ndarray, pixels: np.ndarray, outward: np.ndarray, z: np.ndarray,
@@ -147,3 +165,55 @@ def plane_offsets(pixels: np.ndarray, outward: np.ndarray, steps: np.ndarray, in
     uv = pixels.astype(np.float64) + steps[:, None] * outward
     rays = back_project(uv, np.ones(len(uv)), intr)
     return rays * (float(origin @ normal) / (rays @ normal))[:, None]
+
+
+
+def parallel_edges(l_in: np.ndarray, w_in: np.ndarray, l_out: np.ndarray, w_out: np.ndarray, side: np.ndarray,
+                   step_mm: float, outlier: float = 0.05, slopes: int = 81, offsets: int = 161
+                   ) -> tuple[float, float, float, float]:
+    """Both silhouette edges of a cylinder at once: the posterior of two parallel lines w' = c_side + s l'
+    on the plane through the finger's axis (coordinates per side turned outwards: w' = +-w, l' = +-l),
+    each passing between every scanline's last finger pixel (`l_in`, `w_in`) and its first background
+    pixel (`l_out`, `w_out`) on that plane, every such pair of lines equally likely and a scanline it
+    misses `outlier` times as likely (a misread pixel). `side` (N,) is 0 or 1; `step_mm` the pixel step.
+
+    Pixel centres only say on which side of the edge they lie, so one scanline places its edge anywhere
+    between the two pixels (further apart over mixed pixels and holes); the edges of a cylinder are two
+    straight lines, parallel on its axis plane, so every scanline of both sides constrains the common
+    direction, and a side whose located scanlines lie off the centre's cross-section is not extrapolated
+    along its own few scanlines' slope. Returns the posterior means of the width between the lines
+    (perpendicular to them), its standard deviation, and each side's line at l' = 0 (c_0, c_1)."""
+    l_in, w_in, l_out, w_out = (np.asarray(x, np.float64) for x in (l_in, w_in, l_out, w_out))
+    side = np.asarray(side, np.int64)
+    l_mid, w_mid = 0.5 * (l_in + l_out), 0.5 * (w_in + w_out)
+    # start: the least-squares parallel lines through the midpoints (a common slope, an offset per side)
+    design = np.c_[l_mid, side == 0, side == 1].astype(np.float64)
+    s0, *c0 = np.linalg.lstsq(design, w_mid, rcond=None)[0]
+    extent = max(float(np.ptp(l_mid)), step_mm)
+    half_s = 2.5 * step_mm / extent + 0.05
+    s = s0 + np.linspace(-half_s, half_s, slopes)
+    moments = []
+    for k in (0, 1):
+        m = side == k
+        half_c = float(np.max(np.abs(w_out[m] - w_in[m]))) + step_mm
+        c = c0[k] + np.linspace(-half_c, half_c, offsets)
+        line_in = c[None, :, None] + s[:, None, None] * l_in[m][None, None, :]
+        line_out = c[None, :, None] + s[:, None, None] * l_out[m][None, None, :]
+        between = (w_in[m] <= line_in) & (w_out[m] >= line_out)
+        log_like = np.where(between, 0.0, np.log(outlier)).sum(axis=2)  # (slopes, offsets)
+        moments.append((c, log_like))
+    top = max(float(ll.max()) for _, ll in moments)
+    like = [np.exp(ll - top) for _, ll in moments]
+    z = [p.sum(axis=1) for p in like]  # per slope: each side's total
+    c1 = [p @ c for p, (c, _) in zip(like, moments)]  # per slope: sum of c x likelihood
+    c2 = [p @ c ** 2 for p, (c, _) in zip(like, moments)]
+    weight = z[0] * z[1]
+    total = weight.sum()
+    cos = 1.0 / np.sqrt(1.0 + s ** 2)
+    # per slope: E[c_0 + c_1] and E[(c_0 + c_1)^2] with the two sides independent given the slope
+    sum_mean = c1[0] / z[0] + c1[1] / z[1]
+    sum_sq = c2[0] / z[0] + c2[1] / z[1] + 2.0 * (c1[0] / z[0]) * (c1[1] / z[1])
+    width = float((weight * cos * sum_mean).sum() / total)
+    width_sq = float((weight * cos ** 2 * sum_sq).sum() / total)
+    edges = [float((weight * cos * c1[k] / z[k]).sum() / total) for k in (0, 1)]
+    return width, float(np.sqrt(max(width_sq - width ** 2, 0.0))), edges[0], edges[1]

@@ -24,8 +24,11 @@ Steps (`measure_width`):
    thesis's width is the distance between the two sides' mean edge points. With `edge_correction`
    and `edge_method` 'interval' (the default, `interval_width`, `edges.py`): per scanline the
    silhouette edge midway between its last finger pixel and its first background pixel (mixed pixels
-   and holes between them unknown), on the rays' crossing of the finger's axis plane, each side's L
-   located scanlines nearest the centre, a line through them. With 'clean' (`side_edge`): each side takes its L clean silhouette edge points nearest the centre (the next
+   and holes between them unknown), on the rays' crossing of the finger's axis plane; with `edge_fit`
+   'parallel' (default) both sides at once, two parallel lines passing between every scanline's last
+   finger pixel and first background pixel (`edges.parallel_edges`, over the `fit_scanlines` located
+   scanlines per side nearest the centre), the width between them; with 'midpoint' each side's L
+   located scanlines nearest the centre, a line through their midpoints. With 'clean' (`side_edge`): each side takes its L clean silhouette edge points nearest the centre (the next
    pixel outwards is a background surface that continues beyond, `clean_edges`: not a mixed or
    flying pixel or a hole, which hide where the edge lies; with fewer than `min_clean_points` of them,
    all its edge points, those more than a pixel step inside the outermost left out), the edge points
@@ -50,7 +53,8 @@ import numpy as np
 from pifhands.depth.camera import Intrinsics, back_project, project
 from pifhands.ringsize.cloud import depth_to_cloud
 from pifhands.ringsize.config import RingSizeConfig
-from pifhands.ringsize.edges import finger_tolerance, interval_edges, outward_samples, plane_offsets, surface_noise
+from pifhands.ringsize.edges import (finger_tolerance, interval_edges, outward_samples, parallel_edges, plane_offsets,
+                                    surface_noise)
 
 #: failure kinds, the first word of every `FrameWidth.reason`
 FAILURES = ("no-finger", "edge-on", "no-depth", "too-few-points", "leak", "occluded")
@@ -236,7 +240,10 @@ def interval_width(depth_mm: np.ndarray, intr: Intrinsics, pix: np.ndarray, pts:
     per scanline the edge between its last finger pixel and its first background pixel, on the rays'
     crossing of the plane through the finger's axis facing the camera (the axis lies r / sin(theta)
     behind the centre's skin point along its ray, theta the angle between ray and finger; r half the
-    width, placed again once with the width found); a line along the finger through each side's L located edges nearest the centre.
+    width, placed again once with the width found); with `edge_fit` 'midpoint' a line along the finger
+    through each side's L located edges nearest the centre, with 'parallel' two parallel lines through
+    both sides' `fit_scanlines` located intervals (`edges.parallel_edges`; its side offsets perpendicular
+    to the lines, so their sum is the width across the finger even where the region's axis is off).
     Per side (edge, kept mask, bulge, region indices of its edge pixels); None: too few located edges."""
     e_l, e_w = axes[0], axes[1]
     normal = axes[2] if axes[2] @ centre < 0 else -axes[2]  # towards the camera
@@ -244,6 +251,7 @@ def interval_width(depth_mm: np.ndarray, intr: Intrinsics, pix: np.ndarray, pts:
     step = scanline_step(scan, pts @ e_w, scan[np.union1d(i_max, i_min)])
     tol = finger_tolerance(noise if np.isfinite(noise) else 0.0, half_width, step if np.isfinite(step) else 1.0)
     sides = []
+    n_fit = config.fit_scanlines if config.edge_fit == "parallel" else config.points_per_side
     # the L scanlines nearest the centre's cross-section among those where the region reaches the finger's
     # edge: no finger pixel beyond its edge point (there the outer sphere cut the region, or the growth left
     # grazing pixels out; beyond the sphere the finger may meet the palm); choosing by each edge point's
@@ -254,7 +262,7 @@ def interval_width(depth_mm: np.ndarray, intr: Intrinsics, pix: np.ndarray, pts:
         offset, ok, beyond, _ = interval_edges(depth_mm, pix[ends], outward, pts[ends, 2], *tol, config.clean_continuity_mm,
                                                config.occlusion_margin_mm, config.edge_reach_px)
         ok &= beyond == 0
-        good = np.flatnonzero(ok)[np.argsort(np.abs(l[ends[ok]]))][:config.points_per_side]
+        good = np.flatnonzero(ok)[np.argsort(np.abs(l[ends[ok]]))][:n_fit]
         if len(good) < config.min_scanlines:
             return None
         sides.append((ends[good], outward[good], offset[good], sign))
@@ -263,10 +271,23 @@ def interval_width(depth_mm: np.ndarray, intr: Intrinsics, pix: np.ndarray, pts:
     for _ in range(2):
         origin = centre + half_width / sin_theta * ray
         out = []
+        ends = []
         for idx, outward, offset, sign in sides:
             rel = plane_offsets(pix[idx], outward, offset, intr, origin, normal) - centre
             edge, keep, bulge = side_edge(sign * (rel @ e_w), rel @ e_l, spacing, np.nan)
             out.append((edge, keep, bulge, idx))
+            if config.edge_fit == "parallel":
+                inner = plane_offsets(pix[idx], outward, np.zeros(len(idx)), intr, origin, normal) - centre
+                outer = plane_offsets(pix[idx], outward, 2.0 * offset, intr, origin, normal) - centre
+                ends.append((sign * (inner @ e_l), sign * (inner @ e_w), sign * (outer @ e_l), sign * (outer @ e_w)))
+        if config.edge_fit == "parallel":
+            # both edges as two parallel lines through the scanlines' intervals (edges.parallel_edges)
+            l_in, w_in, l_out, w_out = (np.concatenate([e[j] for e in ends]) for j in range(4))
+            side_id = np.repeat([0, 1], [len(ends[0][0]), len(ends[1][0])])
+            step = float(np.median(np.hypot(l_out - l_in, w_out - w_in) / np.maximum(
+                2.0 * np.concatenate([sides[0][2], sides[1][2]]), 1e-9)))
+            _, _, c_hi, c_lo = parallel_edges(l_in, w_in, l_out, w_out, side_id, step)
+            out = [(c_hi,) + out[0][1:], (c_lo,) + out[1][1:]]
         half_width = 0.5 * (out[0][0] + out[1][0])
     return tuple(out)
 
