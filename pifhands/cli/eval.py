@@ -66,6 +66,8 @@ def _add_3d_arguments(p: argparse.ArgumentParser) -> None:
                    help="the synthetic world with depth maps and 3D ground truth: predictions are lifted with the "
                         "depth and scored in 3D too (MPJPE, PCK-3D, AUC)")
     add_lift_arguments(p, required=False)
+    p.add_argument("--lifter", metavar="L", help="a lifter file (pifhands train-lifter): its hand shapes judge the "
+                                                 "depth readings of the lifted predictions (docs/3d.md)")
 
 
 def _depth_source(args: argparse.Namespace):
@@ -103,11 +105,16 @@ def add_3d_scores(args: argparse.Namespace, stats: dict, samples, predictions: d
         from pifhands.depth.results import lift_annotations
 
         config = lift_config_from_args(args)
+        prior = None
+        if getattr(args, "lifter", None):
+            from pifhands.lifter.checkpoint import load_lifter
+            from pifhands.lifter.results import depth_prior
+            prior = depth_prior(load_lifter(args.lifter))
         by_id = {s.image_id: s for s in samples}
         for image_id, anns in list(predictions.items()):
             if image_id in by_id and anns:
                 depth, intr = source(by_id[image_id])
-                predictions[image_id] = lift_annotations(anns, depth, intr, config)
+                predictions[image_id] = lift_annotations(anns, depth, intr, config, prior=prior)
     report = score_3d(samples, predictions, model)
     print(format_3d(report))
     stats["metrics_3d"] = report
