@@ -174,10 +174,16 @@ def checkpoint_recipe(path: str) -> dict[str, Any]:
 
 def predictor_from_args(args: argparse.Namespace, device: str, batch_size: int):
     """The Predictor of `predict` (images or video): the checkpoint, its thresholds, size, backend, zoom."""
-    from pifhands.inference.predictor import Predictor
+    from pathlib import Path
 
-    decoder = decoder_config_from_args(args, checkpoint_recipe(args.checkpoint), args.dataset)
-    return Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
+    from pifhands.inference.predictor import Predictor
+    from pifhands.network.checkpoint import read_checkpoint
+
+    if not Path(args.checkpoint).is_file():
+        raise UserError(f"checkpoint {args.checkpoint} does not exist")
+    data = read_checkpoint(args.checkpoint)  # read once: its recipe gives the thresholds, then the network
+    decoder = decoder_config_from_args(args, dict(data["meta"].get("config") or {}), args.dataset)
+    return Predictor(data, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
                      batch_size=batch_size, device=device, hand_zoom=args.hand_zoom,
                      backend=args.backend, onnx_model=args.onnx)
 

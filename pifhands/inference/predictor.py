@@ -147,10 +147,11 @@ class Predictor:
         data: Mapping[str, Any] = {}
         if isinstance(checkpoint, torch.nn.Module):  # a PoseNetwork (or anything with .fields)
             self.net = checkpoint
-        else:
-            data = read_checkpoint(checkpoint)
+        else:  # a path, or a checkpoint's contents already read (read_checkpoint)
+            data = checkpoint if isinstance(checkpoint, Mapping) else read_checkpoint(checkpoint)
             self.recipe = dict(data["meta"].get("config") or {})
-            self.net = load_network(data, use_ema=use_ema)
+            self.net = load_network(data, use_ema=use_ema, source=None if isinstance(checkpoint, Mapping)
+                                    else str(checkpoint))
         if isinstance(hand_zoom, HandZoom):
             self.hand_zoom: HandZoom | None = hand_zoom
         else:

@@ -170,10 +170,13 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def load_network(path_or_data: str | Path | Mapping[str, Any], use_ema: bool = True) -> PoseNetwork:
-    """Rebuild the network a checkpoint describes (keypoint model from its stored data) and load its weights."""
+def load_network(path_or_data: str | Path | Mapping[str, Any], use_ema: bool = True,
+                 source: str | None = None) -> PoseNetwork:
+    """Rebuild the network a checkpoint describes (keypoint model from its stored data) and load its weights;
+    `source` names the file in messages when its contents are given."""
     data = path_or_data if isinstance(path_or_data, Mapping) else read_checkpoint(path_or_data)
-    source = path_or_data if not isinstance(path_or_data, Mapping) else "checkpoint"
+    if source is None:
+        source = path_or_data if not isinstance(path_or_data, Mapping) else "checkpoint"
     check_layout(data, source)
     meta = data["meta"]
     try:
