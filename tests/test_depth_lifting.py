@@ -116,22 +116,23 @@ def test_every_keypoint_gets_a_status():
     assert np.isnan(res.points[~has2d]).all()
 
 
-def _tilted_hand(kps: np.ndarray, km) -> tuple[np.ndarray, np.ndarray]:
-    """A depth map of the flat hand whose joints recede by 0.5 mm per pixel downwards (the fingers up, nearer),
-    and each joint's true depth."""
+def _tilted_hand_covered(joint: str, in_front_mm: float):
+    """The flat hand over a depth map whose surface recedes by 0.5 mm per pixel downwards (the fingers up,
+    nearer), with a small occluder `in_front_mm` in front of one joint: (model, keypoints, depth map,
+    the joint's index, each joint's true depth)."""
+    km = get_model("hand")
+    kps = _hand_keypoints()
     yy = np.arange(240, dtype=np.float64)[:, None].repeat(320, axis=1)
-    surface = 600.0 + 0.5 * (yy - 120.0)
+    depth = 600.0 + 0.5 * (yy - 120.0)
     joint_z = 600.0 + 0.5 * (kps[0, :, 1] - 120.0) + np.asarray(km.surface_offset_mm)
-    return surface, joint_z
+    j = km.index(joint)
+    x, y = np.round(kps[0, j, :2]).astype(int)
+    depth[y - 4:y + 5, x - 4:x + 5] -= in_front_mm
+    return km, kps, depth, j, joint_z
 
 
 def test_a_covered_joint_is_occluded_and_not_read():
-    km = get_model("hand")
-    kps = _hand_keypoints()
-    depth, _ = _tilted_hand(kps, km)
-    tip = km.index("middle4")
-    x, y = np.round(kps[0, tip, :2]).astype(int)
-    depth[y - 4:y + 5, x - 4:x + 5] -= 25.0  # a thin occluder: its reading breaks no bone
+    km, kps, depth, tip, _ = _tilted_hand_covered("middle4", 25.0)  # a thin occluder: its reading breaks no bone
     plain = lift_keypoints(kps, depth, INTR, km, LiftConfig())
     assert plain.status[0, tip] == MEASURED
     hidden = np.zeros((1, km.n_keypoints), bool)
@@ -144,12 +145,7 @@ def test_a_covered_joint_is_occluded_and_not_read():
 
 
 def test_a_prior_shape_flags_a_joint_read_in_front_and_places_it():
-    km = get_model("hand")
-    kps = _hand_keypoints()
-    depth, joint_z = _tilted_hand(kps, km)
-    tip = km.index("ring4")
-    x, y = np.round(kps[0, tip, :2]).astype(int)
-    depth[y - 4:y + 5, x - 4:x + 5] -= 35.0
+    km, kps, depth, tip, joint_z = _tilted_hand_covered("ring4", 35.0)
     assert lift_keypoints(kps, depth, INTR, km, LiftConfig()).status[0, tip] == MEASURED  # no bone breaks
     shape = np.zeros((1, km.n_keypoints, 3))
     shape[0, :, 2] = joint_z - 1000.0  # the true relative depths, any origin
