@@ -364,6 +364,8 @@ def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics
         points[reading] = back_project(xy[reading], z[reading], intr)
     broken = check_skeleton(points, reading, model, config)
     broken |= reject_detached(points, xy, reading & ~broken, model, intr, config)
+    # covered joints stay in the checks above: taking their (occluder's) readings out of them left the
+    # depth-visible accepted hand joints at 8.2 mm instead of 3.9 on the benchmark (docs/3d.md)
     covered = np.zeros((n, k), bool) if hidden is None else has2d & np.asarray(hidden, bool).reshape(n, k)
     accepted = reading & ~broken & ~covered
     placed = None
