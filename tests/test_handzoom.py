@@ -65,14 +65,22 @@ def test_batch_warp_moves_pixels_and_joints_alike():
         assert abs(idx % config.crop_size - expected[0]) <= 1.0 and abs(idx // config.crop_size - expected[1]) <= 1.0
 
 
-def test_untrained_network_answers_the_mean_pose():
-    config = ZoomConfig(crop_size=64, prior_sigma=6.0)
+@pytest.mark.parametrize("unshuffle, stride", [(1, 2), (2, 4), (2, 2)])
+def test_untrained_network_answers_the_mean_pose(unshuffle, stride):
+    config = ZoomConfig(crop_size=64, prior_sigma=6.0, unshuffle=unshuffle, heatmap_stride=stride)
     mean_pose = 20 + 24 * (np.asarray(HAND_POSE) - np.asarray(HAND_POSE).min(0))
     net = HandZoomNet(config, mean_pose).eval()
     with torch.no_grad():
         out = net(torch.rand(3, 3, config.crop_size, config.crop_size))
     # zero-initialised head: every crop gets the prior's soft-argmax, the mean pose
     np.testing.assert_allclose(out["xy"].numpy(), np.broadcast_to(mean_pose, (3, 21, 2)), atol=1.0)
+    assert out["log_p"].shape == (3, 21, (64 // stride) ** 2)  # heatmap cells of `stride` crop pixels
+
+
+def test_unshuffle_settings_are_checked():
+    for bad in ({"unshuffle": 3}, {"unshuffle": 2, "heatmap_stride": 1}, {"unshuffle": 2, "heatmap_stride": 3}):
+        with pytest.raises(ValueError):
+            ZoomConfig(**bad)
 
 
 def _hand_sample(rng: np.random.Generator, n: int = 3) -> tuple[np.ndarray, Sample]:

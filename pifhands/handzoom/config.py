@@ -13,13 +13,15 @@ RETIRED = frozenset({"nms_oks"})
 class ZoomConfig:
     """Crop geometry, network width, augmentation, optimisation and how results are merged.
 
-    Geometry: a hand's square box (from its joints) fills `box_fraction` of a `crop_size` crop.
-    The network predicts a heatmap per joint at `heatmap_stride` crop pixels whose soft-argmax is
-    the joint; its logits start as a Gaussian around the mean hand pose of the training crops
+    Geometry: a hand's square box (from its joints) fills `box_fraction` of a `crop_size` crop;
+    with `unshuffle` 2 the network sees the crop's 2x2 pixel blocks as 12 channels of a half-size
+    image (all of its detail, at about the cost of a crop half the size). The network predicts a
+    heatmap per joint at `heatmap_stride` crop pixels whose soft-argmax is the joint; its logits start as a Gaussian around the mean hand pose of the training crops
     (`prior_sigma` crop pixels), so that an untrained network already places the mean pose.
     """
 
     crop_size: int = 32
+    unshuffle: int = 1               # 2: the crop's 2x2 pixel blocks become channels (a 64-px crop at a 32-px crop's cost)
     box_fraction: float = 0.7
     min_box_side: float = 8.0
     heatmap_stride: int = 2
@@ -54,8 +56,10 @@ class ZoomConfig:
         if self.crop_size % self.heatmap_stride or self.crop_size < 16:
             raise ValueError(f"hand_zoom.crop_size {self.crop_size} must be >= 16 and a multiple of "
                              f"heatmap_stride {self.heatmap_stride}")
-        if self.heatmap_stride not in (1, 2, 4):
-            raise ValueError("hand_zoom.heatmap_stride must be 1, 2 or 4")
+        if self.unshuffle not in (1, 2):
+            raise ValueError("hand_zoom.unshuffle must be 1 or 2")
+        if self.heatmap_stride % self.unshuffle or self.heatmap_stride // self.unshuffle not in (1, 2, 4):
+            raise ValueError(f"hand_zoom.heatmap_stride must be 1, 2 or 4 times unshuffle ({self.unshuffle})")
         if not 0.2 <= self.box_fraction <= 1.0:
             raise ValueError("hand_zoom.box_fraction must lie in 0.2..1")
         if self.score not in ("scene", "zoom", "product"):

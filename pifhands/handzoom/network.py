@@ -64,12 +64,13 @@ class HandZoomNet(nn.Module):
         w1, w2, w3 = config.widths
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
-        self.stem = nn.Sequential(_conv(3, w1, 2), _Residual(w1))                 # 1/2
+        u = config.unshuffle
+        self.stem = nn.Sequential(_conv(3 * u * u, w1, 2), _Residual(w1))         # 1/2 (of the unshuffled crop)
         self.stage2 = nn.Sequential(_conv(w1, w2, 2), _Residual(w2), _Residual(w2))   # 1/4
         self.stage3 = nn.Sequential(_conv(w2, w3, 2), _Residual(w3), _Residual(w3))   # 1/8
         self.up3 = nn.Conv2d(w3, w2, 1)
         self.fuse2 = _Residual(w2)
-        s = config.heatmap_stride
+        s = config.heatmap_stride // u  # in the unshuffled image's pixels
         if s == 4:
             head_width = w2
         else:
@@ -82,17 +83,20 @@ class HandZoomNet(nn.Module):
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
         self.visible = nn.Linear(w3, n_joints)
-        self.prior = nn.Parameter(gaussian_prior(mean_pose, config.crop_size, s, config.prior_sigma))
+        cell = config.heatmap_stride  # crop pixels
+        self.prior = nn.Parameter(gaussian_prior(mean_pose, config.crop_size, cell, config.prior_sigma))
         self.register_buffer("mean_pose", torch.as_tensor(np.asarray(mean_pose, dtype=np.float32)))
-        self.register_buffer("centres", cell_centres(config.crop_size, s), persistent=False)
+        self.register_buffer("centres", cell_centres(config.crop_size, cell), persistent=False)
 
     def forward(self, crops: torch.Tensor) -> dict[str, torch.Tensor]:
         x = (crops - self.mean) / self.std
+        if self.config.unshuffle > 1:
+            x = F.pixel_unshuffle(x, self.config.unshuffle)
         f1 = self.stem(x)
         f2 = self.stage2(f1)
         f3 = self.stage3(f2)
         f = self.fuse2(f2 + F.interpolate(self.up3(f3), size=f2.shape[-2:], mode="bilinear", align_corners=False))
-        s = self.config.heatmap_stride
+        s = self.config.heatmap_stride // self.config.unshuffle
         if s <= 2:
             f = self.fuse1(f1 + F.interpolate(self.up2(f), size=f1.shape[-2:], mode="bilinear", align_corners=False))
         if s == 1:
