@@ -93,12 +93,11 @@ def config_from_args(args: argparse.Namespace):
 def _entries_by_frame(path: str, frames: list[Path]) -> dict[Path, list[dict]]:
     """The predictions file's entries per frame: by file name, else by image_id = the frame's numeric stem."""
     from pifhands._util.json_file import read_json
+    from pifhands.depth.results import is_predict_record, record_entries
 
     data = read_json(path, "predictions file")
-    if isinstance(data, dict) and isinstance(data.get("annotations"), list):
-        name = data.get("file_name") or Path(str(data.get("image", ""))).name
-        data = [{**e, "file_name": e.get("file_name") or name, "model": e.get("model") or data.get("model")}
-                for e in data["annotations"]]
+    if is_predict_record(data):
+        data = [{**e, "model": e.get("model") or data.get("model")} for e in record_entries(data)]
     if not isinstance(data, list) or not all(isinstance(e, dict) for e in data):
         raise UserError(f"{path}: expected a list of result entries (or a pifhands predict record)")
     by_name: dict[str, list[dict]] = {}

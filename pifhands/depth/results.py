@@ -151,6 +151,18 @@ def lift_annotations(annotations: Sequence[Annotation], depth_mm: np.ndarray, in
     return out
 
 
+def is_predict_record(data: Any) -> bool:
+    """Whether a loaded JSON value is one `pifhands predict` record (an object holding `annotations`)."""
+    return isinstance(data, dict) and isinstance(data.get("annotations"), list)
+
+
+def record_entries(record: dict) -> list[dict]:
+    """A `pifhands predict` record's annotations as result entries: each keeps its own `file_name`, else
+    takes the record's (its `file_name`, else the name of its `image`)."""
+    name = record.get("file_name") or Path(str(record.get("image", ""))).name
+    return [{**e, "file_name": e.get("file_name") or name} for e in record["annotations"]]
+
+
 def lift_predictions(data: Any, depth: str | Path, intr: Intrinsics, config: LiftConfig = LiftConfig(),
                      model: str | None = None, where: str = "predictions", prior: PriorFn | None = None,
                      visibility: bool = False) -> Any:
@@ -161,10 +173,9 @@ def lift_predictions(data: Any, depth: str | Path, intr: Intrinsics, config: Lif
     states one; any problem raises a UserError before anything is returned.
     """
     depth = Path(depth)
-    if isinstance(data, dict) and isinstance(data.get("annotations"), list):
+    if is_predict_record(data):
         record = data
-        entries = [{**e, "file_name": record.get("file_name") or Path(str(record.get("image", ""))).name}
-                   for e in record["annotations"]]
+        entries = record_entries(record)
         lifted = lift_predictions(entries, depth, intr, config, model or record.get("model"), where, prior,
                                   visibility)
         for e, orig in zip(lifted, record["annotations"]):
