@@ -72,7 +72,7 @@ def run_hand(task: tuple[float, float, int, bool, int]) -> dict:
     for name, rs in per.items():
         w = np.array([r.width_mm for r in rs if r.ok])
         v = {"ok": int(len(w)), "failures": dict(Counter(r.kind for r in rs if not r.ok)),
-             "frame_widths": [round(float(x), 3) for x in w]}
+             "frame_widths": [round(float(x), 3) for x in w], "frame_index": [i for i, r in enumerate(rs) if r.ok]}
         if len(w):
             th, md = thesis_estimate(w), median_estimate(w, 1000)
             v.update(thesis_mm=round(th.width_mm, 4), median_mm=round(md.width_mm, 4), std_mm=round(th.std_mm, 4),
@@ -104,6 +104,27 @@ def summarise(hands: list[dict]) -> dict:
                                           for k in ("iso", "us", "uk", "thesis_rule")}}
         out[name] = s
     return out
+
+
+def size_steps_mm() -> dict[str, float]:
+    """Each scale's step of inner diameter (mm): ISO 8653 1 mm of circumference, US and UK half sizes."""
+    from pifhands.ringsize.sizes import US_STEP_DIAMETER_MM
+    return {"ISO": 1.0 / np.pi, "US half": 0.5 * US_STEP_DIAMETER_MM, "UK half": 0.25 * US_STEP_DIAMETER_MM}
+
+
+def figure_from_report(report: dict, path: str | Path) -> None:
+    """The error-against-noise figure from a written report (its levels)."""
+    from pifhands.viz.ringsize import ring_error_figure
+    levels = report["levels"]
+    noise = [lv["noise_mm_at_50cm"] for lv in levels]
+    variants = [v for v in ("default", "midpoint", "clean", "raw") if v in levels[0]["summary"]]
+    series = {f"{v} / {est}": {"bias": [lv["summary"][v][est]["bias_mm"] for lv in levels],
+                               "mae": [lv["summary"][v][est]["mae_mm"] for lv in levels]}
+              for v in variants for est in ("thesis", "median")}
+    mid = min(levels, key=lambda lv: abs(lv["noise_mm_at_50cm"] - 1.5))
+    ring_error_figure(path, noise, series, [h["true_width_mm"] for h in mid["hands"]],
+                      {f"{v} / thesis": [h["variants"][v].get("thesis_mm", np.nan) for h in mid["hands"]]
+                       for v in variants + ["lifted"]}, mid["noise_mm_at_50cm"], size_steps_mm())
 
 
 def steps_figure(path: Path, noise: float, seed: int) -> dict:
@@ -149,7 +170,11 @@ def main() -> int:
     p.add_argument("--json", default=None)
     p.add_argument("--figure", default=str(ROOT / "docs" / "images" / "ring_size_error_vs_noise.png"))
     p.add_argument("--steps-figure", default=str(ROOT / "docs" / "images" / "ring_size_steps.png"))
+    p.add_argument("--figure-from", metavar="JSON", help="only redraw --figure from this written report")
     args = p.parse_args()
+    if args.figure_from:
+        figure_from_report(json.loads(Path(args.figure_from).read_text()), args.figure)
+        return 0
     rng = np.random.default_rng(args.seed)
     widths = _widths(*args.width_range, args.hands, rng)
     tasks = [(float(w), float(nz), int(args.seed * 1000 + i), bool(i % 2), args.frames)
@@ -167,16 +192,7 @@ def main() -> int:
             f"within 0.5: {s[v]['thesis']['within_0p5']}/{s[v]['hands_measured']} sizes {s[v]['thesis']['sizes_right']} "
             f"| median bias {s[v]['median']['bias_mm']:+.3f} MAE {s[v]['median']['mae_mm']:.3f} "
             f"frames ok {s[v]['frames_ok']}/{s[v]['frames']}" for v in VARIANTS if "thesis" in s[v]), flush=True)
-    from pifhands.viz.ringsize import ring_error_figure
-    series = {}
-    for v in ("default", "midpoint", "clean", "raw"):
-        for est in ("thesis", "median"):
-            series[f"{v} / {est}"] = {"bias": [lv["summary"][v][est]["bias_mm"] for lv in levels],
-                                      "mae": [lv["summary"][v][est]["mae_mm"] for lv in levels]}
-    mid = min(levels, key=lambda lv: abs(lv["noise_mm_at_50cm"] - 1.5))
-    ring_error_figure(args.figure, args.noise, series, [h["true_width_mm"] for h in mid["hands"]],
-                      {f"{v} / thesis": [h["variants"][v].get("thesis_mm", np.nan) for h in mid["hands"]]
-                       for v in ("default", "midpoint", "clean", "raw", "lifted")}, mid["noise_mm_at_50cm"])
+    figure_from_report({"levels": levels}, args.figure)
     step = steps_figure(Path(args.steps_figure), 1.5, args.seed)
     report = {"benchmark": "ring_size", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load": os.getloadavg(),

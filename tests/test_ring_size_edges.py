@@ -109,3 +109,17 @@ def test_edge_fit_options():
     assert RingSizeConfig().edge_fit == "parallel"
     with pytest.raises(ValueError):
         RingSizeConfig(edge_fit="nope")
+
+
+def test_depth_noise_as_large_as_half_the_radius_is_too_noisy():
+    """A 9 mm-radius finger at 500 mm: with 2 mm of depth noise it is measured; with 5 mm (0.55 radii) its
+    region spreads nearly as much in depth as across, and the frame fails as 'too-noisy'."""
+    base, nxt = np.array([-5.0, 20.0, 500.0]), np.array([15.0, -15.0, 505.0])
+    clean, _ = render_capsules(base[None], nxt[None], np.array([9.0]), np.ones(1, np.uint16), INTR, 640, 480,
+                               np.full((480, 640), 900.0))
+    uv = project(np.stack([base, nxt]), INTR)
+    for sigma, kind in ((2.0, "ok"), (5.0, "too-noisy")):
+        depth = sensor(clean, np.random.default_rng(0), DepthWorldConfig(noise_mm_at_1m=4.0 * sigma, hole_share=0.0,
+                                                                         flying_share=0.0))
+        r = measure_width(depth, INTR, uv[0], uv[1], base, nxt)
+        assert r.kind == kind, r.reason

@@ -42,6 +42,10 @@ class RingSizeConfig:
       and its first background pixel (the posterior mean, `edges.parallel_edges`), over the
       `fit_scanlines` located scanlines per side nearest the centre; 'midpoint': a line through each
       side's L located scanlines' midpoints on its own (the rule before).
+    - `min_axis_ratio`: a region whose second spread (across the finger) is less than this times its
+      third (in depth) fails as 'too-noisy': the visible half of a cylinder spreads about 2.6 times as
+      much across as in depth, and the ratio falls to 1.2 where the depth noise is about 0.4 radii; the
+      width direction (the second eigenvector) is then undetermined.
     - `clean_jump_mm`, `clean_continuity_mm`: a clean silhouette edge point (preferred by the edge
       correction) has a next pixel outwards at least `clean_jump_mm` behind it and the pixel after
       that within `clean_continuity_mm` of the next (a background surface, not a mixed pixel); a side
@@ -73,6 +77,7 @@ class RingSizeConfig:
     edge_correction: bool = True
     edge_method: str = "interval"
     edge_reach_px: int = 6
+    min_axis_ratio: float = 1.2
     edge_fit: str = "parallel"
     fit_scanlines: int = 20
     clean_jump_mm: float = 30.0
@@ -99,7 +104,7 @@ class RingSizeConfig:
             raise ValueError(f"RingSizeConfig.centre_fraction must lie in [0, 1], got {self.centre_fraction}")
         if not (0.0 < self.inner_radius < self.outer_radius and math.isfinite(self.outer_radius)):
             raise ValueError("RingSizeConfig: need 0 < inner_radius < outer_radius")
-        for name in ("spacing_multiple", "max_width_ratio", "max_aspect", "max_gap", "centre_window", "clean_jump_mm",
+        for name in ("spacing_multiple", "max_width_ratio", "max_aspect", "max_gap", "centre_window", "clean_jump_mm", "min_axis_ratio",
                      "clean_continuity_mm",
                      "occlusion_margin_mm"):
             v = getattr(self, name)

@@ -41,7 +41,8 @@ Failures (`FrameWidth.reason`): too few points (inner sphere, region or scanline
 neighbouring finger or the palm (the region's long axis off the bone, a scanline near the centre crossing an empty stretch wider than the growth
 step, a width beyond `max_width_ratio` x the bone, a region wider than long, an empty band across it,
 edge points bulging outwards), an edge occluded by something nearer (the pixels just beyond it read
-nearer), edge-on views, no depth at the ring's place.
+nearer), edge-on views, no depth at the ring's place, depth noise that leaves the region's width
+direction undetermined (its spread across the finger within `min_axis_ratio` of its spread in depth).
 """
 from __future__ import annotations
 
@@ -57,7 +58,7 @@ from pifhands.ringsize.edges import (finger_tolerance, interval_edges, outward_s
                                     surface_noise)
 
 #: failure kinds, the first word of every `FrameWidth.reason`
-FAILURES = ("no-finger", "edge-on", "no-depth", "too-few-points", "leak", "occluded")
+FAILURES = ("no-finger", "edge-on", "no-depth", "too-few-points", "too-noisy", "leak", "occluded")
 
 
 @dataclass
@@ -370,6 +371,10 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
     if gap > config.max_gap * spacing:
         return _fail("leak", f"an empty band {gap:.1f} mm wide across the region (two objects side by side)",
                      steps=steps, **values)
+    if spread[1] < config.min_axis_ratio * spread[2]:
+        return _fail("too-noisy", f"the region's spread across the finger ({spread[1]:.1f} mm) is within "
+                     f"{config.min_axis_ratio:g} x its spread in depth ({spread[2]:.1f} mm): depth noise as large as "
+                     "about 0.4 finger radii leaves the width direction undetermined", steps=steps, **values)
     du, dv = np.abs(next_uv - base_uv)
     pix = outer.pixels[region]
     scan = pix[:, 1] if dv >= du else pix[:, 0]  # rows cross a finger that runs up or down the image

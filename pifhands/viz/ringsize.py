@@ -56,22 +56,34 @@ def ring_steps_figure(path: str | Path, depth_mm: np.ndarray, joints_2d: np.ndar
 
 
 def ring_error_figure(path: str | Path, noise: Sequence[float], series: dict[str, dict[str, Sequence[float]]],
-                      true_w: Sequence[float], measured: dict[str, Sequence[float]], scatter_noise: float) -> Path:
+                      true_w: Sequence[float], measured: dict[str, Sequence[float]], scatter_noise: float,
+                      steps_mm: dict[str, float] | None = None) -> Path:
     """Left: combined-width error (mean signed and mean absolute, mm) against the depth noise for each
-    series; right: combined width against true width at `scatter_noise`."""
-    fig = new_figure(12, 4.6, dpi=90)
-    a, b = fig.subplots(1, 2)
-    for (name, s), col in zip(series.items(), ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C7")):
+    series; middle: the mean absolute error of the series within 0.5 mm, zoomed, beside half of each
+    size step in `steps_mm` (name -> step of diameter, mm); right: combined width against true width at
+    `scatter_noise`."""
+    fig = new_figure(17, 4.6, dpi=90)
+    a, z, b = fig.subplots(1, 3)
+    colours = ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C7")
+    for (name, s), col in zip(series.items(), colours):
         a.plot(noise, s["bias"], "o-", color=col, label=f"{name}: mean error")
         a.plot(noise, s["mae"], "s--", color=col, alpha=0.7, label=f"{name}: mean |error|")
+        if max(s["mae"]) <= 0.5:
+            z.plot(noise, s["mae"], "s-", color=col, label=name)
     a.axhline(0.0, color="k", lw=0.8)
     a.axhspan(-0.5, 0.5, color="g", alpha=0.08, label="+-0.5 mm")
     a.set_xlabel("depth noise sigma at 50 cm (mm)"), a.set_ylabel("combined width - true width (mm)")
     a.set_title("error against depth noise (10 hands x 30 frames per point)")
     a.legend(fontsize=7)
+    for (name, step), style in zip((steps_mm or {}).items(), (":", "-.", "--", (0, (1, 3)))):
+        z.axhline(0.5 * step, color="k", lw=0.8, ls=style, label=f"half a {name} step ({0.5 * step:.2f} mm)")
+    z.set_ylim(0.0, None)
+    z.set_xlabel("depth noise sigma at 50 cm (mm)"), z.set_ylabel("mean |combined width - true width| (mm)")
+    z.set_title("mean absolute error, zoomed")
+    z.legend(fontsize=7)
     t = np.asarray(true_w)
     b.plot([t.min() - 0.5, t.max() + 0.5], [t.min() - 0.5, t.max() + 0.5], "k-", lw=0.8)
-    for (name, m), col in zip(measured.items(), ("C0", "C1", "C2", "C3", "C4")):
+    for (name, m), col in zip(measured.items(), colours):
         b.plot(t, m, "o", color=col, label=name)
     b.set_xlabel("true ring-finger width (mm)"), b.set_ylabel("combined width (mm)")
     b.set_title(f"measured against true width (sigma {scatter_noise:g} mm at 50 cm)")
