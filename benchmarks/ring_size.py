@@ -17,7 +17,8 @@ line through its scanlines' midpoints (RingSizeConfig(edge_fit="midpoint"), the 
 parallel-edge fit) and for the earlier 'clean' edge (RingSizeConfig(edge_method="clean"), the default
 before the 'interval' edge); whether the ring size (ISO 8653, US and
 UK half sizes, the thesis's rule) from the combined width equals the one from the true width.
-Writes the JSON, the error-against-noise figure and the per-step figure of one frame.
+Writes the JSON (--json), the error-against-noise figure (--figure) and the per-step figure of one
+frame (--steps-figure); a check run with none of them overwrites nothing.
 """
 from __future__ import annotations
 
@@ -168,10 +169,13 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=19)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", default=None)
-    p.add_argument("--figure", default=str(ROOT / "docs" / "images" / "ring_size_error_vs_noise.png"))
-    p.add_argument("--steps-figure", default=str(ROOT / "docs" / "images" / "ring_size_steps.png"))
+    p.add_argument("--figure", help="write the error-against-noise figure here (docs/images/ring_size_error_vs_noise.png "
+                                    "for the docs); none without it")
+    p.add_argument("--steps-figure", help="write the per-step figure of one frame here (docs/images/ring_size_steps.png)")
     p.add_argument("--figure-from", metavar="JSON", help="only redraw --figure from this written report")
     args = p.parse_args()
+    if args.figure_from and not args.figure:
+        p.error("--figure-from needs --figure (where to draw it)")
     if args.figure_from:
         figure_from_report(json.loads(Path(args.figure_from).read_text()), args.figure)
         return 0
@@ -192,8 +196,9 @@ def main() -> int:
             f"within 0.5: {s[v]['thesis']['within_0p5']}/{s[v]['hands_measured']} sizes {s[v]['thesis']['sizes_right']} "
             f"| median bias {s[v]['median']['bias_mm']:+.3f} MAE {s[v]['median']['mae_mm']:.3f} "
             f"frames ok {s[v]['frames_ok']}/{s[v]['frames']}" for v in VARIANTS if "thesis" in s[v]), flush=True)
-    figure_from_report({"levels": levels}, args.figure)
-    step = steps_figure(Path(args.steps_figure), 1.5, args.seed)
+    if args.figure:
+        figure_from_report({"levels": levels}, args.figure)
+    step = steps_figure(Path(args.steps_figure), 1.5, args.seed) if args.steps_figure else None
     report = {"benchmark": "ring_size", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load": os.getloadavg(),
                           "note": "shared 2-core machine, nice 19, one thread per worker"},
