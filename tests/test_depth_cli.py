@@ -155,3 +155,29 @@ def test_lift_cli_reads_coco_visibility_and_a_lifter_prior(tmp_path, capsys):
     assert json.loads(out.read_text())[0]["keypoints_3d_status"][:20] == ["measured"] * 20
     assert main(args + ["--lifter", str(tmp_path / "none.pt")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_predict_with_depth_and_lifter_lifts_by_depth_with_the_lifter_as_prior(tmp_path):
+    import argparse
+
+    from pifhands.cli.predict import _depth_lifting, _learned_lifting
+    from pifhands.lifter.checkpoint import LifterBundle, save_lifter
+    from pifhands.lifter.graph import adjacency, normalised_adjacency
+    from pifhands.lifter.network import LifterConfig, create_lifter
+
+    pred, cam = _setup(tmp_path)
+    config = LifterConfig(hidden=8, blocks=1)
+    save_lifter(LifterBundle(config, get_model("hand"), create_lifter(
+        config, normalised_adjacency(adjacency(get_model("hand")))).state_dict()), tmp_path / "l.pt")
+    args = argparse.Namespace(depth=str(tmp_path / "depth"), intrinsics=str(cam), depth_window=0.5,
+                              depth_statistic="median", no_surface_correction=False, prior_front_mm=1e6,
+                              lifter=str(tmp_path / "l.pt"), hand_length_mm=None, lifter_side="right")
+    image = tmp_path / "img1.jpg"
+    lift = _learned_lifting(args, _depth_lifting(args, [image]))
+    entry = json.loads(pred.read_text())[0]
+    record = {"image": str(image), "file_name": "img1.jpg", "model": "hand", "annotations": [entry]}
+    out = lift(record)["annotations"][0]
+    assert out["keypoints_3d_status"][:20] == ["measured"] * 20  # depth lifting, not the lifter's own 3D
+    assert "keypoints_3d_source" not in out
+    z = np.array(out["keypoints_3d"][2:60:3])
+    assert np.allclose(z, 700.0 + np.asarray(get_model("hand").surface_offset_mm[:20]))

@@ -38,10 +38,12 @@ def test_train_lifter_then_predict_with_it(tmp_path, capsys):
     image = tmp_path / "im" / "a.png"
     image.parent.mkdir()
     Image.fromarray(np.full((24, 32, 3), 90, np.uint8)).save(image)
+    low = ["--seed-threshold", "0", "--instance-threshold", "0", "--keypoint-threshold", "0", "--cif-threshold", "0",
+           "--caf-threshold", "0"]  # an untrained network: thresholds at zero so that it finds something
     assert main(["predict", str(image), "--checkpoint", str(ck), "--lifter", str(lifter), "-o", str(tmp_path / "p"),
-                 "--no-progress"]) == 0
+                 "--no-progress", *low]) == 0
     record = json.loads((tmp_path / "p" / "a.json").read_text())
-    assert all("keypoints_3d" in a for a in record["annotations"])
+    assert record["annotations"] and all(a.get("keypoints_3d_source") == "lifter" for a in record["annotations"])
     # a missing lifter file is a one-line error before any image is predicted
     assert main(["predict", str(image), "--checkpoint", str(ck), "--lifter", str(tmp_path / "none.pt"),
                  "-o", str(tmp_path / "q"), "--no-progress"]) == 2
