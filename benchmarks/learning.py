@@ -70,7 +70,9 @@ def plot_curve(curve: list[dict[str, Any]], path: Path, title: str) -> None:
     import matplotlib.pyplot as plt
 
     panels = [("AP", "OKS AP"), ("PCK0.2", "hand PCK@0.2"), ("AUC_0_30px", "hand AUC 0-30 px"), ("EPE_px", "hand EPE (px)")]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2))
+    panels = [(k, t) for k, t in panels if k == "AP" or any(p.get(k) is not None for p in curve)]  # no hands: AP only
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2), squeeze=False)
+    axes = axes[0]
     for ax, (key, label) in zip(axes, panels):
         for phase, marker in (("scene", "o-"), ("zoom", "s-"), ("final", "*")):
             pts = [(p["minutes"], p[key]) for p in curve if p["phase"] == phase and p.get(key) is not None]
