@@ -233,6 +233,11 @@ def side_edge(values: np.ndarray, l: np.ndarray, spacing: float, step: float, mo
     return float(intercept + top + 0.5 * (step - spread)), keep, bulge
 
 
+def facing_camera(normal: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """The plane normal `normal` turned to point from `centre` (camera frame) towards the camera."""
+    return normal if normal @ centre < 0 else -normal
+
+
 def interval_width(depth_mm: np.ndarray, intr: Intrinsics, pix: np.ndarray, pts: np.ndarray, scan: np.ndarray,
                    l: np.ndarray, i_max: np.ndarray, i_min: np.ndarray, along: int, centre: np.ndarray,
                    axes: np.ndarray, half_width: float, spacing: float, config: RingSizeConfig
@@ -247,7 +252,7 @@ def interval_width(depth_mm: np.ndarray, intr: Intrinsics, pix: np.ndarray, pts:
     to the lines, so their sum is the width across the finger even where the region's axis is off).
     Per side (edge, kept mask, bulge, region indices of its edge pixels); None: too few located edges."""
     e_l, e_w = axes[0], axes[1]
-    normal = axes[2] if axes[2] @ centre < 0 else -axes[2]  # towards the camera
+    normal = facing_camera(axes[2], centre)
     noise = surface_noise(pix, pts[:, 2])
     step = scanline_step(scan, pts @ e_w, scan[np.union1d(i_max, i_min)])
     tol = finger_tolerance(noise if np.isfinite(noise) else 0.0, half_width, step if np.isfinite(step) else 1.0)
@@ -409,13 +414,12 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
     i_hi, i_lo = i_max[pick_hi], i_min[pick_lo]
     raw_hi = side_edge(w[i_hi], l[i_hi], spacing, np.nan)[0]
     raw_lo = side_edge(-w[i_lo], l[i_lo], spacing, np.nan)[0]
-    hi_raw, lo_raw = raw_hi, raw_lo
     modes = {"hi": "raw", "lo": "raw"}
     wp, lp = w, l
     if config.edge_correction and config.edge_method == "clean":
         # the silhouette is where pixel rays stop meeting the finger: measure rays where they pass the
         # finger's axis (a plane half the width behind the centre, facing the camera), not where they hit
-        normal = axes[2] if axes[2] @ centre < 0 else -axes[2]  # towards the camera
+        normal = facing_camera(axes[2], centre)
         plane = onto_plane(pts, centre - 0.5 * (raw_hi + raw_lo) * normal, normal) - centre
         wp, lp = plane @ e_w, plane @ e_l
         # prefer clean silhouette edge points (a background surface just beyond): mixed and flying
@@ -449,7 +453,7 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
         hi, keep_hi, bulge_hi = side_edge(wp[i_hi], lp[i_hi], spacing, pixel_step, modes["hi"])
         lo, keep_lo, bulge_lo = side_edge(-wp[i_lo], lp[i_lo], spacing, pixel_step, modes["lo"])
     steps["edge_modes"] = modes
-    width, raw = hi + lo, hi_raw + lo_raw
+    width, raw = hi + lo, raw_hi + raw_lo
     region_idx = np.flatnonzero(region)
     steps.update(edge_hi=region_idx[i_hi], edge_lo=region_idx[i_lo], keep_hi=keep_hi, keep_lo=keep_lo)
     values.update(width_mm=width, raw_width_mm=raw)
