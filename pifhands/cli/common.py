@@ -156,32 +156,27 @@ def add_checkpoint_arguments(p: argparse.ArgumentParser, required: bool = True) 
     p.add_argument("--threads", type=positive_int, help="torch CPU threads")
 
 
-def checkpoint_meta(path: str) -> dict[str, Any]:
-    """The `meta` of a checkpoint (keypoint model, stored recipe under `config`, ...)."""
+def read_checkpoint_file(path: str) -> dict[str, Any]:
+    """A checkpoint's contents (`network.checkpoint.read_checkpoint`); a missing file is a one-line error."""
     from pathlib import Path
 
     from pifhands.network.checkpoint import read_checkpoint
 
     if not Path(path).is_file():
         raise UserError(f"checkpoint {path} does not exist")
-    return dict(read_checkpoint(path)["meta"])
+    return read_checkpoint(path)
 
 
-def checkpoint_recipe(path: str) -> dict[str, Any]:
-    """The recipe a checkpoint stores ({} when none)."""
-    return dict(checkpoint_meta(path).get("config") or {})
+def checkpoint_meta(path: str) -> dict[str, Any]:
+    """The `meta` of a checkpoint (keypoint model, stored recipe under `config`, ...)."""
+    return dict(read_checkpoint_file(path)["meta"])
 
 
 def predictor_from_args(args: argparse.Namespace, device: str, batch_size: int):
     """The Predictor of `predict` (images or video): the checkpoint, its thresholds, size, backend, zoom."""
-    from pathlib import Path
-
     from pifhands.inference.predictor import Predictor
-    from pifhands.network.checkpoint import read_checkpoint
 
-    if not Path(args.checkpoint).is_file():
-        raise UserError(f"checkpoint {args.checkpoint} does not exist")
-    data = read_checkpoint(args.checkpoint)  # read once: its recipe gives the thresholds, then the network
+    data = read_checkpoint_file(args.checkpoint)  # read once: its recipe gives the thresholds, then the network
     decoder = decoder_config_from_args(args, dict(data["meta"].get("config") or {}), args.dataset)
     return Predictor(data, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
                      batch_size=batch_size, device=device, hand_zoom=args.hand_zoom,

@@ -101,15 +101,11 @@ def add_3d_scores(args: argparse.Namespace, stats: dict, samples, predictions: d
         if source is None:
             LOG.warning("3D ground truth but predictions without 3D: give --depth and --intrinsics to lift them")
             return
-        from pifhands.cli.lift import lift_config_from_args
+        from pifhands.cli.lift import lift_config_from_args, lifter_prior
         from pifhands.depth.results import lift_annotations
 
         config = lift_config_from_args(args)
-        prior = None
-        if getattr(args, "lifter", None):
-            from pifhands.lifter.checkpoint import load_lifter
-            from pifhands.lifter.results import depth_prior
-            prior = depth_prior(load_lifter(args.lifter))
+        prior = lifter_prior(getattr(args, "lifter", None))
         by_id = {s.image_id: s for s in samples}
         for image_id, anns in list(predictions.items()):
             if image_id in by_id and anns:

@@ -32,6 +32,16 @@ def add_lift_arguments(p: argparse.ArgumentParser, required: bool) -> None:
                         f"(default {LiftConfig.prior_front_mm:g})")
 
 
+def lifter_prior(path: str | None, hand_length_mm: float | None = None):
+    """The lifter file at `path` as depth lifting's prior shape (`lifter.results.depth_prior`), None without one."""
+    if not path:
+        return None
+    from pifhands.lifter.checkpoint import load_lifter
+    from pifhands.lifter.results import depth_prior
+
+    return depth_prior(load_lifter(path), hand_length_mm)
+
+
 def lift_config_from_args(args: argparse.Namespace) -> LiftConfig:
     try:
         return LiftConfig(window=args.depth_window, statistic=args.depth_statistic,
@@ -63,11 +73,7 @@ def run(args: argparse.Namespace) -> int:
 
     intr = read_intrinsics(args.intrinsics)
     config = lift_config_from_args(args)
-    prior = None
-    if args.lifter:
-        from pifhands.lifter.checkpoint import load_lifter
-        from pifhands.lifter.results import depth_prior
-        prior = depth_prior(load_lifter(args.lifter), args.hand_length_mm)
+    prior = lifter_prior(args.lifter, args.hand_length_mm)
     counts = lift_file(args.predictions, args.depth, intr, args.out, config, args.model, prior, args.visibility)
     total = sum(counts.values())
     parts = ", ".join(f"{k} {v} ({100 * v / max(total, 1):.1f} %)" for k, v in counts.most_common())

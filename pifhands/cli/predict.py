@@ -265,18 +265,14 @@ def _depth_lifting(args: argparse.Namespace, paths: list[Path]):
         return None
     if args.depth is None or args.intrinsics is None:
         raise UserError("--depth and --intrinsics go together (depth maps and the camera that took them)")
-    from pifhands.cli.lift import lift_config_from_args
+    from pifhands.cli.lift import lift_config_from_args, lifter_prior
     from pifhands.depth.camera import read_intrinsics
     from pifhands.depth.results import depth_file_for, lift_predictions
 
     intr, config, depth = read_intrinsics(args.intrinsics), lift_config_from_args(args), Path(args.depth)
     for path in paths:
         depth_file_for({"file_name": path.name}, depth)
-    prior = None
-    if getattr(args, "lifter", None) is not None:
-        from pifhands.lifter.checkpoint import load_lifter
-        from pifhands.lifter.results import depth_prior
-        prior = depth_prior(load_lifter(args.lifter), args.hand_length_mm)
+    prior = lifter_prior(getattr(args, "lifter", None), getattr(args, "hand_length_mm", None))
     return lambda record: lift_predictions(record, depth, intr, config, where=str(record.get("image")), prior=prior)
 
 

@@ -61,10 +61,9 @@ class LiftConfig:
             raise ValueError(f"LiftConfig.window must be >= 0, got {self.window}")
         if not (0 <= self.min_window_px <= self.max_window_px):
             raise ValueError("LiftConfig: need 0 <= min_window_px <= max_window_px")
-        if self.prior_min_joints < 1:
-            raise ValueError(f"LiftConfig.prior_min_joints must be >= 1, got {self.prior_min_joints}")
-        if self.k < 1:
-            raise ValueError(f"LiftConfig.k must be >= 1, got {self.k}")
+        for name in ("k", "prior_min_joints"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"LiftConfig.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("radius_cap", "min_scale_mm", "near_band_mm", "max_fill_px", "bone_tolerance", "bone_margin_mm",
                      "prior_front_mm"):
             v = getattr(self, name)

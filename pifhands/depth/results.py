@@ -103,6 +103,14 @@ def covered_by_visibility(keypoints: np.ndarray) -> np.ndarray:
     return np.abs(np.nan_to_num(np.asarray(keypoints, dtype=np.float64)[..., 2], nan=0.0) - 1.0) < 1e-6
 
 
+def _lift(kps: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics, model: KeypointModel, config: LiftConfig,
+          areas: np.ndarray | None, pixels: ValidPixels | None, prior: PriorFn | None, visibility: bool) -> LiftResult:
+    """`lifting.lift_keypoints` with the covered joints (COCO visibility) and the prior shape where asked."""
+    return lift_keypoints(kps, depth_mm, intr, model, config, areas=areas, pixels=pixels,
+                          hidden=covered_by_visibility(kps) if visibility else None,
+                          prior=prior(model, kps) if prior is not None else None)
+
+
 def lift_entries(entries: Sequence[dict], depth_mm: np.ndarray, intr: Intrinsics, model: KeypointModel,
                  config: LiftConfig = LiftConfig(), pixels: ValidPixels | None = None,
                  where: str = "predictions", prior: PriorFn | None = None, visibility: bool = False) -> list[dict]:
@@ -118,9 +126,7 @@ def lift_entries(entries: Sequence[dict], depth_mm: np.ndarray, intr: Intrinsics
     if kps.shape[1] != model.n_keypoints:
         raise UserError(f"{where}: entries have {kps.shape[1]} keypoints but model {model.name} has "
                         f"{model.n_keypoints}")
-    result = lift_keypoints(kps, depth_mm, intr, model, config, areas=_bbox_areas(entries), pixels=pixels,
-                            hidden=covered_by_visibility(kps) if visibility else None,
-                            prior=prior(model, kps) if prior is not None else None)
+    result = _lift(kps, depth_mm, intr, model, config, _bbox_areas(entries), pixels, prior, visibility)
     return [{**e, **result_fields(result, i)} for i, e in enumerate(entries)]
 
 
@@ -139,9 +145,7 @@ def lift_annotations(annotations: Sequence[Annotation], depth_mm: np.ndarray, in
         km = get_model(name)
         kps = np.stack([annotations[i].keypoints for i in idx])
         areas = np.array([annotations[i].instance_area() for i in idx])
-        result = lift_keypoints(kps, depth_mm, intr, km, config, areas=areas, pixels=pixels,
-                                hidden=covered_by_visibility(kps) if visibility else None,
-                                prior=prior(km, kps) if prior is not None else None)
+        result = _lift(kps, depth_mm, intr, km, config, areas, pixels, prior, visibility)
         for j, i in enumerate(idx):
             fields = result_fields(result, j)
             flat = fields["keypoints_3d"]

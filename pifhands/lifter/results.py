@@ -79,17 +79,10 @@ def depth_prior(bundle: LifterBundle, hand_length_mm: float | None = None, net=N
         groups = hand_groups(model)
         if not groups:
             return None
-        kp = np.asarray(keypoints, dtype=np.float64).reshape(-1, model.n_keypoints, 3)
-        n = len(kp)
-        points = np.full((2, n, model.n_keypoints, 3), np.nan)
         group = np.full(model.n_keypoints, -1, dtype=np.int64)
         for g_id, g in enumerate(groups):
-            hand = kp[:, g.index]
-            named = _named_side(g.part)
-            for c, sign in enumerate((1.0, -1.0) if named is None else (named, named)):
-                points[c][:, g.index] = lift_hands(bundle, hand[..., :2], hand[..., 2] > 0, np.full(n, sign),
-                                                   hand_length_mm, net)
-            group[list(g.index)] = g_id
+            group[g.index] = g_id
+        points = np.stack([lift_keypoints(bundle, model, keypoints, side, hand_length_mm, net) for side in SIDES])
         return PriorShape(points=points, group=group)
 
     return prior
