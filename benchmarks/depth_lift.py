@@ -206,18 +206,19 @@ def figures(result: dict, hand_run: dict, out: Path, example=None) -> list[Path]
             a.set_title(title, fontsize=9)
             a.axis("off")
         written.append(save_figure(fig, out / "depth_rgbd_bench_0.png", tight_layout=True))
-    h = result["variants"]["flat_1mm"]["hand"]
-    g = result["variants"]["growing_1mm_at_1m"]["hand"]
-    fig, ax = plt.subplots(figsize=(9, 3.6))
-    names = list(h["error_by_joint_mm"])
-    x = np.arange(len(names))
-    ax.bar(x - 0.2, [h["error_by_joint_mm"][n] for n in names], 0.4, label="noise 1 mm flat")
-    ax.bar(x + 0.2, [g["error_by_joint_mm"].get(n, np.nan) for n in names], 0.4, label="1 mm at 1 m, x (z/1 m)^2")
-    ax.set_xticks(x, names, rotation=60, fontsize=8)
-    ax.set_ylabel("mean 3D error (mm)")
-    ax.set_title("Depth lifting, ground-truth 2D: depth-visible accepted hand joints, by joint")
-    ax.legend(fontsize=8)
-    written.append(save_figure(fig, out / "depth_lift_error_by_joint.png"))
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.4))
+    for ax, model in zip(axes, ("hand", "body-mpii")):
+        h = result["variants"]["flat_1mm"][model]
+        g = result["variants"]["growing_1mm_at_1m"][model]
+        names = list(h["error_by_joint_mm"])
+        x = np.arange(len(names))
+        ax.bar(x - 0.2, [h["error_by_joint_mm"][n] for n in names], 0.4, label="noise 1 mm flat")
+        ax.bar(x + 0.2, [g["error_by_joint_mm"].get(n, np.nan) for n in names], 0.4, label="1 mm at 1 m, x (z/1 m)^2")
+        ax.set_xticks(x, names, rotation=60, fontsize=8)
+        ax.set_ylabel("mean 3D error (mm)")
+        ax.set_title(f"Depth lifting, ground-truth 2D: depth-visible accepted {model} joints, by joint", fontsize=10)
+        ax.legend(fontsize=8)
+    written.append(save_figure(fig, out / "depth_lift_error_by_joint.png", tight_layout=True))
     fig, ax = plt.subplots(figsize=(5, 3.6))
     for key, label in (("flat_1mm", "noise 1 mm flat"), ("growing_1mm_at_1m", "1 mm at 1 m, x (z/1 m)^2")):
         for model, style in (("hand", "-"), ("body-mpii", "--")):

@@ -27,6 +27,10 @@ def add_lift_arguments(p: argparse.ArgumentParser, required: bool) -> None:
                    help=f"window half-side as a multiple of the keypoint scale (default {LiftConfig.window})")
     p.add_argument("--no-surface-correction", action="store_true",
                    help="report the depth surface itself, without the model's surface-to-joint offsets")
+    p.add_argument("--surface-fit", choices=("sphere", "offsets"), default="sphere",
+                   help="surface-to-joint distance: 'sphere' fits each joint's radius to the depth around it where "
+                        "it can (the model's offsets, scaled by the fitted radii, elsewhere); 'offsets' uses the "
+                        "model's offsets as they are (default sphere)")
     p.add_argument("--prior-front-mm", type=float, default=LiftConfig.prior_front_mm, metavar="MM",
                    help="with --lifter: a joint read more than this in front of the lifter's shape is occluded "
                         f"(default {LiftConfig.prior_front_mm:g})")
@@ -45,7 +49,9 @@ def lifter_prior(path: str | None, hand_length_mm: float | None = None):
 def lift_config_from_args(args: argparse.Namespace) -> LiftConfig:
     try:
         return LiftConfig(window=args.depth_window, statistic=args.depth_statistic,
-                          surface_correction=not args.no_surface_correction, prior_front_mm=args.prior_front_mm)
+                          surface_correction=not args.no_surface_correction, prior_front_mm=args.prior_front_mm,
+                          surface_fit=args.surface_fit == "sphere",
+                          radius_scale=args.surface_fit == "sphere")
     except ValueError as e:
         raise UserError(str(e)) from None
 

@@ -35,6 +35,14 @@ class LiftConfig:
       this in front of where the prior, placed at the readings' median offset, puts it is occluded;
       `prior_min_joints`: accepted joints the placing needs; `prior_fill`: joints without an
       accepted reading take the placed prior's depth (else their neighbours').
+    - `surface_fit`: replace the assumed radius by a sphere fitted around each measured joint on
+      its own ray (`depth.surface_fit`): pixels within `fit_window` x the assumed radius (at most
+      `fit_max_px`) and `fit_band` x the radius of the depth read; the radius's prior relative
+      spread `fit_prior`; accepted with `fit_min_pixels` agreeing pixels, `fit_inlier_share` of
+      the disk, a radius within `fit_radius_range` of the assumed one and residuals within
+      `fit_noise_gate` x the local noise (+ 2 % of the radius).
+    - `radius_scale`: joints without an accepted fit take their part's median fitted / assumed
+      radius ratio (a person's limbs, a hand's fingers) times their assumed radius.
     """
 
     window: float = 0.5
@@ -53,6 +61,16 @@ class LiftConfig:
     prior_front_mm: float = 20.0
     prior_min_joints: int = 4
     prior_fill: bool = True
+    surface_fit: bool = True
+    fit_window: float = 0.75
+    fit_band: float = 1.5
+    fit_max_px: int = 25
+    fit_prior: float = 0.25
+    fit_min_pixels: int = 8
+    fit_inlier_share: float = 0.6
+    fit_noise_gate: float = 2.5
+    fit_radius_range: tuple[float, float] = (0.6, 1.5)
+    radius_scale: bool = True
 
     def __post_init__(self) -> None:
         if self.statistic not in STATISTICS:
@@ -64,7 +82,15 @@ class LiftConfig:
         for name in ("k", "prior_min_joints"):
             if getattr(self, name) < 1:
                 raise ValueError(f"LiftConfig.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("radius_cap", "min_scale_mm", "near_band_mm", "max_fill_px", "bone_tolerance", "bone_margin_mm",
+        lo, hi = self.fit_radius_range
+        if not (0 < lo <= 1 <= hi and math.isfinite(hi)):
+            raise ValueError(f"LiftConfig.fit_radius_range must hold 0 < low <= 1 <= high, got {self.fit_radius_range}")
+        object.__setattr__(self, "fit_radius_range", (float(lo), float(hi)))
+        if not 0 <= self.fit_inlier_share <= 1:
+            raise ValueError(f"LiftConfig.fit_inlier_share must lie in [0, 1], got {self.fit_inlier_share}")
+        if self.fit_max_px < 1:
+            raise ValueError(f"LiftConfig.fit_max_px must be >= 1, got {self.fit_max_px}")
+        for name in ("fit_window", "fit_band", "fit_prior", "fit_min_pixels", "fit_noise_gate", "radius_cap", "min_scale_mm", "near_band_mm", "max_fill_px", "bone_tolerance", "bone_margin_mm",
                      "prior_front_mm"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):

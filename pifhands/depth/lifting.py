@@ -6,8 +6,10 @@ Per keypoint, vectorised over all the keypoints of an image:
    the keypoint, its half-side `window` x the keypoint's scale (2·sigma·sqrt(area), px);
 2. fill: a window without a valid pixel takes the mean of the k = 3 nearest valid pixels of the
    map (`scipy.spatial.cKDTree`, seed 002's rule), unless they lie beyond `max_fill_px`;
-3. surface correction: the camera sees the skin, so the keypoint model's `surface_offset_mm`
-   (the finger's or limb's radius) is added to the depth read;
+3. surface correction: the camera sees the skin, in front of the joint by the finger's or limb's
+   radius: where the depth around a measured joint allows, a sphere fitted on the joint's ray gives
+   its depth and radius (`depth.surface_fit`); elsewhere the keypoint model's `surface_offset_mm`
+   is added to the depth read, scaled by the ratio of fitted to assumed radii of its part;
 4. back-projection through the intrinsics (undistorted);
 5. skeleton check: a bone whose lifted 3D length exceeds its model length (`bone_length_mm`)
    x (1 + `bone_tolerance`) + `bone_margin_mm` is broken; the joint breaking most bones (ties:
@@ -19,8 +21,9 @@ Per keypoint, vectorised over all the keypoints of an image:
    the prior's relative depths are placed at the median offset of the accepted readings, and an
    accepted joint read more than `prior_front_mm` in front of its place there is *occluded*
    (it reads what covers it: a finger behind its own palm breaks no bone);
-7. joints without an accepted reading take the placed prior's depth where there is one
-   (`prior_fill`), else the mean depth of their accepted neighbours along the bones (spreading
+7. the accepted joints are placed at the depth step 3 gives (the fitted sphere's centre where there
+   is one; the checks above judge the readings plus the model's offsets); joints without an
+   accepted reading take the placed prior's depth where there is one (`prior_fill`), else the mean depth of their accepted neighbours along the bones (spreading
    through the tree), so they keep a 3D position when the skeleton gives one.
 
 Statuses (`STATUSES`): measured (window read, accepted), filled (k-nearest fill, accepted),
@@ -36,6 +39,7 @@ import numpy as np
 
 from pifhands.depth.camera import Intrinsics, back_project
 from pifhands.depth.config import LiftConfig
+from pifhands.depth.surface_fit import fit_spheres, radius_scales
 from pifhands.skeletons import KeypointModel
 
 STATUSES = ("missing", "measured", "filled", "rejected", "occluded")
@@ -50,13 +54,15 @@ class LiftResult:
 
     `points` (N, K, 3) mm in the camera frame (NaN: unknown); `status` (N, K) int codes into
     STATUSES; `surface_mm` (N, K) the depth read or filled at each keypoint before correction
-    (NaN: none); `window_px` (N, K) the half-side of the window read.
+    (NaN: none); `window_px` (N, K) the half-side of the window read; `radius_mm` (N, K) the
+    surface-to-joint distance used (a fitted sphere's radius, else the scaled model offset; NaN: none).
     """
 
     points: np.ndarray
     status: np.ndarray
     surface_mm: np.ndarray
     window_px: np.ndarray
+    radius_mm: np.ndarray | None = None
 
     def status_names(self) -> list[list[str]]:
         return [[STATUSES[s] for s in row] for row in self.status.tolist()]
@@ -357,7 +363,11 @@ def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics
         surface[has2d], kind[has2d] = z, how
     offset = np.asarray(model.surface_offset_mm, dtype=np.float64) if (
         config.surface_correction and model.surface_offset_mm) else np.zeros(k)
+    # the checks below judge the readings with the model's offsets; the accepted joints are then placed
+    # at the depths the surface's shape gives (checking the fitted depths instead flagged 1-2 % fewer
+    # occluded hand joints on the benchmark, with the same accepted error)
     z = surface + offset[None]
+    z_joint, radius = surface_depths(depth_mm, intr, xy, surface, kind == MEASURED, offset, model, config)
     reading = np.isfinite(z)
     points = np.full((n, k, 3), np.nan)
     if reading.any():
@@ -387,6 +397,43 @@ def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics
     fill = unread & known
     if fill.any():
         points[fill] = back_project(xy[fill], z_inf[fill], intr)
+    if accepted.any():
+        points[accepted] = back_project(xy[accepted], z_joint[accepted], intr)
     points[unread & ~known] = np.nan
     points[~has2d] = np.nan
-    return LiftResult(points=points, status=status.astype(np.int64), surface_mm=surface, window_px=half)
+    return LiftResult(points=points, status=status.astype(np.int64), surface_mm=surface, window_px=half,
+                      radius_mm=radius)
+
+
+def surface_depths(depth_mm: np.ndarray, intr: Intrinsics, xy: np.ndarray, surface: np.ndarray,
+                   measured: np.ndarray, offset: np.ndarray, model: KeypointModel,
+                   config: LiftConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(N, K) joint depths from the surface read (step 3): a sphere fitted on the joint's ray where the
+    depth around a measured joint allows (`depth.surface_fit`), else the read plus the joint's radius
+    (the model's offset, scaled by its part's fitted radii with `radius_scale`); and (N, K) the
+    radius used per joint (NaN: none)."""
+    n, k = surface.shape
+    radius = np.broadcast_to(offset[None], (n, k)).astype(np.float64)
+    if not (config.surface_fit and (offset > 0).any() and measured.any()):
+        return surface + radius, np.where(np.isfinite(surface) & (radius > 0), radius, np.nan)
+    todo = measured & (offset[None] > 0)
+    fit = fit_spheres(depth_mm, intr, xy[todo], surface[todo], radius[todo], config)
+    fitted = np.zeros((n, k), bool)
+    fitted[todo] = fit.accepted
+    z_fit = np.full((n, k), np.nan)
+    z_fit[todo] = fit.z_mm
+    r_fit = np.full((n, k), np.nan)
+    r_fit[todo] = fit.radius_mm
+    if config.radius_scale:
+        radius = radius * radius_scales(r_fit, offset, fitted, model_parts(model))
+    z = np.where(fitted, z_fit, surface + radius)
+    radius = np.where(fitted, r_fit, radius)
+    return z, np.where(np.isfinite(z) & (radius > 0), radius, np.nan)
+
+
+def model_parts(model: KeypointModel) -> list[np.ndarray]:
+    """The model's parts as index arrays, and the joints in none of them as one more."""
+    k = model.n_keypoints
+    parts = [np.asarray(sorted(set(v)), dtype=np.int64) for v in model.parts.values()]
+    rest = np.setdiff1d(np.arange(k), np.concatenate(parts) if parts else np.zeros(0, np.int64))
+    return [p for p in parts if len(p)] + ([rest] if len(rest) else [])
