@@ -119,3 +119,15 @@ def test_row_median_matches_numpy_over_the_valid_values():
     for i in range(1, 6):
         if valid[i].any():
             assert got[i] == pytest.approx(np.median(values[i][valid[i]]))
+
+
+def test_the_lift_option_switches_the_fit():
+    import argparse
+
+    from pifhands.cli.lift import add_lift_arguments, lift_config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_lift_arguments(parser, required=False)
+    assert lift_config_from_args(parser.parse_args([])).surface_fit
+    plain = lift_config_from_args(parser.parse_args(["--surface-fit", "offsets"]))
+    assert not plain.surface_fit and not plain.radius_scale
