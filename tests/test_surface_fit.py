@@ -131,3 +131,22 @@ def test_the_lift_option_switches_the_fit():
     assert lift_config_from_args(parser.parse_args([])).surface_fit
     plain = lift_config_from_args(parser.parse_args(["--surface-fit", "offsets"]))
     assert not plain.surface_fit and not plain.radius_scale
+
+
+def test_a_distorted_camera_fits_along_the_undistorted_rays():
+    from pifhands.depth.camera import project
+
+    # the sphere seen 0.28 focal lengths off the axis, where this lens moves pixels by about 3 %
+    intr = Intrinsics(fx=600.0, fy=600.0, cx=-40.0, cy=-40.0, distortion=(-0.4, 0.1, 0.0, 0.0, 0.0))
+    centre = np.array([300.0, 300.0, 1500.0])
+    # the z-buffer a distorted camera records: each pixel's undistorted ray against the sphere
+    from pifhands.depth.camera import undistort_points
+    ys, xs = np.mgrid[0:SIZE, 0:SIZE].astype(np.float64)
+    und = undistort_points(np.stack([xs.ravel(), ys.ravel()], axis=1), intr)
+    rays = np.stack([(und[:, 0] - intr.cx) / intr.fx, (und[:, 1] - intr.cy) / intr.fy, np.ones(len(und))], axis=1)
+    a, b = (rays ** 2).sum(axis=1), rays @ centre
+    disc = b ** 2 - a * (centre @ centre - 40.0 ** 2)
+    depth = np.where(disc >= 0, (b - np.sqrt(np.maximum(disc, 0.0))) / a, np.nan).reshape(SIZE, SIZE)
+    uv = project(centre[None], intr)
+    fit = fit_spheres(depth, intr, uv, window_depths(depth, uv, np.array([2])), np.array([32.0]))
+    assert fit.accepted[0] and abs(fit.z_mm[0] - centre[2]) < 0.5 and abs(fit.radius_mm[0] - 40.0) < 0.5

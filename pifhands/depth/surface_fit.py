@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pifhands.depth.camera import Intrinsics
+from pifhands.depth.camera import Intrinsics, undistort_points
 from pifhands.depth.config import LiftConfig
 
 #: joints fitted per gather (memory: this x (2 fit_max_px + 1)^2 values per array)
@@ -102,8 +102,13 @@ def _fit_chunk(depth_mm: np.ndarray, intr: Intrinsics, xy: np.ndarray, zs: np.nd
     half = int(np.ceil(rho.max()))
     d, use, px, py = _gather(depth_mm, xy, zs, r0, rho, np.arange(-half, half + 1), config)
     sigma = local_noise(np.where(use, d, np.nan).reshape(n, 2 * half + 1, 2 * half + 1))
-    rays = np.stack([(px - intr.cx) / intr.fx, (py - intr.cy) / intr.fy], axis=2)  # (n, P, 2), z component 1
-    u = _rays(xy, intr)
+    gx, gy, jxy = px.astype(np.float64), py.astype(np.float64), xy
+    if intr.distorted:  # rays through the undistorted pixels, as back-projection takes them
+        grid = undistort_points(np.stack([gx.reshape(-1), gy.reshape(-1)], axis=1), intr)
+        gx, gy = grid[:, 0].reshape(px.shape), grid[:, 1].reshape(py.shape)
+        jxy = undistort_points(xy, intr)
+    rays = np.stack([(gx - intr.cx) / intr.fx, (gy - intr.cy) / intr.fy], axis=2)  # (n, P, 2), z component 1
+    u = _rays(jxy, intr)
     along = (rays * u[:, None, :2]).sum(axis=2) + u[:, None, 2]  # each pixel's ray . the joint's unit ray
     sq_len = (rays ** 2).sum(axis=2) + 1.0
     dist = zs / u[:, 2] + r0  # the centre's distance along the joint's ray: first guess from the assumed radius
