@@ -8,11 +8,16 @@ the trained network with one and two passes. PCK@0.2 here: a labelled joint with
 side of its hand's joint box (the square `pifhands.handzoom.crops.joint_square` boxes); EPE in
 original pixels. Each val hand's box is the square of its labelled joints, moved by up to
 +-10 % of its side and rescaled by 0.85-1.2 (fixed seed). Training time is wall clock.
+With the "peak" decode (the default), `one_pass_soft` scores the same network by its heatmaps'
+expectation. `--true-box-images N` adds `train_true_boxes` and `val_true_boxes`: the hands of
+the first N train and val images boxed by their labelled joints, unjittered (is the network
+underfitting its own training hands, or not generalising?).
 """
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 import os
 import sys
 import time
@@ -45,6 +50,21 @@ def jittered_val_hands(preset: str, n_images: int, seed: int = 5) -> list:
     return jobs
 
 
+def true_box_hands(preset: str, split: str, n_images: int) -> list:
+    """(image, square, keypoints, side) of the hands of a split's first images, boxed by their joints."""
+    from pifhands.handzoom import crops
+    from pifhands.synthetic.scene import iter_samples
+
+    jobs = []
+    for image, sample in iter_samples(preset, split, n_images, "hand"):
+        for a in sample.annotations:
+            labelled = a.keypoints[:, 2] > 0
+            if labelled.sum() >= 6:
+                square = crops.joint_square(a.keypoints[:, :2], labelled, 8.0)
+                jobs.append((image, square, a.keypoints, square[2]))
+    return jobs
+
+
 def score(net, jobs: list, passes: int) -> dict:
     from pifhands.handzoom import crops
     from pifhands.handzoom.stage import HandZoom
@@ -63,6 +83,7 @@ def score(net, jobs: list, passes: int) -> dict:
     lab = v > 0
     return {"PCK0.2": round(float((e[lab] < 0.2 * s[lab]).mean()), 4),
             "PCK0.1": round(float((e[lab] < 0.1 * s[lab]).mean()), 4),
+            "PCK0.05": round(float((e[lab] < 0.05 * s[lab]).mean()), 4),
             "EPE_px": round(float(e[lab].mean()), 2), "EPE_visible_px": round(float(e[v >= 2].mean()), 2)}
 
 
@@ -76,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=JSON",
                    help="a ZoomConfig field, e.g. crop_size=48 or widths=[48,96,192]")
     p.add_argument("--save", help="write the trained zoom network's checkpoint entry here")
+    p.add_argument("--true-box-images", type=int, default=0,
+                   help="also score the hands of this many train and val images on their true boxes")
     args = p.parse_args(argv)
 
     import torch
@@ -105,6 +128,12 @@ def main(argv: list[str] | None = None) -> int:
     result = {"config": fields, "bank_crops": len(bank), "bank_seconds": round(bank_seconds, 1),
               "val_hands": len(jobs), "steps": run.steps, "seconds_per_step": round(run.seconds / max(1, run.steps), 3),
               "control_mean_pose": control, "one_pass": score(net, jobs, 1), "two_passes": score(net, jobs, 2)}
+    if args.true_box_images:
+        for split in ("train", "val"):
+            result[f"{split}_true_boxes"] = score(net, true_box_hands(args.preset, split, args.true_box_images), 1)
+    if config.decode != "soft":
+        net.config = replace(net.config, decode="soft")
+        result["one_pass_soft"] = score(net, jobs, 1)
     if args.save:
         torch.save(zoom_state(net), args.save)
     print(json.dumps(result))

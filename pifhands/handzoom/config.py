@@ -16,8 +16,12 @@ class ZoomConfig:
     Geometry: a hand's square box (from its joints) fills `box_fraction` of a `crop_size` crop;
     with `unshuffle` 2 the network sees the crop's 2x2 pixel blocks as 12 channels of a half-size
     image (all of its detail, at about the cost of a crop half the size). The network predicts a
-    heatmap per joint at `heatmap_stride` crop pixels whose soft-argmax is the joint; its logits start as a Gaussian around the mean hand pose of the training crops
-    (`prior_sigma` crop pixels), so that an untrained network already places the mean pose.
+    heatmap per joint at `heatmap_stride` crop pixels; with `decode` "peak" the joint is the
+    heatmap's maximum cell refined by a Newton step on its log-probabilities ("soft": the
+    heatmap's soft-argmax, which lies between the modes of a heatmap with several; the loss
+    takes the soft-argmax either way). Its logits start as a Gaussian around the mean hand pose
+    of the training crops (`prior_sigma` crop pixels), so that an untrained network already
+    places the mean pose.
     """
 
     crop_size: int = 32
@@ -28,6 +32,7 @@ class ZoomConfig:
     widths: tuple[int, int, int] = (32, 64, 128)
     prior_sigma: float = 3.0
     head_gain: float = 10.0          # logits = gain x head output: Adam steps sharpen heatmaps faster
+    decode: str = "peak"             # a joint is its heatmap's refined maximum (peak) or its expectation (soft)
     # training
     bank_context: float = 1.6        # training crops are cut once with this much more context
     min_labelled: int = 6            # a hand needs this many labelled joints to be a training crop
@@ -64,6 +69,8 @@ class ZoomConfig:
             raise ValueError("hand_zoom.box_fraction must lie in 0.2..1")
         if self.score not in ("scene", "zoom", "product"):
             raise ValueError("hand_zoom.score must be scene, zoom or product")
+        if self.decode not in ("peak", "soft"):
+            raise ValueError("hand_zoom.decode must be peak or soft")
         if self.passes < 1:
             raise ValueError("hand_zoom.passes must be >= 1")
 

@@ -1,10 +1,16 @@
-"""The zoom network: a small encoder-decoder on a hand crop, one heatmap per joint, soft-argmax.
+"""The zoom network: a small encoder-decoder on a hand crop, one heatmap per joint.
 
-The joint is the expectation of its heatmap's softmax (integral regression), so positions are
-continuous and the loss is taken on coordinates directly. Each heatmap's logits are the sum of
-a learnt prior (initialised as a Gaussian log-density around the mean pose's joint) and the
-network's output (its last layer initialised to zero): before any step the network answers
-the mean hand pose placed in the box, and training learns corrections to it.
+The loss is taken on coordinates directly: the expectation of each heatmap's softmax
+(integral regression, `xy_soft`), beside a cross-entropy on the heatmap. The joint the network
+reports (`xy`, with `decode` "peak") is the heatmap's strongest mode: its maximum cell refined
+by a Newton step on the log-probabilities around it (`peak`). For a single Gaussian mode that
+is the expectation, but where a heatmap has several (which finger is which, a joint hidden
+under the palm) the expectation lies between them, pulled towards the crop's centre.
+
+Each heatmap's logits are the sum of a learnt prior (initialised as a Gaussian log-density
+around the mean pose's joint) and the network's output (its last layer initialised to zero):
+before any step the network answers the mean hand pose placed in the box, and training learns
+corrections to it.
 """
 from __future__ import annotations
 
@@ -52,10 +58,36 @@ def gaussian_prior(mean_pose: np.ndarray, crop_size: int, stride: int, sigma: fl
     return (-d2 / (2 * sigma ** 2)).reshape(len(mp), n, n)
 
 
+def peak(log_p: torch.Tensor, centres: torch.Tensor, n: int, stride: int) -> torch.Tensor:
+    """(B, J, 2) peaks of heatmaps `log_p` (B, J, n * n) over cells `centres` (n * n, 2), crop pixels:
+    each heatmap's maximum cell moved by one Newton step on its log-probabilities (central
+    differences over its 3x3 neighbours; no move where they are not concave, at most one cell).
+    Exact for a Gaussian heatmap, whose log is quadratic; blind to modes beyond the neighbours."""
+    b, j, _ = log_p.shape
+    padded = F.pad(log_p.reshape(b * j, 1, n, n), (1, 1, 1, 1), mode="replicate").reshape(b, j, -1)
+    top = log_p.argmax(-1)
+    iy, ix = top // n + 1, top % n + 1
+
+    def at(dy: int, dx: int) -> torch.Tensor:
+        return padded.gather(-1, ((iy + dy) * (n + 2) + ix + dx)[..., None])[..., 0]
+
+    c = at(0, 0)
+    gx, gy = (at(0, 1) - at(0, -1)) / 2, (at(1, 0) - at(-1, 0)) / 2
+    hxx, hyy = at(0, 1) - 2 * c + at(0, -1), at(1, 0) - 2 * c + at(-1, 0)
+    hxy = (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1)) / 4
+    det = hxx * hyy - hxy ** 2
+    concave = (hxx < 0) & (det > 1e-9)
+    det = torch.where(concave, det, torch.ones_like(det))
+    ox = torch.where(concave, (hxy * gy - hyy * gx) / det, torch.zeros_like(det)).clamp(-1, 1)
+    oy = torch.where(concave, (hxy * gx - hxx * gy) / det, torch.zeros_like(det)).clamp(-1, 1)
+    return centres[top] + stride * torch.stack([ox, oy], dim=-1)
+
+
 class HandZoomNet(nn.Module):
-    """Crops (B, 3, S, S) floats in 0..1 -> joints `xy` (B, J, 2) in crop pixels, their heatmap
-    `spread` (B, J) in pixels, visibility logits `visible` (B, J) and the heatmaps' log
-    probabilities `log_p` (B, J, H * W)."""
+    """Crops (B, 3, S, S) floats in 0..1 -> joints `xy` (B, J, 2) in crop pixels (each heatmap's
+    peak, `peak`; its whole expectation where `decode` is "soft"), the expectation
+    `xy_soft` (B, J, 2) that the loss takes, the heatmap `spread` (B, J) in pixels around it,
+    visibility logits `visible` (B, J) and the heatmaps' log probabilities `log_p` (B, J, H * W)."""
 
     def __init__(self, config: ZoomConfig, mean_pose: np.ndarray, n_joints: int = 21) -> None:
         super().__init__()
@@ -104,11 +136,14 @@ class HandZoomNet(nn.Module):
         logits = self.config.head_gain * self.head(f) + self.prior
         log_p = torch.log_softmax(logits.flatten(2), dim=-1)                # (B, J, H*W)
         p = log_p.exp()
-        xy = p @ self.centres                                                 # (B, J, 2)
-        d2 = ((self.centres[None, None] - xy[:, :, None]) ** 2).sum(-1)      # (B, J, H*W)
+        xy_soft = p @ self.centres                                            # (B, J, 2)
+        d2 = ((self.centres[None, None] - xy_soft[:, :, None]) ** 2).sum(-1)  # (B, J, H*W)
         spread = torch.sqrt((p * d2).sum(-1) + 1e-6)
         visible = self.visible(f3.mean(dim=(2, 3)))
-        return {"xy": xy, "spread": spread, "visible": visible, "log_p": log_p}
+        cell = self.config.heatmap_stride
+        n = self.config.crop_size // cell
+        xy = xy_soft if self.config.decode == "soft" else peak(log_p, self.centres, n, cell)
+        return {"xy": xy, "xy_soft": xy_soft, "spread": spread, "visible": visible, "log_p": log_p}
 
 
 def zoom_meta(net: HandZoomNet) -> dict[str, Any]:

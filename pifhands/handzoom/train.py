@@ -104,7 +104,7 @@ def zoom_loss(out: dict[str, torch.Tensor], joints: torch.Tensor, config: ZoomCo
     v = joints[:, :, 2]
     w = torch.where(v >= 2, 1.0, torch.where(v > 0, config.occluded_weight, 0.0))
     norm = w.sum().clamp_min(1.0)
-    l1 = ((out["xy"] - joints[:, :, :2]).abs().sum(-1) * w).sum() / norm / config.crop_size
+    l1 = ((out["xy_soft"] - joints[:, :, :2]).abs().sum(-1) * w).sum() / norm / config.crop_size
     spread = ((out["spread"] - float(config.heatmap_stride)).abs() * w).sum() / norm / config.crop_size
     target = heatmap_targets(joints, centres, config.target_sigma)
     heat = (-(target * out["log_p"]).sum(-1) * w).sum() / norm
