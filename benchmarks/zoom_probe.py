@@ -12,6 +12,12 @@ With the "peak" decode (the default), `one_pass_soft` scores the same network by
 expectation. `--true-box-images N` adds `train_true_boxes` and `val_true_boxes`: the hands of
 the first N train and val images boxed by their labelled joints, unjittered (is the network
 underfitting its own training hands, or not generalising?).
+
+    python benchmarks/zoom_probe.py --memorise 64 --minutes 2 --preset sign [--augment]
+
+fits a fresh network to the first 64 crops of the bank (0: all), without augmentation unless
+`--augment`, and prints their mean joint error in crop pixels (labelled joints, eval mode)
+eight times over the budget: can the network fit a fixed set at all?
 """
 from __future__ import annotations
 
@@ -87,6 +93,32 @@ def score(net, jobs: list, passes: int) -> dict:
             "EPE_px": round(float(e[lab].mean()), 2), "EPE_visible_px": round(float(e[v >= 2].mean()), 2)}
 
 
+def memorise(bank, config, n: int, augment: bool, minutes: float) -> dict:
+    """Train on the first n crops of the bank (0: all); their error in crop pixels over time."""
+    import torch
+    from pifhands.handzoom.bank import CropBank
+    from pifhands.handzoom.train import draw_batch, train_zoom
+
+    if n:
+        bank = CropBank(bank.images[:n], bank.joints[:n], bank.bank_size, bank.sizes)
+    if not augment:
+        config = replace(config, rotate_degrees=0.0, scale_range=(1.0, 1.0), shift=0.0, flip_probability=0.0,
+                         jitter=0.0)
+    crops_, joints = draw_batch(bank, np.arange(min(len(bank), 256)), config, np.random.default_rng(0), augment=False)
+    labelled = joints[:, :, 2] > 0
+    curve = []
+
+    def check(net, run) -> None:
+        with torch.no_grad():
+            error = (net(crops_)["xy"] - joints[:, :, :2]).norm(dim=-1)[labelled].mean()
+        curve.append({"step": run.steps, "seconds": round(run.seconds), "error_crop_px": round(float(error), 3)})
+
+    net, run = train_zoom(bank, config, minutes=minutes, on_evaluate=check, evaluate_every=minutes / 8)
+    if not curve or curve[-1]["step"] != run.steps:
+        check(net.eval(), run)
+    return {"crops": len(bank), "augment": augment, "steps": run.steps, "curve": curve}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=3.0)
@@ -97,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=JSON",
                    help="a ZoomConfig field, e.g. crop_size=48 or widths=[48,96,192]")
     p.add_argument("--save", help="write the trained zoom network's checkpoint entry here")
+    p.add_argument("--memorise", type=int, default=None, metavar="N",
+                   help="fit the first N bank crops (0: all) and print their error over time")
+    p.add_argument("--augment", action="store_true", help="with --memorise: keep the augmentation")
     p.add_argument("--true-box-images", type=int, default=0,
                    help="also score the hands of this many train and val images on their true boxes")
     args = p.parse_args(argv)
@@ -122,6 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     bank = build_bank(synthetic_records(recipe, "train", args.train_images, progress=False), config)
     bank_seconds = time.perf_counter() - t0
+    if args.memorise is not None:
+        print(json.dumps(memorise(bank, config, args.memorise, args.augment, args.minutes)))
+        return 0
     jobs = jittered_val_hands(args.preset, args.val_images)
     control = score(HandZoomNet(config, bank.mean_pose(config.crop_size)).eval(), jobs, 1)
     net, run = train_zoom(bank, config, minutes=args.minutes)
