@@ -226,6 +226,23 @@ def test_zoom_checkpoint_round_trip_and_predictor(tmp_path):
         np.testing.assert_allclose(again.net(x)["xy"].numpy(), net.eval()(x)["xy"].numpy(), atol=1e-5)
     assert Predictor(str(path)).hand_zoom is not None
     assert Predictor(str(path), hand_zoom=False).hand_zoom is None
+    # settings given at prediction replace the stored ones (the network stays the checkpoint's)
+    assert Predictor(str(path)).hand_zoom.config.passes == config.passes
+    assert Predictor(str(path), hand_zoom={"passes": 3}).hand_zoom.config.passes == 3
+
+
+def test_zoom_passes_on_the_command_line():
+    import argparse
+
+    from pifhands.cli.common import add_hand_zoom_argument, hand_zoom_setting
+
+    parser = argparse.ArgumentParser()
+    add_hand_zoom_argument(parser)
+    assert hand_zoom_setting(parser.parse_args([])) is True
+    assert hand_zoom_setting(parser.parse_args(["--zoom-passes", "3"])) == {"passes": 3}
+    assert hand_zoom_setting(parser.parse_args(["--no-hand-zoom", "--zoom-passes", "3"])) is False
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--zoom-passes", "0"])
 
 
 def test_recipe_section_and_unknown_settings():

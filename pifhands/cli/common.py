@@ -119,10 +119,22 @@ def add_decoder_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_hand_zoom_argument(parser: argparse.ArgumentParser) -> None:
-    """`--no-hand-zoom`: the scene network's hands as decoded, without the checkpoint's zoom stage."""
+    """`--no-hand-zoom`: the scene network's hands as decoded, without the checkpoint's zoom stage;
+    `--zoom-passes N`: crops per hand, each boxed by the previous pass's joints."""
     parser.add_argument("--no-hand-zoom", dest="hand_zoom", action="store_false", default=True,
                         help="do not re-estimate found hands with the checkpoint's hand zoom network "
                              "(used by default when the checkpoint has one)")
+    parser.add_argument("--zoom-passes", type=positive_int, default=None, metavar="N",
+                        help="zoom each hand N times, each crop boxed by the previous pass's joints "
+                             "(default: the checkpoint's setting; 2 since 2026-12-21, 1 before)")
+
+
+def hand_zoom_setting(args: argparse.Namespace) -> bool | dict[str, Any]:
+    """What `Predictor(hand_zoom=...)` takes from `--no-hand-zoom` and `--zoom-passes`."""
+    if not args.hand_zoom:
+        return False
+    passes = getattr(args, "zoom_passes", None)
+    return {"passes": int(passes)} if passes else True
 
 
 def decoder_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -179,7 +191,7 @@ def predictor_from_args(args: argparse.Namespace, device: str, batch_size: int):
     data = read_checkpoint_file(args.checkpoint)  # read once: its recipe gives the thresholds, then the network
     decoder = decoder_config_from_args(args, dict(data["meta"].get("config") or {}), args.dataset)
     return Predictor(data, decoder=decoder, long_edge=args.long_edge, scale=args.scale,
-                     batch_size=batch_size, device=device, hand_zoom=args.hand_zoom,
+                     batch_size=batch_size, device=device, hand_zoom=hand_zoom_setting(args),
                      backend=args.backend, onnx_model=args.onnx)
 
 

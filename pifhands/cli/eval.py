@@ -11,8 +11,8 @@ from pifhands.errors import UserError
 from pifhands.evaluation.oracle import DEFAULT_NOISE
 from pifhands.fields.meta import FieldConfig
 from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, add_progress_argument, checkpoint_meta,
-                                 decoder_config_from_args, device_name, labelled_samples, nonnegative_float,
-                                 positive_int, print_table, synthetic_world, write_json_atomic)
+                                 decoder_config_from_args, device_name, hand_zoom_setting, labelled_samples,
+                                 nonnegative_float, positive_int, print_table, synthetic_world, write_json_atomic)
 
 LOG = logging.getLogger(__name__)
 
@@ -258,7 +258,7 @@ def run_checkpoint(args: argparse.Namespace) -> int:
     # thresholds: the command line, then the checkpoint's recipe for this dataset
     decoder = decoder_config_from_args(args, meta.get("config") or {}, args.dataset)
     predictor = Predictor(args.checkpoint, decoder=decoder, long_edge=args.long_edge, device=args.device,
-                          hand_zoom=args.hand_zoom, backend=args.backend, onnx_model=args.onnx)
+                          hand_zoom=hand_zoom_setting(args), backend=args.backend, onnx_model=args.onnx)
     model = predictor.model.name
     pairs = load_eval_samples(args, with_images=True)
     done = predict_pairs(predictor, ((load(), sample) for load, sample in tqdm(pairs, desc="eval", unit="img", disable=args.no_progress)))

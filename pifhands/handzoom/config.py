@@ -52,7 +52,7 @@ class ZoomConfig:
     variance_weight: float = 0.0     # pulls each heatmap's spread towards one cell
     visibility_weight: float = 0.2
     # prediction
-    passes: int = 1                  # 2: a second crop boxed by the first pass's joints
+    passes: int = 2                  # crops per hand, each boxed by the previous pass's joints (1 before 2026-12-21)
     min_scene_joints: int = 3        # scene joints (confidence > 0) needed for a box from joints
     score: str = "product"           # instance score after zoom: scene | zoom | product
     nms_iou: float = 0.5             # a zoomed hand whose box overlaps a stronger one's more is a duplicate

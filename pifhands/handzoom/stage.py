@@ -7,8 +7,8 @@ image pixels and, for every hand group of the model (`pifhands.handzoom.groups`)
    or from the instance's scale (`expected_side`: a scene network finds few of a small hand's
    joints, and their spread was a third of the hand's side in the bench world); with only the
    wrist and the elbow found, a square of that side beyond the wrist; else leaves the hand;
-2. cuts the crop, runs the zoom network, maps its joints back to the image; with `passes` 2 the
-   box is made again from those joints and the crop cut again;
+2. cuts the crop, runs the zoom network, maps its joints back to the image; with `passes` 2 (the
+   default) the box is made again from those joints and the crop cut again (`--zoom-passes N`);
 3. merges: each joint takes the zoom network's position and confidence where its confidence is
    higher than the scene network's (a joint the scene network never reached has confidence 0).
 The instance keeps its identity (a `hand-body-nzl` person keeps both hands, arms and shoulders);

@@ -126,8 +126,9 @@ class Predictor:
         device: torch device string.
         use_ema: use the EMA weights when the checkpoint has them.
         dataset: with `decoder` None, the recipe's `decoder.<dataset>` over its `decoder.default`.
-        hand_zoom: True: the checkpoint's hand zoom network when it has one; False: none; or a
-            `pifhands.handzoom.stage.HandZoom` to use.
+        hand_zoom: True: the checkpoint's hand zoom network when it has one; False: none; a
+            `pifhands.handzoom.stage.HandZoom` to use; or a mapping of `ZoomConfig` settings that
+            replace the checkpoint's (e.g. {"passes": 2}).
         backend: what runs the network in `forward`: 'torch', 'onnxruntime' or a backend object
             (`pifhands.inference.backends`); the hand zoom stage runs in PyTorch either way.
         onnx_model: with backend 'onnxruntime', the exported model (a file or bytes) to run;
@@ -154,6 +155,8 @@ class Predictor:
                                     else str(checkpoint))
         if isinstance(hand_zoom, HandZoom):
             self.hand_zoom: HandZoom | None = hand_zoom
+        elif isinstance(hand_zoom, Mapping):  # the checkpoint's zoom network with settings replaced
+            self.hand_zoom = HandZoom.from_checkpoint(data, device, **hand_zoom)
         else:
             self.hand_zoom = HandZoom.from_checkpoint(data, device) if hand_zoom else None
         self.device = torch.device(device)
