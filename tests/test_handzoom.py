@@ -241,6 +241,7 @@ def test_zoom_passes_on_the_command_line():
     assert hand_zoom_setting(parser.parse_args([])) is True
     assert hand_zoom_setting(parser.parse_args(["--zoom-passes", "3"])) == {"passes": 3}
     assert hand_zoom_setting(parser.parse_args(["--no-hand-zoom", "--zoom-passes", "3"])) is False
+    assert hand_zoom_setting(parser.parse_args(["--no-zoom-flip"])) == {"flip_test": False}
     with pytest.raises(SystemExit):
         parser.parse_args(["--zoom-passes", "0"])
 
@@ -355,3 +356,31 @@ def test_size_ratios_are_measured_on_the_training_hands():
     expected = np.median([crops.joint_square(a.keypoints[:, :2], np.ones(21, bool), 1.0)[2] / a.scale()
                           for a in sample.annotations])
     assert ratios["side_per_scale"] == pytest.approx(expected, rel=1e-3) and "side_per_forearm" not in ratios
+
+
+def test_the_mirror_test_maps_heatmaps_back_onto_the_crop():
+    """A stand-in network whose heatmap is the crop's brightness per cell: the mirrored crop's
+    heatmap, mirrored back, must land on the same cells, so the average keeps one sharp mode."""
+    import torch.nn.functional as F
+
+    from pifhands.handzoom.network import cell_centres
+
+    config = ZoomConfig(flip_test=True, passes=1)
+    stride, n = config.heatmap_stride, config.crop_size // config.heatmap_stride
+
+    class Brightness(torch.nn.Module):
+        centres = cell_centres(config.crop_size, stride)
+
+        def forward(self, x):
+            cells = F.avg_pool2d(x.mean(1, keepdim=True), stride).flatten(1)  # (B, n * n)
+            log_p = torch.log_softmax(40.0 * cells, dim=-1)[:, None].repeat(1, 21, 1)
+            return {"log_p": log_p, "visible": torch.zeros(len(x), 21)}
+
+    stage = HandZoom(HandZoomNet(config, np.full((21, 2), 16.0)))
+    stage.net = Brightness()
+    x = torch.zeros(1, 3, config.crop_size, config.crop_size)
+    x[..., 20:22, 24:26] = 1.0  # a bright spot right of the crop's centre line
+    xy, conf = stage._with_mirror(x, stage.net(x))
+    np.testing.assert_allclose(xy[0].numpy(), np.tile([[24.5, 20.5]], (21, 1)), atol=0.3)
+    assert torch.allclose(conf, torch.full_like(conf, 0.5))
+    assert n * stride == config.crop_size

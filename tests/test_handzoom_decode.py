@@ -45,8 +45,9 @@ def test_a_perfect_heatmap_decodes_to_the_image_joint(crop_size, stride):
 
 
 def test_the_stage_maps_a_perfect_heatmap_back_to_the_image_joints():
-    """HandZoom.estimate on an image, with a network whose heatmaps are each hand's target."""
-    config = ZoomConfig()
+    """HandZoom.estimate on an image, with a network whose heatmaps are each hand's target (whatever
+    the crop shows, so without the mirror test, which tests/test_handzoom.py checks on its own)."""
+    config = ZoomConfig(flip_test=False)
     xy, squares = _hands(4, np.random.default_rng(5))
     image = np.zeros((700, 700, 3), np.uint8)
     net = HandZoomNet(config, np.full((21, 2), 16.0)).eval()

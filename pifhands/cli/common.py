@@ -127,14 +127,21 @@ def add_hand_zoom_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--zoom-passes", type=positive_int, default=None, metavar="N",
                         help="zoom each hand N times, each crop boxed by the previous pass's joints "
                              "(default: the checkpoint's setting; 2 since 2026-12-21, 1 before)")
+    parser.add_argument("--no-zoom-flip", dest="zoom_flip", action="store_false", default=None,
+                        help="zoom each crop once, without averaging its heatmaps with its mirror image's "
+                             "(half the zoom time)")
 
 
 def hand_zoom_setting(args: argparse.Namespace) -> bool | dict[str, Any]:
-    """What `Predictor(hand_zoom=...)` takes from `--no-hand-zoom` and `--zoom-passes`."""
+    """What `Predictor(hand_zoom=...)` takes from `--no-hand-zoom`, `--zoom-passes` and `--no-zoom-flip`."""
     if not args.hand_zoom:
         return False
-    passes = getattr(args, "zoom_passes", None)
-    return {"passes": int(passes)} if passes else True
+    settings: dict[str, Any] = {}
+    if getattr(args, "zoom_passes", None):
+        settings["passes"] = int(args.zoom_passes)
+    if getattr(args, "zoom_flip", None) is False:
+        settings["flip_test"] = False
+    return settings or True
 
 
 def decoder_overrides(args: argparse.Namespace) -> dict[str, Any]:

@@ -52,6 +52,7 @@ class ZoomConfig:
     variance_weight: float = 0.0     # pulls each heatmap's spread towards one cell
     visibility_weight: float = 0.2
     # prediction
+    flip_test: bool = True           # average each crop's heatmaps with its mirror image's (off before 2026-12-21)
     passes: int = 2                  # crops per hand, each boxed by the previous pass's joints (1 before 2026-12-21)
     min_scene_joints: int = 3        # scene joints (confidence > 0) needed for a box from joints
     score: str = "product"           # instance score after zoom: scene | zoom | product

@@ -22,6 +22,7 @@ network's own entries; `HandZoom.from_checkpoint` reads it back (None when there
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 from typing import Any, Mapping, Sequence
@@ -35,7 +36,7 @@ from pifhands.annotations.sample import Annotation
 from pifhands.handzoom import crops
 from pifhands.handzoom.config import ZoomConfig
 from pifhands.handzoom.groups import HandGroup, hand_groups
-from pifhands.handzoom.network import HandZoomNet, build_from_meta, zoom_meta
+from pifhands.handzoom.network import HandZoomNet, build_from_meta, peak, zoom_meta
 from pifhands.skeletons import KeypointModel
 
 FORMAT = "pifhands-hand-zoom"
@@ -97,9 +98,28 @@ class HandZoom:
         with torch.no_grad():
             x = torch.from_numpy(batch).to(self.device).permute(0, 3, 1, 2).float().div_(255.0)
             out = self.net(x)
-        xy = out["xy"].cpu().numpy().astype(np.float64)
-        conf = torch.sigmoid(out["visible"]).cpu().numpy().astype(np.float64)
+            xy_t, conf_t = out["xy"], torch.sigmoid(out["visible"])
+            if cfg.flip_test:
+                xy_t, conf_t = self._with_mirror(x, out)
+        xy = xy_t.cpu().numpy().astype(np.float64)
+        conf = conf_t.cpu().numpy().astype(np.float64)
         return crops.apply(crops.invert(m), xy), conf
+
+    def _with_mirror(self, x: torch.Tensor, out: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Joints and confidences from each crop's heatmaps averaged with its mirror image's
+        (mirrored back: the cell grid is symmetric about the crop's centre)."""
+        cfg = self.config
+        n = cfg.crop_size // cfg.heatmap_stride
+        mirrored = self.net(x.flip(-1))
+        b, j, _ = out["log_p"].shape
+        back = mirrored["log_p"].reshape(b, j, n, n).flip(-1).reshape(b, j, n * n)
+        log_p = torch.logaddexp(out["log_p"], back) - math.log(2.0)
+        if cfg.decode == "soft":
+            xy = log_p.exp() @ self.net.centres
+        else:
+            xy = peak(log_p, self.net.centres, n, cfg.heatmap_stride)
+        conf = 0.5 * (torch.sigmoid(out["visible"]) + torch.sigmoid(mirrored["visible"]))
+        return xy, conf
 
     def expected_side(self, ann: Annotation, group: HandGroup, sigmas: np.ndarray) -> float | None:
         """The hand's box side from its forearm (wrist and elbow found) or from the instance's
