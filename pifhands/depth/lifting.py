@@ -364,8 +364,8 @@ def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics
     offset = np.asarray(model.surface_offset_mm, dtype=np.float64) if (
         config.surface_correction and model.surface_offset_mm) else np.zeros(k)
     # the checks below judge the readings with the model's offsets; the accepted joints are then placed
-    # at the depths the surface's shape gives (checking the fitted depths instead flagged 1-2 % fewer
-    # occluded hand joints on the benchmark, with the same accepted error)
+    # at the depths the surface's shape gives (checking the fitted depths instead flagged 0.7-1.6 points
+    # fewer of the occluded hand joints on the benchmark, with the same accepted error)
     z = surface + offset[None]
     z_joint, radius = surface_depths(depth_mm, intr, xy, surface, kind == MEASURED, offset, model, config)
     reading = np.isfinite(z)
