@@ -23,8 +23,9 @@ Per keypoint, vectorised over all the keypoints of an image:
    (it reads what covers it: a finger behind its own palm breaks no bone);
 7. the accepted joints are placed at the depth step 3 gives (the fitted sphere's centre where there
    is one; the checks above judge the readings plus the model's offsets); joints without an
-   accepted reading take the placed prior's depth where there is one (`prior_fill`), else the mean depth of their accepted neighbours along the bones (spreading
-   through the tree), so they keep a 3D position when the skeleton gives one.
+   accepted reading take the placed prior's depth where there is one (`prior_fill`), else the mean
+   depth of their accepted neighbours along the bones (spreading through the tree), so they keep a
+   3D position when the skeleton gives one.
 
 Statuses (`STATUSES`): measured (window read, accepted), filled (k-nearest fill, accepted),
 rejected, occluded, missing (no 2D position: its 3D position is NaN).

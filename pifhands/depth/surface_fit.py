@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pifhands.depth.camera import Intrinsics, undistort_points
+from pifhands.depth.camera import Intrinsics, back_project
 from pifhands.depth.config import LiftConfig
 
 #: joints fitted per gather (memory: this x (2 fit_max_px + 1)^2 values per array)
@@ -49,12 +49,6 @@ class SphereFit:
     noise_mm: np.ndarray
     inliers: np.ndarray
     accepted: np.ndarray
-
-
-def _rays(xy: np.ndarray, intr: Intrinsics) -> np.ndarray:
-    """(M, 3) unit rays through pixel positions."""
-    r = np.stack([(xy[:, 0] - intr.cx) / intr.fx, (xy[:, 1] - intr.cy) / intr.fy, np.ones(len(xy))], axis=1)
-    return r / np.linalg.norm(r, axis=1, keepdims=True)
 
 
 def local_noise(window: np.ndarray) -> np.ndarray:
@@ -102,13 +96,11 @@ def _fit_chunk(depth_mm: np.ndarray, intr: Intrinsics, xy: np.ndarray, zs: np.nd
     half = int(np.ceil(rho.max()))
     d, use, px, py = _gather(depth_mm, xy, zs, r0, rho, np.arange(-half, half + 1), config)
     sigma = local_noise(np.where(use, d, np.nan).reshape(n, 2 * half + 1, 2 * half + 1))
-    gx, gy, jxy = px.astype(np.float64), py.astype(np.float64), xy
-    if intr.distorted:  # rays through the undistorted pixels, as back-projection takes them
-        grid = undistort_points(np.stack([gx.reshape(-1), gy.reshape(-1)], axis=1), intr)
-        gx, gy = grid[:, 0].reshape(px.shape), grid[:, 1].reshape(py.shape)
-        jxy = undistort_points(xy, intr)
-    rays = np.stack([(gx - intr.cx) / intr.fx, (gy - intr.cy) / intr.fy], axis=2)  # (n, P, 2), z component 1
-    u = _rays(jxy, intr)
+    # rays as back-projection takes them (through the undistorted pixels), z component 1
+    grid = np.stack([px.reshape(-1), py.reshape(-1)], axis=1).astype(np.float64)
+    rays = back_project(grid, np.ones(len(grid)), intr)[:, :2].reshape(n, -1, 2)  # (n, P, 2)
+    u = back_project(xy, np.ones(n), intr)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)  # the joints' unit rays
     along = (rays * u[:, None, :2]).sum(axis=2) + u[:, None, 2]  # each pixel's ray . the joint's unit ray
     sq_len = (rays ** 2).sum(axis=2) + 1.0
     dist = zs / u[:, 2] + r0  # the centre's distance along the joint's ray: first guess from the assumed radius
