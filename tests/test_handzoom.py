@@ -370,6 +370,7 @@ def test_the_mirror_test_maps_heatmaps_back_onto_the_crop():
 
     class Brightness(torch.nn.Module):
         centres = cell_centres(config.crop_size, stride)
+        joints = HandZoomNet.joints  # the real network's decode of heatmaps
 
         def forward(self, x):
             cells = F.avg_pool2d(x.mean(1, keepdim=True), stride).flatten(1)  # (B, n * n)
@@ -378,6 +379,7 @@ def test_the_mirror_test_maps_heatmaps_back_onto_the_crop():
 
     stage = HandZoom(HandZoomNet(config, np.full((21, 2), 16.0)))
     stage.net = Brightness()
+    stage.net.config = config
     x = torch.zeros(1, 3, config.crop_size, config.crop_size)
     x[..., 20:22, 24:26] = 1.0  # a bright spot right of the crop's centre line
     xy, conf = stage._with_mirror(x, stage.net(x))

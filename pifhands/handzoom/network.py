@@ -140,10 +140,16 @@ class HandZoomNet(nn.Module):
         d2 = ((self.centres[None, None] - xy_soft[:, :, None]) ** 2).sum(-1)  # (B, J, H*W)
         spread = torch.sqrt((p * d2).sum(-1) + 1e-6)
         visible = self.visible(f3.mean(dim=(2, 3)))
-        cell = self.config.heatmap_stride
-        n = self.config.crop_size // cell
-        xy = xy_soft if self.config.decode == "soft" else peak(log_p, self.centres, n, cell)
+        xy = xy_soft if self.config.decode == "soft" else self.joints(log_p)
         return {"xy": xy, "xy_soft": xy_soft, "spread": spread, "visible": visible, "log_p": log_p}
+
+    def joints(self, log_p: torch.Tensor) -> torch.Tensor:
+        """(B, J, 2) crop-pixel joints of heatmaps `log_p` (B, J, H * W) as `decode` says: their peaks,
+        or their expectations ("soft")."""
+        if self.config.decode == "soft":
+            return log_p.exp() @ self.centres
+        cell = self.config.heatmap_stride
+        return peak(log_p, self.centres, self.config.crop_size // cell, cell)
 
 
 def zoom_meta(net: HandZoomNet) -> dict[str, Any]:

@@ -36,7 +36,7 @@ from pifhands.annotations.sample import Annotation
 from pifhands.handzoom import crops
 from pifhands.handzoom.config import ZoomConfig
 from pifhands.handzoom.groups import HandGroup, hand_groups
-from pifhands.handzoom.network import HandZoomNet, build_from_meta, peak, zoom_meta
+from pifhands.handzoom.network import HandZoomNet, build_from_meta, zoom_meta
 from pifhands.skeletons import KeypointModel
 
 FORMAT = "pifhands-hand-zoom"
@@ -113,11 +113,7 @@ class HandZoom:
         mirrored = self.net(x.flip(-1))
         b, j, _ = out["log_p"].shape
         back = mirrored["log_p"].reshape(b, j, n, n).flip(-1).reshape(b, j, n * n)
-        log_p = torch.logaddexp(out["log_p"], back) - math.log(2.0)
-        if cfg.decode == "soft":
-            xy = log_p.exp() @ self.net.centres
-        else:
-            xy = peak(log_p, self.net.centres, n, cfg.heatmap_stride)
+        xy = self.net.joints(torch.logaddexp(out["log_p"], back) - math.log(2.0))
         conf = 0.5 * (torch.sigmoid(out["visible"]) + torch.sigmoid(mirrored["visible"]))
         return xy, conf
 
