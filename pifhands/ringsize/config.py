@@ -104,9 +104,8 @@ class RingSizeConfig:
             raise ValueError(f"RingSizeConfig.centre_fraction must lie in [0, 1], got {self.centre_fraction}")
         if not (0.0 < self.inner_radius < self.outer_radius and math.isfinite(self.outer_radius)):
             raise ValueError("RingSizeConfig: need 0 < inner_radius < outer_radius")
-        for name in ("spacing_multiple", "max_width_ratio", "max_aspect", "max_gap", "centre_window", "clean_jump_mm", "min_axis_ratio",
-                     "clean_continuity_mm",
-                     "occlusion_margin_mm"):
+        for name in ("spacing_multiple", "max_width_ratio", "max_aspect", "max_gap", "centre_window", "clean_jump_mm",
+                     "min_axis_ratio", "clean_continuity_mm", "occlusion_margin_mm"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"RingSizeConfig.{name} must be > 0, got {v}")
