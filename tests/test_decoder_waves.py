@@ -5,7 +5,7 @@ import pytest
 
 from pifhands.annotations.sample import Sample
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
-from pifhands.decoder.fragments import _row_medians
+from pifhands._util.arrays import row_nanmedian
 from pifhands.decoder import compiled
 from pifhands.decoder.growth import engine_for, grow, in_waves
 from pifhands.decoder.cells import vote_map
@@ -119,7 +119,7 @@ def test_row_medians_are_nanmedians():
         v = rng.uniform(0.1, 3, (int(rng.integers(1, 30)), int(rng.integers(1, 20))))
         v[rng.uniform(size=v.shape) < rng.uniform()] = np.nan
         have = ~np.isnan(v).all(axis=1)
-        got = _row_medians(v)
+        got = row_nanmedian(v)
         assert np.isnan(got[~have]).all()
         np.testing.assert_array_equal(got[have], np.nanmedian(v[have], axis=1))
 

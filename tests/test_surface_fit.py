@@ -108,13 +108,13 @@ def test_fit_settings_are_checked():
 
 
 def test_row_median_matches_numpy_over_the_valid_values():
-    from pifhands.depth.surface_fit import row_median
+    from pifhands._util.arrays import row_nanmedian
 
     rng = np.random.default_rng(5)
     values = rng.normal(size=(6, 9))
     valid = rng.random((6, 9)) < 0.6
     valid[0] = False
-    got = row_median(values, valid)
+    got = row_nanmedian(np.where(valid, values, np.nan))
     assert np.isnan(got[0])
     for i in range(1, 6):
         if valid[i].any():

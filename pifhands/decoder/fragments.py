@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pifhands._util.arrays import row_nanmedian
 from pifhands.decoder.config import MERGE_MAX_HOPS
 from pifhands.decoder.skeleton import SkeletonTables, hop_distances
 
@@ -104,19 +105,7 @@ def _fragment_scales(found: np.ndarray, xy: np.ndarray, skeleton: SkeletonTables
     b0, b1 = skeleton.bones[:, 0], skeleton.bones[:, 1]
     both = found[:, b0] & found[:, b1]
     ratio = np.where(both, np.linalg.norm(xy[:, b0] - xy[:, b1], axis=2) / skeleton.ref_len[None], np.nan)
-    return _row_medians(ratio)
-
-
-def _row_medians(values: np.ndarray) -> np.ndarray:
-    """np.nanmedian along rows (NaN for rows without a number), for many short rows at once."""
-    if values.shape[1] == 0:
-        return np.full(len(values), np.nan)
-    s = np.sort(values, axis=1)  # NaN last
-    n = (~np.isnan(s)).sum(axis=1)
-    rows = np.arange(len(s))
-    lo = s[rows, np.maximum(n - 1, 0) // 2]
-    hi = s[rows, np.minimum(n // 2, s.shape[1] - 1)]
-    return np.where(n == 0, np.nan, np.where(n % 2 == 1, hi, (lo + hi) / 2))
+    return row_nanmedian(ratio)
 
 
 def _box_gaps_within(found: np.ndarray, xy: np.ndarray, reach: np.ndarray) -> np.ndarray:

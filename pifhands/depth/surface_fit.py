@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pifhands._util.arrays import row_nanmedian
 from pifhands.depth.camera import Intrinsics, back_project
 from pifhands.depth.config import LiftConfig
 
@@ -110,7 +111,7 @@ def _fit_chunk(depth_mm: np.ndarray, intr: Intrinsics, xy: np.ndarray, zs: np.nd
              if config.fit_prior > 0 else np.zeros(n))
     for it in range(_ITERATIONS + 1):
         res, hit, root = _depth_residuals(d, use, dist, radius, along, sq_len)
-        mad = 1.4826 * row_median(np.abs(res), hit)
+        mad = 1.4826 * row_nanmedian(np.where(hit, np.abs(res), np.nan))
         if it == _ITERATIONS:
             break
         scale = _TUKEY * np.maximum(np.nan_to_num(mad, nan=0.0), floor)
@@ -157,15 +158,6 @@ def _gather(depth_mm: np.ndarray, xy: np.ndarray, zs: np.ndarray, r0: np.ndarray
     use = (inside & np.isfinite(d) & ((px - xy[:, :1]) ** 2 + (py - xy[:, 1:]) ** 2 <= rho[:, None] ** 2)
            & (np.abs(d - zs[:, None]) <= config.fit_band * r0[:, None]))
     return d, use, px, py
-
-
-def row_median(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(M,) median of each row's valid values (NaN for a row without one), by one sort."""
-    count = valid.sum(axis=1)
-    ordered = np.sort(np.where(valid, values, np.inf), axis=1)
-    lo = np.take_along_axis(ordered, np.maximum((count - 1) // 2, 0)[:, None], axis=1)[:, 0]
-    hi = np.take_along_axis(ordered, np.maximum(count // 2, 0)[:, None], axis=1)[:, 0]
-    return np.where(count > 0, 0.5 * (lo + hi), np.nan)
 
 
 def _depth_residuals(d: np.ndarray, use: np.ndarray, dist: np.ndarray, radius: np.ndarray, along: np.ndarray,
