@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from pifhands.errors import UserError
+from pifhands.skeletons.anatomy import Anatomy, Arm, Hand, read_anatomy
 
 
 class KeypointModelError(UserError, ValueError):
@@ -59,6 +61,23 @@ class KeypointModel:
             return self.keypoints.index(name)
         except ValueError:
             raise KeyError(f"keypoint {name!r} is not in model {self.name!r}") from None
+
+    @cached_property
+    def anatomy(self) -> Anatomy:
+        """Which joints form each hand and arm (`skeletons.anatomy`), read once from the names and parts."""
+        return read_anatomy(self.keypoints, self.parts)
+
+    def hands(self) -> tuple[Hand, ...]:
+        """The model's hands, in the order of its parts (empty for a model without hands)."""
+        return self.anatomy.hands
+
+    def hand(self, side: str | None) -> Hand | None:
+        """The hand of a side ('left' / 'right'; None: a side-less hand), or None when the model has none."""
+        return self.anatomy.hand(side)
+
+    def arm(self, side: str | None) -> Arm | None:
+        """One side's wrist, elbow and shoulder by name (None: the side-less ones), or None when it has none."""
+        return self.anatomy.arm(side)
 
     def sigmas_array(self) -> np.ndarray:
         return np.asarray(self.sigmas, dtype=np.float64)
