@@ -1,60 +1,43 @@
 """Self-describing checkpoints: tensors plus JSON-able metadata, readable with `weights_only=True`.
 
-Layout of the saved dict::
+A checkpoint is the `checkpoint` kind of pifhands' one artefact format (`pifhands._util.artefact`);
+the saved dict::
 
     {"format": "pifhands-checkpoint", "format_version": 1, "pifhands_version": "...",
      "meta": {"keypoint_model": name, "keypoint_model_data": KeypointModel.to_dict(),
               "network": NetworkConfig.to_dict(), "config": full training recipe, ...},
      "state_dict": {...}, "ema_state_dict": {...} | None,
-     "train_state": {"epoch", "step", "epoch_step", "optimizer", "scheduler", "rng", ...} | None}
+     "train_state": {"epoch", "step", "epoch_step", "optimizer", "scheduler", "rng", ...} | None,
+     "hand_zoom": a hand-zoom artefact's dict (a run's last.pt, when it has a zoom network)}
 
 Writes are atomic: the file is written next to its destination, then renamed over it.
 """
 from __future__ import annotations
 
-import pickle
 import random
-import shutil
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 import torch
 
-from pifhands._util.atomic import write_atomic
+from pifhands._util.artefact import KINDS, read_artefact, write_artefact, write_artefact_dict
 
-from pifhands import __version__
 from pifhands.errors import UserError
 from pifhands.skeletons import from_dict as model_from_dict
 from pifhands.skeletons import register as register_model
 from pifhands.network.model import NetworkConfig, PoseNetwork
 
-FORMAT = "pifhands-checkpoint"
-FORMAT_VERSION = 1
+KIND = "checkpoint"
+FORMAT = "pifhands-" + KIND
+FORMAT_VERSION = KINDS[KIND].version
 
 
-def _free_mib(folder: Path) -> float | None:
-    try:
-        return shutil.disk_usage(folder).free / 2 ** 20
-    except OSError:
-        return None
-
-
-def atomic_torch_save(obj: Any, path: str | Path) -> None:
-    """torch.save to a temporary file, synced, then renamed into place.
-
-    A failed write (a full disk gives OSError 28, or torch's "unexpected pos") leaves the previous
-    file as it was and no temporary file, and raises a UserError naming the file and the free space.
-    """
-    path = Path(path)
-    try:
-        write_atomic(path, lambda fh: torch.save(obj, fh), mode="wb", sync=True)
-    except (OSError, RuntimeError) as exc:
-        free = _free_mib(path.parent if path.parent.exists() else Path("."))
-        space = f"; {free:.0f} MiB free there" if free is not None else ""
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc).splitlines()[0][:200]
-        raise UserError(f"cannot write checkpoint {path}: {reason}{space}; free disk space or choose another "
-                        f"folder (the previous file, if any, is unchanged)") from None
+def atomic_torch_save(obj: Mapping[str, Any], path: str | Path) -> None:
+    """Write an artefact held as its dict (a checkpoint's contents, a zoom entry) atomically
+    (`pifhands._util.artefact.write_artefact_dict`: checked to be an artefact, then
+    `save_torch_atomic`, whose failures keep the previous file and name the free space)."""
+    write_artefact_dict(path, obj)
 
 
 def rng_state() -> dict[str, Any]:
@@ -87,13 +70,11 @@ def network_meta(net: PoseNetwork, config: Mapping[str, Any] | None = None, **ex
 def save_checkpoint(path: str | Path, net: PoseNetwork, config: Mapping[str, Any] | None = None,
                     ema_state: Mapping[str, torch.Tensor] | None = None,
                     train_state: Mapping[str, Any] | None = None, **meta: Any) -> None:
-    atomic_torch_save({
-        "format": FORMAT, "format_version": FORMAT_VERSION, "pifhands_version": __version__,
-        "meta": network_meta(net, config, **meta),
+    write_artefact(path, KIND, network_meta(net, config, **meta), {
         "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
         "ema_state_dict": None if ema_state is None else {k: v.detach().cpu() for k, v in ema_state.items()},
         "train_state": None if train_state is None else dict(train_state),
-    }, path)
+    })
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -102,27 +83,9 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     >>> data = read_checkpoint("run/last.pt")  # doctest: +SKIP
     >>> data["meta"]["keypoint_model"], data["meta"]["network"]["backbone"]  # doctest: +SKIP
     """
-    p = Path(path)
-    if not p.is_file():
-        raise UserError(f"checkpoint {p} does not exist")
-    try:
-        data = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        if isinstance(exc, pickle.UnpicklingError):
-            reason = "it holds objects other than tensors and plain data, or is damaged (refused unread)"
-        else:
-            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-            reason = f"{type(exc).__name__}: {lines[0][:200] if lines else 'unreadable'}"
-        raise UserError(f"cannot read checkpoint {p}: {reason}; give a checkpoint written by pifhands train") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise UserError(f"{p} is not a pifhands checkpoint")
-    try:
-        version = int(data.get("format_version", 0))
-    except (TypeError, ValueError):
-        raise UserError(f"{p}: malformed checkpoint (format_version {data.get('format_version')!r})") from None
-    if version > FORMAT_VERSION:
-        raise UserError(f"{p} has checkpoint format {data['format_version']}; this pifhands reads up to {FORMAT_VERSION}")
-    check_layout(data, p)
+    art = read_artefact(path, KIND)
+    data = art.to_dict()
+    check_layout(data, path)
     return data
 
 
