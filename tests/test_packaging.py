@@ -3,6 +3,7 @@ from another folder, it finds its recipes and trains."""
 from __future__ import annotations
 
 import shutil
+import site
 import subprocess
 import sys
 import tomllib
@@ -31,8 +32,13 @@ def wheel(tmp_path_factory) -> Path:
         shutil.copytree(ROOT / name, src / name, ignore=junk)
     for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy2(ROOT / name, src / name)
-    subprocess.run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
-                    "-q", "-w", str(out)], check=True, capture_output=True, timeout=300)
+    build = [sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "-q", "-w", str(out)]
+    # the environment's own setuptools first (offline); a fresh virtualenv's may be too old to build
+    # wheels (setuptools < 70.1 without the `wheel` package), then pip's isolated build, as `pip install` does
+    done = subprocess.run([*build, "--no-build-isolation"], capture_output=True, text=True, timeout=300)
+    if done.returncode != 0:
+        done = subprocess.run(build, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
     (path,) = out.glob("pifhands-*.whl")
     return path
 
@@ -46,11 +52,24 @@ def test_wheel_ships_the_recipes(wheel):
     assert modules == {str(p.relative_to(ROOT)) for p in (ROOT / "pifhands").rglob("*.py")}
 
 
+def _see_running_site_packages(python: Path) -> None:
+    """Give the environment at `python` the dependencies of the interpreter running the tests:
+    a .pth file in its own site-packages lists the running interpreter's site-packages (those of
+    a virtualenv when the tests run in one; `system_site_packages` would give the base
+    interpreter's instead). The listed folders are appended after the environment's own, and their
+    .pth files are not read, so an editable install of pifhands there stays out of sight."""
+    own = subprocess.run([str(python), "-c", "import site; print(site.getsitepackages()[0])"],
+                         check=True, capture_output=True, text=True).stdout.strip()
+    folders = [*site.getsitepackages(), site.getusersitepackages()]
+    folders = [f for f in dict.fromkeys(folders) if Path(f).is_dir() and Path(f) != Path(own)]
+    (Path(own) / "_running_site_packages.pth").write_text("".join(f + "\n" for f in folders))
+
+
 def test_installed_wheel_trains_from_another_folder(wheel, tmp_path):
     env_dir = tmp_path / "venv"
-    # the machine's site-packages give torch and the other dependencies; pifhands comes from the wheel
-    venv.EnvBuilder(system_site_packages=True, with_pip=False).create(env_dir)
+    venv.EnvBuilder(with_pip=False).create(env_dir)
     python = env_dir / "bin" / "python"
+    _see_running_site_packages(python)
     subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)],
                    check=True, capture_output=True, timeout=300)
     work = tmp_path / "elsewhere"
