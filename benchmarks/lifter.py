@@ -1,7 +1,7 @@
 """The learned lifter against the MLP control and the flat-at-root-depth baseline.
 
     nice -n 19 env OMP_NUM_THREADS=1 python benchmarks/lifter.py --minutes 10 --variants graph_jw,mlp,graph_plain \
-        --json docs/lifter_2026-12-20_10min.json
+        --json benchmarks/results/lifter_2026-12-20_10min.json
 
 Trains the graph lifter (by default `graph_jw`, a weight matrix per joint) and the MLP control (same data, same budget: `--minutes` of CPU time
 each, one thread, run side by side in two processes), then scores both with

@@ -1,6 +1,6 @@
 """Ring-finger width on the synthetic RGB-D hand: accuracy against depth noise, and the ring size.
 
-    nice -n 19 env OMP_NUM_THREADS=1 python benchmarks/ring_size.py --json docs/ring_size_2026-12-20_interval.json
+    nice -n 19 env OMP_NUM_THREADS=1 python benchmarks/ring_size.py --json benchmarks/results/ring_size_2026-12-20_interval.json
 
 For each depth-noise level (sigma at 50 cm, growing with the square of the distance as in the RGB-D
 world) `--hands` hands of true ring-finger widths spread evenly over 14-22 mm (a random offset
