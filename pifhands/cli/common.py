@@ -11,7 +11,7 @@ import numpy as np
 from pifhands._util.atomic import write_json_atomic  # noqa: F401  (re-exported for the commands)
 from pifhands.decoder import DecoderConfig
 from pifhands.errors import UserError
-from pifhands.inference.thresholds import resolve_decoder_config
+from pifhands.inference.thresholds import stored_decoder_config
 
 #: the decoder flags of `add_decoder_arguments`, by DecoderConfig field
 DECODER_FLAGS = ("seed_threshold", "instance_threshold", "keypoint_threshold", "cif_threshold", "caf_threshold",
@@ -155,12 +155,11 @@ def decoder_config_from_args(args: argparse.Namespace, recipe: dict[str, Any] | 
 
     Without a dataset, a checkpoint's recipe gives the thresholds of the dataset it was trained on
     (its recipe's `dataset`): they were chosen for networks trained on that data, whose confidences
-    (e.g. a short synthetic run's) may all lie below the generic defaults.
+    (e.g. a short synthetic run's) may all lie below the generic defaults. This is
+    `pifhands.inference.thresholds.stored_decoder_config`, the rule every road applies.
     """
-    if dataset is None and recipe:
-        dataset = recipe.get("dataset") if isinstance(recipe.get("dataset"), str) else None
     try:
-        return resolve_decoder_config(recipe, dataset, decoder_overrides(args))
+        return stored_decoder_config(recipe, dataset, decoder_overrides(args))
     except ValueError as exc:
         raise UserError(str(exc)) from None
 

@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from pifhands.inference.export import OPSET, export_onnx, field_differences, onnx_metadata
-    from pifhands.inference.thresholds import recipe_decoder_settings
+    from pifhands.inference.thresholds import checkpoint_recipe
     from pifhands.network.checkpoint import load_network, read_checkpoint
 
     target = Path(args.onnx)
@@ -42,9 +42,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"the folder of --onnx {target} does not exist")
     data = read_checkpoint(args.checkpoint)
     net = load_network(data, use_ema=not args.no_ema)
-    recipe = dict(data["meta"].get("config") or {})
+    recipe = checkpoint_recipe(data)
     opset = args.opset or OPSET
-    meta = onnx_metadata(net, recipe, opset, str(args.checkpoint), recipe_decoder_settings(recipe))
+    try:  # the decoder settings every road takes from this checkpoint (`stored_decoder_config`)
+        meta = onnx_metadata(net, recipe, opset, str(args.checkpoint))
+    except ValueError as exc:
+        raise UserError(f"{args.checkpoint}: {exc}") from None
     model = export_onnx(net, target, opset=opset, metadata=meta)
     rows = [("ONNX file", str(target)), ("size (MiB)", len(model) / 2 ** 20), ("opset", opset),
             ("keypoint model", net.keypoint_model.name), ("input", "images_rgb_uint8 (N, H, W, 3) uint8"),

@@ -68,19 +68,22 @@ def _progress(args, desc: str, unit: str):
 
 def _model_and_base(args: argparse.Namespace) -> tuple[str, Any]:
     """The keypoint model, and the decoder settings the grid does not vary: the grid's own
-    --cif/--caf-threshold > the model's recipe file (else the checkpoint's) for --dataset > built-in."""
-    from pifhands.inference.thresholds import resolve_decoder_config
+    --cif/--caf-threshold > the checkpoint's stored recipe for --dataset (`stored_decoder_config`,
+    as every road that decodes the checkpoint) > built-in. The oracle has no checkpoint: it takes
+    the model's recipe file."""
+    from pifhands.inference.thresholds import stored_decoder_config
     from pifhands.skeletons import get_model
-    from pifhands.training.recipe import recipe_for_model
+    from pifhands.training.recipe import read_recipe
 
     if args.checkpoint:
         meta = checkpoint_meta(args.checkpoint)
-        model_name, stored = meta["keypoint_model"], meta.get("config") or {}
+        model_name, recipe = meta["keypoint_model"], dict(meta.get("config") or {})
     else:
-        model_name, stored = get_model(args.model or "hand").name, {}
+        model_name = get_model(args.model or "hand").name
+        recipe = read_recipe(model_name)
     overrides = {"cif_threshold": args.cif_threshold, "caf_threshold": args.caf_threshold}
     try:
-        return model_name, resolve_decoder_config(recipe_for_model(model_name, stored), args.dataset, overrides)
+        return model_name, stored_decoder_config(recipe, args.dataset, overrides)
     except ValueError as exc:
         raise UserError(str(exc)) from None
 

@@ -11,11 +11,14 @@ from pifhands.cli.common import (add_data_arguments, add_decoder_arguments, chec
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scan-scale", help="evaluate a checkpoint at several input sizes (rescaling sensitivity)",
-                       description="Evaluate a checkpoint with the images resized to each --long-edge; plot OKS AP "
-                                   "against the input size and against the hand size at the network input.")
+                       description="Evaluate a checkpoint with the images resized to each --long-edge (default: "
+                                   "the training resolution, the recipe's augment.base_scale, as predict uses); "
+                                   "plot OKS AP against the input size and against the hand size at the network "
+                                   "input. The decoder thresholds are the checkpoint's stored recipe's for --dataset.")
     p.add_argument("--checkpoint", required=True, help="pifhands checkpoint (.pt)")
-    p.add_argument("--long-edge", type=positive_int, nargs="+", required=True, metavar="PX",
-                   help="input long edges to evaluate, e.g. 161 241 321 481 641")
+    p.add_argument("--long-edge", type=positive_int, nargs="+", default=None, metavar="PX",
+                   help="input long edges to evaluate, e.g. 161 241 321 481 641 (default: the training "
+                        "resolution only, the images resized by the stored recipe's augment.base_scale)")
     p.add_argument("--bins", type=positive_float, nargs="+", default=None, metavar="PX",
                    help="inner edges of the hand size bins in input pixels (default: 24 32 48 96)")
     p.add_argument("--device", type=device_name, default="cpu", help="torch device (default: cpu)")
@@ -34,7 +37,7 @@ def _check_sizes(args: argparse.Namespace) -> tuple[float, ...]:
     edges = tuple(sorted(args.bins)) if args.bins else HAND_SIZE_EDGES
     if any(e <= 0 for e in edges):
         raise UserError("--bins must be positive sizes in pixels")
-    if any(v < 16 for v in args.long_edge):
+    if any(v < 16 for v in args.long_edge or ()):
         raise UserError("--long-edge values must be at least 16 px")
     return edges
 
@@ -44,17 +47,16 @@ def run(args: argparse.Namespace) -> int:
 
     from pifhands.evaluation.report import write_stats
     from pifhands.evaluation.scale_scan import format_scan, scan_scale
-    from pifhands.training.recipe import recipe_for_model
     from pifhands.viz.scale_scan import plot_scan
 
     set_threads(args)
     edges = _check_sizes(args)
     meta = checkpoint_meta(args.checkpoint)
     model = meta["keypoint_model"]
-    # thresholds: the command line, then the model's recipe file (else the checkpoint's) for --dataset
-    decoder = decoder_config_from_args(args, recipe_for_model(model, meta.get("config")), args.dataset)
+    # thresholds: the command line, then the checkpoint's stored recipe for --dataset (as every road)
+    decoder = decoder_config_from_args(args, dict(meta.get("config") or {}), args.dataset)
     pairs = pair_source(args, model)
-    long_edges = sorted(set(args.long_edge))
+    long_edges = sorted(set(args.long_edge)) if args.long_edge else [None]  # None: the training resolution
 
     def progress(it, desc):
         return tqdm(it, desc=desc, unit="img", total=args.images, disable=args.no_progress, leave=False)

@@ -95,14 +95,18 @@ def evaluate_predictor(predictor: Predictor, samples_iter: Iterable[tuple[np.nda
 
 def evaluate_checkpoint(checkpoint_path: str | Path, samples_iter: Iterable[tuple[np.ndarray, Sample]],
                         decoder_config: Any = None, long_edge: int | None = None, scale: float | None = None,
-                        device: str = "cpu", max_images: int | None = None, **thresholds: Any) -> dict[str, Any]:
+                        device: str = "cpu", max_images: int | None = None, dataset: str | None = None,
+                        **thresholds: Any) -> dict[str, Any]:
     """Evaluate a checkpoint on (RGB uint8 image, Sample) pairs.
+
+    `decoder_config` None: the checkpoint's stored recipe for `dataset` (None: the dataset it was
+    trained on; `pifhands.inference.thresholds.stored_decoder_config`), as every road decodes it.
 
     Returns AP, AP50, AP75, AR, ... (see `pifhands.evaluation.coco.evaluate_oks`), `AP_by_part`,
     `AP_by_hand_size`, `network_seconds_per_image` and `decoder_seconds_per_image`.
     """
     predictor = Predictor(checkpoint_path, decoder=decoder_config, long_edge=long_edge, scale=scale,
-                          device=device, **thresholds)
+                          device=device, dataset=dataset, **thresholds)
     stats = evaluate_predictor(predictor, samples_iter, max_images)
     stats["checkpoint"] = str(checkpoint_path)
     return stats

@@ -5,7 +5,11 @@
 
 For each long edge (images resized so that their longer side has that many pixels, as
 `pifhands predict --long-edge` does) the checkpoint predicts every image once and the result is
-scored with OKS AP/AR over all keypoints and per part, and with AP per *hand size bin*.
+scored with OKS AP/AR over all keypoints and per part, and with AP per *hand size bin*. A long
+edge of None stands for the training resolution: the images resized by the stored recipe's
+`augment.base_scale`, as `pifhands predict` does by default; without long edges the scan
+evaluates that one size. The decoder settings default to those every road takes from the
+checkpoint (`pifhands.inference.thresholds.stored_decoder_config`).
 
 Hand size is measured where the network sees it: the square root of the hand's OKS area
 (`pifhands.evaluation.coco.oks_area`: the hand box, else the keypoint box enlarged by 1.25 per side)
@@ -29,7 +33,7 @@ from pifhands.annotations.sample import Annotation, Sample
 from pifhands.evaluation.coco import evaluate_oks_parts
 from pifhands.evaluation.networks import PredictedSet, predict_pairs
 from pifhands.inference.predictor import Predictor
-from pifhands.inference.thresholds import resolve_decoder_config
+from pifhands.inference.thresholds import checkpoint_recipe, stored_decoder_config, training_scale
 from pifhands.skeletons import KeypointModel, get_model
 
 #: default hand size bin edges in network-input pixels: <24, 24-32, 32-48, 48-96, >=96
@@ -192,29 +196,35 @@ def hand_selections(model: KeypointModel | str) -> dict[str, Sequence[int] | Non
     return {"all": None}  # a model without hands: bin whole instances by size
 
 
-def _train_scale_and_network(checkpoint: Any, decoder: Any) -> tuple[Any, float | None, Any]:
-    """A checkpoint path loaded once (network, recipe resolution, recipe decoder settings when
-    `decoder` is None); a network passes through."""
+def _train_scale_and_network(checkpoint: Any, decoder: Any, dataset: str | None = None
+                             ) -> tuple[Any, float | None, Any]:
+    """A checkpoint path loaded once (network, training scale, the stored recipe's decoder settings
+    for `dataset` when `decoder` is None); a network passes through."""
     if not isinstance(checkpoint, (str, Path)):
         return checkpoint, None, decoder
     from pifhands.network.checkpoint import load_network, read_checkpoint
 
     data = read_checkpoint(checkpoint)
-    recipe = dict(data["meta"].get("config") or {})
-    train_scale = float((recipe.get("augment") or {}).get("base_scale", 1.0))
-    return load_network(data), train_scale, resolve_decoder_config(recipe) if decoder is None else decoder
+    recipe = checkpoint_recipe(data)
+    return load_network(data), training_scale(recipe), stored_decoder_config(recipe, dataset) if decoder is None else decoder
 
 
-def _scan_row(long_edge: int, done: PredictedSet, model: KeypointModel, edges: Sequence[float]) -> dict[str, Any]:
-    """AP, AR, per part and per hand size bin, hand PCK and timings at one input long edge."""
+def _scan_row(long_edge: int | None, done: PredictedSet, model: KeypointModel, edges: Sequence[float],
+              scale: float | None = None) -> dict[str, Any]:
+    """AP, AR, per part and per hand size bin, hand PCK and timings at one input long edge (None:
+    every image resized by `scale`; the row's `long_edge` is then the mean resized long side)."""
     samples, predictions = done.samples, done.predictions
     if not samples:
         raise ValueError("no images to evaluate")
-    factors = {int(k): float(long_edge) / max(w, h) for k, (w, h) in done.sizes.items()}
+    if long_edge is None:
+        factors = {int(k): float(scale) for k in done.sizes}
+        long_edge = round(float(np.mean([max(w, h) for w, h in done.sizes.values()])) * float(scale))
+    else:
+        factors = {int(k): float(long_edge) / max(w, h) for k, (w, h) in done.sizes.items()}
     parts = evaluate_oks_parts(samples, predictions, model)
     by_size = {name: ap_by_size(samples, predictions, model, factors, edges, keypoints=idx)
                for name, idx in hand_selections(model).items()}
-    return {"long_edge": int(long_edge), "AP": parts["all"]["AP"], "AR": parts["all"]["AR"],
+    return {"long_edge": int(long_edge), "scale": scale, "AP": parts["all"]["AP"], "AR": parts["all"]["AR"],
             "AP50": parts["all"].get("AP50"), "hand_PCK": hand_pck(samples, predictions, model),
             "hand_PCK_by_size": pck_by_size(samples, predictions, model, factors, edges),
             "AP_by_part": {k: v["AP"] for k, v in parts.items() if k != "all"},
@@ -223,25 +233,34 @@ def _scan_row(long_edge: int, done: PredictedSet, model: KeypointModel, edges: S
             "decoder_seconds_per_image": done.per_image(done.decoder_seconds)}
 
 
-def scan_scale(checkpoint: Any, pairs: Iterable[tuple[np.ndarray, Sample]], long_edges: Sequence[int],
-               decoder: Any = None, device: str = "cpu", edges: Sequence[float] = HAND_SIZE_EDGES,
-               progress=None) -> dict[str, Any]:
+def scan_scale(checkpoint: Any, pairs: Iterable[tuple[np.ndarray, Sample]],
+               long_edges: Sequence[int | None] | None = None, decoder: Any = None, device: str = "cpu",
+               edges: Sequence[float] = HAND_SIZE_EDGES, progress=None, dataset: str | None = None,
+               scale: float | None = None) -> dict[str, Any]:
     """Evaluate `checkpoint` (path or network) at each long edge; `pairs` may be iterated once per size.
 
-    `decoder`: a `DecoderConfig` or a dict of its fields; None: the checkpoint's recipe.
-    Returns {"long_edges": [...], "results": [{"long_edge", "AP", "AR", "AP_by_part", "by_size": {hand part:
-    {bin: {...}}}, "network_seconds_per_image", "decoder_seconds_per_image", "n_images"}, ...],
+    `long_edges`: input long edges; None in it (or `long_edges` None or empty): the training
+    resolution, every image resized by `scale` (None: the checkpoint's `augment.base_scale`).
+    `decoder`: a `DecoderConfig` or a dict of its fields; None: the checkpoint's stored recipe
+    for `dataset` (None: the dataset it was trained on), as every road decodes it.
+    Returns {"long_edges": [...], "results": [{"long_edge", "scale", "AP", "AR", "AP_by_part", "by_size":
+    {hand part: {bin: {...}}}, "network_seconds_per_image", "decoder_seconds_per_image", "n_images"}, ...],
     "bins": labels, "edges": edges}.
     """
-    network, train_scale, decoder = _train_scale_and_network(checkpoint, decoder)
+    network, train_scale, decoder = _train_scale_and_network(checkpoint, decoder, dataset)
+    sizes = list(long_edges or [None])
+    at_scale = scale if scale is not None else (train_scale if train_scale is not None else 1.0)
     results = []
     predictor = None
-    for L in long_edges:
-        predictor = Predictor(network, decoder=decoder, long_edge=int(L), device=device)
+    for L in sizes:
+        predictor = Predictor(network, decoder=decoder, long_edge=None if L is None else int(L),
+                              scale=at_scale, device=device)
+        label = f"scale {at_scale:g}" if L is None else f"long edge {L}"
         done = predict_pairs(predictor, pairs, progress=None if progress is None else
-                             (lambda it, L=L: progress(it, f"long edge {L}")))
-        results.append(_scan_row(int(L), done, predictor.model, edges))
-    return {"long_edges": [int(v) for v in long_edges], "results": results, "bins": bin_labels(edges),
+                             (lambda it, label=label: progress(it, label)))
+        results.append(_scan_row(None if L is None else int(L), done, predictor.model, edges,
+                                 scale=at_scale if L is None else None))
+    return {"long_edges": [r["long_edge"] for r in results], "results": results, "bins": bin_labels(edges),
             "pck_threshold": PCK_THRESHOLD,
             "edges": [float(e) for e in edges], "model": None if predictor is None else predictor.model.name,
             "train_scale": train_scale, "decoder": None if predictor is None else predictor.decoder_config.to_dict()}

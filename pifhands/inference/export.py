@@ -33,6 +33,7 @@ from pifhands import __version__
 from pifhands._util.atomic import write_bytes_atomic
 from pifhands.errors import UserError
 from pifhands.fields.meta import CAF_CHANNELS, CIF_CHANNELS
+from pifhands.inference.thresholds import stored_decoder_config, training_dataset
 
 #: the ONNX opset the export targets (ONNX Runtime >= 1.12 runs it)
 OPSET = 17
@@ -66,7 +67,13 @@ def _require(module: str) -> Any:
 
 def onnx_metadata(net: nn.Module, recipe: Mapping[str, Any] | None = None, opset: int = OPSET,
                   source: str = "", decoder: Mapping[str, Any] | None = None) -> dict[str, str]:
-    """The key/value strings stored in the exported model's `metadata_props`."""
+    """The key/value strings stored in the exported model's `metadata_props`.
+
+    `decoder`: the settings to decode with; None: those the checkpoint's roads use, the stored
+    recipe's for the dataset it was trained on (`thresholds.stored_decoder_config`). The recipe's
+    `decoder` section and training dataset travel too, so a reader can apply the same rule for
+    another dataset.
+    """
     km = net.keypoint_model
     recipe = dict(recipe or {})
     return {
@@ -76,7 +83,9 @@ def onnx_metadata(net: nn.Module, recipe: Mapping[str, Any] | None = None, opset
         "network": json.dumps(net.config.to_dict()), "stride": str(net.stride), "opset": str(opset),
         "input": f"{INPUT_NAME}: (N, H, W, 3) uint8 RGB, H = W = k * stride + 1 padded with gray",
         "cif_channels": ",".join(CIF_CHANNELS), "caf_channels": ",".join(CAF_CHANNELS),
-        "decoder": json.dumps(dict(decoder or {})),
+        "decoder": json.dumps(dict(decoder) if decoder is not None else stored_decoder_config(recipe).to_dict()),
+        "decoder_dataset": training_dataset(recipe) or "",
+        "recipe_decoder": json.dumps(dict(recipe.get("decoder") or {})),
         "base_scale": str(float((recipe.get("augment") or {}).get("base_scale", 1.0))),
         "source_checkpoint": Path(source).name if source else "",
     }

@@ -39,7 +39,7 @@ from pifhands._util.image_io import PAD_VALUE, ImageReadError, read_image
 from pifhands.annotations.sample import Annotation
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
 from pifhands.inference.backends import make_backend
-from pifhands.inference.thresholds import as_decoder_config, resolve_decoder_config
+from pifhands.inference.thresholds import as_decoder_config, checkpoint_recipe, stored_decoder_config, training_scale
 
 #: smallest padded input side
 MIN_SIDE = 33
@@ -118,14 +118,15 @@ class Predictor:
     Args:
         checkpoint: path of a pifhands checkpoint, or a `PoseNetwork` (any module with `fields`,
             `keypoint_model` and `stride`).
-        decoder: a `DecoderConfig` or a dict of its fields; None: the checkpoint's recipe
-            (`pifhands.inference.thresholds.resolve_decoder_config`, for `dataset`).
+        decoder: a `DecoderConfig` or a dict of its fields; None: the checkpoint's stored recipe
+            (`pifhands.inference.thresholds.stored_decoder_config`, for `dataset`).
         long_edge: resize so that the longer side has this many pixels (wins over `scale`).
         scale: resize factor; None: the recipe's training resolution (`augment.base_scale`).
         batch_size: images per forward pass.
         device: torch device string.
         use_ema: use the EMA weights when the checkpoint has them.
-        dataset: with `decoder` None, the recipe's `decoder.<dataset>` over its `decoder.default`.
+        dataset: with `decoder` None, the recipe's `decoder.<dataset>` over its `decoder.default`;
+            None: the dataset the checkpoint was trained on (its recipe's `dataset`).
         hand_zoom: True: the checkpoint's hand zoom network when it has one; False: none; a
             `pifhands.handzoom.stage.HandZoom` to use; or a mapping of `ZoomConfig` settings that
             replace the checkpoint's (e.g. {"passes": 2}).
@@ -133,6 +134,9 @@ class Predictor:
             (`pifhands.inference.backends`); the hand zoom stage runs in PyTorch either way.
         onnx_model: with backend 'onnxruntime', the exported model (a file or bytes) to run;
             None: the network exported in memory.
+        recipe: the training recipe whose decoder thresholds (`stored_decoder_config`) and
+            training scale apply when `decoder` / `scale` are None; None: the checkpoint's stored
+            recipe (none for a network given as a module: the built-in decoder settings).
         **thresholds: decoder overrides, e.g. seed_threshold=0.05 (None: not given).
     """
 
@@ -140,7 +144,7 @@ class Predictor:
                  long_edge: int | None = None, scale: float | None = None, batch_size: int = 1,
                  device: str = "cpu", use_ema: bool = True, dataset: str | None = None,
                  hand_zoom: Any = True, backend: Any = "torch", onnx_model: Any = None,
-                 **thresholds: Any) -> None:
+                 recipe: Mapping[str, Any] | None = None, **thresholds: Any) -> None:
         from pifhands.handzoom.stage import HandZoom
         from pifhands.network.checkpoint import load_network, read_checkpoint
 
@@ -150,9 +154,11 @@ class Predictor:
             self.net = checkpoint
         else:  # a path, or a checkpoint's contents already read (read_checkpoint)
             data = checkpoint if isinstance(checkpoint, Mapping) else read_checkpoint(checkpoint)
-            self.recipe = dict(data["meta"].get("config") or {})
+            self.recipe = checkpoint_recipe(data)
             self.net = load_network(data, use_ema=use_ema, source=None if isinstance(checkpoint, Mapping)
                                     else str(checkpoint))
+        if recipe is not None:
+            self.recipe = dict(recipe)
         if isinstance(hand_zoom, HandZoom):
             self.hand_zoom: HandZoom | None = hand_zoom
         elif isinstance(hand_zoom, Mapping):  # the checkpoint's zoom network with settings replaced
@@ -164,11 +170,11 @@ class Predictor:
         self.model = self.net.keypoint_model
         self.backend = make_backend(backend, self.net, self.device, onnx_model, self.recipe)
         if decoder is None:
-            self.decoder_config = resolve_decoder_config(self.recipe, dataset, thresholds)
+            self.decoder_config = stored_decoder_config(self.recipe, dataset, thresholds)
         else:
             self.decoder_config = as_decoder_config(decoder).updated(**thresholds)
         self.long_edge = long_edge
-        self.scale = scale if scale is not None else float((self.recipe.get("augment") or {}).get("base_scale", 1.0))
+        self.scale = scale if scale is not None else training_scale(self.recipe)
         self.batch_size = max(1, int(batch_size))
 
     # ---- the steps -----------------------------------------------------------------------------
