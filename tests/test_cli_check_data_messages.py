@@ -1,4 +1,4 @@
-"""check-data says what it looked for (issue 15, point 9)."""
+"""check-data says what it looked for."""
 from __future__ import annotations
 
 import json

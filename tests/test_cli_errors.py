@@ -1,5 +1,5 @@
 """Command errors: one line naming the fix, exit status 2 for usage errors and 1 for failures, no
-traceback unless --debug; numbers checked where they are parsed (issue 15, points 1, 4 and 5)."""
+traceback unless --debug; numbers checked where they are parsed."""
 from __future__ import annotations
 
 import json

@@ -1,4 +1,4 @@
-"""show-fields draws the two overviews by default, detail panels only when asked (issue 15, point 7)."""
+"""show-fields draws the two overviews by default, detail panels only when asked."""
 from __future__ import annotations
 
 import torch

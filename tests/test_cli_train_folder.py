@@ -1,4 +1,4 @@
-"""One training run per output folder (issue 15, point 14): a lock with the pid, no silent reuse
+"""One training run per output folder: a lock with the pid, no silent reuse
 of a finished run's folder, --force to start afresh, killed writes' temporary files removed."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Training on several processes (issue 18, point 1): 2 gloo processes follow the one-process run.
+"""Training on several processes: 2 gloo processes follow the one-process run.
 
 The network of the comparison has no batch statistics (GroupNorm instead of BatchNorm, a backbone
 registered here): PyTorch's SyncBatchNorm runs on CUDA only, and per-process BatchNorm statistics

@@ -1,5 +1,5 @@
 """A grid where nothing is found recommends nothing and writes no recipe; its colour bars tell
-their ticks apart (issue 15, point 6)."""
+their ticks apart."""
 from __future__ import annotations
 
 import json

@@ -1,5 +1,5 @@
 """The run's figures keep the validation loss (whole images) off the training loss's axes
-(issue 15, point 3), and the logged means are the means of the steps they cover."""
+and the logged means are the means of the steps they cover."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""--resume rebuilds the saved run (issue 15, point 2) and its log holds each step once (point 14)."""
+"""--resume rebuilds the saved run and its log holds each step once."""
 from __future__ import annotations
 
 import json

@@ -1,4 +1,4 @@
-"""The checkpoint kept after a diverged run holds good weights (issue 15, point 13)."""
+"""The checkpoint kept after a diverged run holds good weights."""
 from __future__ import annotations
 
 import pytest
