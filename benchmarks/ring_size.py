@@ -7,7 +7,7 @@ world) `--hands` hands of true ring-finger widths spread evenly over 14-22 mm (a
 within each 0.8 mm step), each seen in `--frames` frames from random viewpoints at 40-60 cm
 (pifhands.ringsize.synth: holes 5 %, flying pixels on half the depth edges). The keypoints given
 are the synthetic hand's ground truth (2D pixels and 3D joints): this isolates the width
-measurement (the 2D network does not localise hands yet, issue 14). One extra row per level feeds
+measurement (the 2D network does not localise hands yet). One extra row per level feeds
 the ground-truth 2D keypoints through the 3D stage's depth lifting instead of the true 3D joints.
 
 Per hand: the frames measured and the reasons of those that failed; the combined width by the

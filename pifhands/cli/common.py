@@ -126,7 +126,7 @@ def add_hand_zoom_argument(parser: argparse.ArgumentParser) -> None:
                              "(used by default when the checkpoint has one)")
     parser.add_argument("--zoom-passes", type=positive_int, default=None, metavar="N",
                         help="zoom each hand N times, each crop boxed by the previous pass's joints "
-                             "(default: the checkpoint's setting; 2 since 2026-12-21, 1 before)")
+                             "(default: the setting stored in the checkpoint; the recipes store 2)")
     parser.add_argument("--no-zoom-flip", dest="zoom_flip", action="store_false", default=None,
                         help="zoom each crop once, without averaging its heatmaps with its mirror image's "
                              "(half the zoom time)")

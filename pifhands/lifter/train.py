@@ -32,7 +32,7 @@ class TrainConfig:
     """Optimisation settings of a lifter run."""
 
     batch_size: int = 256
-    lr: float = 8e-3           # peak; 2e-3 before 2026-12-20 (3 CPU min probes: 16.8 mm at 2e-3, 14.4 at 8e-3)
+    lr: float = 8e-3           # peak (3 CPU min probes: 16.8 mm at 2e-3, 14.4 at 8e-3)
     weight_decay: float = 1e-4
     pool: int = 50_000          # articulations drawn once
     val_hands: int = 2000
