@@ -68,8 +68,8 @@ def test_a_short_training_learns_and_the_file_round_trips(tmp_path):
     path = tmp_path / "lifter.pt"
     save_lifter(result.bundle, path)
     raw = torch.load(path, weights_only=True)
-    assert raw["format"] == "pifhands-lifter" and raw["name"] == "lifter-graph" and raw["version"] == 1
-    assert raw["skeleton"]["name"] == "hand" and raw["lifter"]["hidden"] == 16
+    assert raw["format"] == "pifhands-lifter" and raw["meta"]["name"] == "lifter-graph" and raw["format_version"] == 2
+    assert raw["meta"]["skeleton"]["name"] == "hand" and raw["meta"]["lifter"]["hidden"] == 16
     bundle = load_lifter(path)
     h = sample_hands(5, 99)
     a = lift_hands(result.bundle, h["uv"], h["present"], h["side"])
@@ -136,7 +136,7 @@ def test_lifter_files_without_the_newer_settings_load_and_unknown_ones_are_refus
     assert not bundle.lifter.joint_weights and not bundle.lifter.refine
     bundle.network()  # the old state dict fits the network those defaults build
     raw = bundle.to_dict()
-    raw["lifter"]["wings"] = 2
+    raw["meta"]["lifter"]["wings"] = 2
     torch.save(raw, tmp_path / "new.pt")
     with pytest.raises(UserError, match="wings are unknown to this pifhands"):
         load_lifter(tmp_path / "new.pt")

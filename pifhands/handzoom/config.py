@@ -52,8 +52,8 @@ class ZoomConfig:
     variance_weight: float = 0.0     # pulls each heatmap's spread towards one cell
     visibility_weight: float = 0.2
     # prediction
-    flip_test: bool = True           # average each crop's heatmaps with its mirror image's (off before 2026-12-21)
-    passes: int = 2                  # crops per hand, each boxed by the previous pass's joints (1 before 2026-12-21)
+    flip_test: bool = True           # average each crop's heatmaps with its mirror image's
+    passes: int = 2                  # crops per hand, each boxed by the previous pass's joints
     min_scene_joints: int = 3        # scene joints (confidence > 0) needed for a box from joints
     score: str = "product"           # instance score after zoom: scene | zoom | product
     nms_iou: float = 0.5             # a zoomed hand whose box overlaps a stronger one's more is a duplicate

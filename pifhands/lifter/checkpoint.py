@@ -1,8 +1,9 @@
 """A trained lifter as a self-describing file, and lifting 2D hands with it.
 
-The file is a plain dict of strings, numbers, lists and tensors (`torch.load(..., weights_only=True)`
-reads it): format, version, network name and config, the keypoint model (its full definition),
-the normalisation, the assumed hand size and the training summary.
+The file is a `lifter` artefact (`pifhands._util.artefact`, read with `torch.load(...,
+weights_only=True)`): its meta holds the network name and config, the keypoint model (its full
+definition), the normalisation, the assumed hand size and the training summary; its payload the
+weights. Files of format 1 (`version` and the meta at the top level) still load.
 
 Scale: the network predicts joints relative to the palm centre in units of the reference bone
 (wrist -> middle MCP). `lift` turns them into millimetres with an assumed hand length
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pifhands._util.artefact import KINDS, artefact_dict, read_artefact, write_artefact
 from pifhands.errors import UserError
 from pifhands.lifter.features import HandIndex, centre_on_palm, input_features
 from pifhands.lifter.graph import adjacency, normalised_adjacency
@@ -25,8 +27,9 @@ from pifhands.lifter.network import LifterConfig, create_lifter
 from pifhands.skeletons import KeypointModel, from_dict
 from pifhands.synthetic.hand import hand_points
 
-FORMAT = "pifhands-lifter"
-VERSION = 1
+KIND = "lifter"
+FORMAT = "pifhands-" + KIND
+FORMAT_VERSION = KINDS[KIND].version
 DEFAULT_HAND_LENGTH_MM = 185.0
 
 
@@ -47,12 +50,17 @@ class LifterBundle:
     training: dict = field(default_factory=dict)
     hand_length_mm: float = DEFAULT_HAND_LENGTH_MM
 
-    def to_dict(self) -> dict:
-        return {"format": FORMAT, "version": VERSION, "name": f"lifter-{self.lifter.kind}",
+    def meta(self) -> dict:
+        """What describes the lifter (plain data): the artefact's meta."""
+        return {"name": f"lifter-{self.lifter.kind}",
                 "lifter": self.lifter.to_dict(), "skeleton": self.model.to_dict(),
                 "reference_bone": ["wrist", "middle1"], "root": "palm centre 0.5 (wrist + middle1)",
                 "hand_length_mm": self.hand_length_mm, "reference_bone_ratio": REFERENCE_BONE_RATIO,
-                "training": self.training, "state_dict": self.state_dict}
+                "training": self.training}
+
+    def to_dict(self) -> dict:
+        """The dict a lifter file holds (a `lifter` artefact)."""
+        return artefact_dict(KIND, self.meta(), {"state_dict": self.state_dict})
 
     def network(self) -> torch.nn.Module:
         net = create_lifter(self.lifter, normalised_adjacency(adjacency(self.model)))
@@ -62,27 +70,21 @@ class LifterBundle:
 
 
 def save_lifter(bundle: LifterBundle, path: str | Path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(bundle.to_dict(), tmp)
-    tmp.replace(path)
+    """Write a lifter file atomically (the folder is made if needed)."""
+    write_artefact(path, KIND, bundle.meta(), {"state_dict": bundle.state_dict})
 
 
 def load_lifter(path: str | Path) -> LifterBundle:
-    """Read a lifter file; anything else (a missing file, a 2D checkpoint) is a one-line UserError."""
+    """Read a lifter file (format 1 or 2); anything else (a missing file, a 2D checkpoint) is a one-line
+    UserError (train a lifter with `pifhands train-lifter`)."""
+    art = read_artefact(path, KIND)
+    meta = art.meta
     try:
-        data = torch.load(Path(path), map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise UserError(f"lifter file {path} does not exist") from None
-    except Exception as e:  # noqa: BLE001 - torch raises many kinds for a file that is not its own
-        raise UserError(f"cannot read lifter file {path}: {type(e).__name__}: {str(e).splitlines()[0][:200]}") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise UserError(f"{path} is not a pifhands lifter (train one with `pifhands train-lifter`)")
-    if data.get("version") != VERSION:
-        raise UserError(f"{path}: lifter file version {data.get('version')}, this pifhands reads {VERSION}")
-    return LifterBundle(LifterConfig.from_dict(data["lifter"]), from_dict(data["skeleton"]), data["state_dict"],
-                        data.get("training", {}), float(data.get("hand_length_mm", DEFAULT_HAND_LENGTH_MM)))
+        return LifterBundle(LifterConfig.from_dict(meta["lifter"]), from_dict(meta["skeleton"]),
+                            dict(art.payload["state_dict"]), dict(meta.get("training") or {}),
+                            float(meta.get("hand_length_mm", DEFAULT_HAND_LENGTH_MM)))
+    except (KeyError, TypeError) as exc:
+        raise UserError(f"{path}: malformed lifter file ({type(exc).__name__}: {exc})") from None
 
 
 def lift_normalised(net: torch.nn.Module, uv: np.ndarray, present: np.ndarray, side: np.ndarray,
