@@ -11,7 +11,8 @@ from pifhands.lifter.features import HandIndex, input_features, targets
 from pifhands.lifter.graph import adjacency, normalised_adjacency
 from pifhands.lifter.network import LifterConfig, create_lifter
 from pifhands.lifter.results import lift_record
-from pifhands.lifter.synth import SynthConfig, chirality, sample_hands
+from pifhands.lifter.synth import SynthConfig, sample_hands
+from pifhands.skeletons.anatomy import chirality, hand_order
 from pifhands.lifter.train import TrainConfig, train_lifter
 from pifhands.skeletons import get_model
 
@@ -53,7 +54,7 @@ def test_synthetic_hands_within_the_ranges_and_chirality():
     root_z = 0.5 * (h["joints_mm"][:, 0, 2] + h["joints_mm"][:, 9, 2])
     assert np.all((root_z >= 250) & (root_z <= 1200)) and np.all(h["joints_mm"][..., 2] > 0)
     # +1 on every right hand, -1 on every left one, as on the real datasets (test_lifter_fixtures)
-    assert np.array_equal(chirality(h["joints_mm"]), h["side"])
+    assert np.array_equal(chirality(h["joints_mm"], hand_order()), h["side"])
     # the 2D is the projection of the 3D (before the noise)
     f = h["intrinsics"][:, 0][:, None]
     assert np.allclose(h["uv_clean"], f[..., None] * h["joints_mm"][..., :2] / h["joints_mm"][..., 2:3])

@@ -5,7 +5,7 @@ import numpy as np
 
 from pifhands.depth.camera import Intrinsics, back_project, project
 from pifhands.lifter.fixtures3d import INTERHAND_NAMES, RHD_NAMES, read_fixture_hands, source_index
-from pifhands.lifter.synth import chirality
+from pifhands.skeletons.anatomy import chirality
 from pifhands.skeletons import get_model
 from tests.helpers import FIXTURES, needs_fixture
 
@@ -26,7 +26,7 @@ def test_fixture_hands_round_trip_and_chirality():
     hands = read_fixture_hands(FIXTURES / SAMPLES)
     assert [h.dataset for h in hands].count("rhd") == 3 and [h.dataset for h in hands].count("interhand2.6m") == 6
     km = get_model("hand")
-    order = tuple(km.index(n) for n in ("wrist", "index1", "little1", "thumb4"))
+    (hand,) = km.hands()
     for h in hands:
         intr = Intrinsics(**h.intrinsics)
         uv = project(h.joints_mm, intr)
@@ -37,5 +37,5 @@ def test_fixture_hands_round_trip_and_chirality():
             assert np.abs(uv - h.keypoints_2d).max() < 0.5
         # anatomy: the palm's bone (wrist -> middle MCP) is a palm's length
         assert 60.0 < np.linalg.norm(h.joints_mm[km.index("middle1")] - h.joints_mm[0]) < 120.0
-        sign = chirality(h.joints_mm[None], order)[0]
+        sign = chirality(h.joints_mm[None], hand)[0]
         assert sign == (1.0 if h.side == "right" else -1.0), (h.dataset, h.file_name, h.side)

@@ -241,7 +241,7 @@ def window_for(image: np.ndarray, rows: Sequence[tuple[str, dict[str, Any]]], pa
 def _unknown_note(sample: Any) -> str:
     """'ignored types: ...' for the types the sample's source does not annotate ('' if it annotates all).
 
-    Regions of a person (`masking.joints.NAME_GROUPS`) when they cover the model, else keypoint names.
+    Regions of a person (`masking.joints.GROUP_NAMES`) when they cover the model, else keypoint names.
     """
     from pifhands.masking.joints import joints_of
     from pifhands.skeletons import get_model

@@ -6,7 +6,7 @@ trained on synthetic hands; readers of two 3D hand datasets' formats for checkin
     >>> xyz = lift_hands(bundle, uv, present, side)   # (N, 21, 3) palm-centred mm  # doctest: +SKIP
 
 Modules: `graph` (adjacency from bones), `network` (GraphLifter, MLPLifter), `features` (input
-normalisation, targets), `synth` (random 3D hands and cameras, chirality), `train` (the budgeted
+normalisation, targets), `synth` (random 3D hands and cameras), `train` (the budgeted
 trainer), `checkpoint` (the self-describing file, `lift_hands`), `results` (`keypoints_3d` in
 prediction records), `fixtures3d` (RHD and InterHand2.6M 3D readers).
 """

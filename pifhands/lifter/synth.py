@@ -5,7 +5,8 @@ Camera frame: x right, y down, z away from the camera (millimetres). The world's
 local frame whose z points *towards* the camera, so its right hand becomes camera-frame 3D with
 z negated (a mirror: without it, its right hands would come out left-handed); a left hand is the
 right hand mirrored in x. With these, det[index MCP - wrist, little MCP - wrist, thumb tip - wrist]
-is positive on every right hand and negative on every left one, as on the real datasets.
+(`skeletons.anatomy.chirality`) is positive on every right hand and negative on every left one, as on the
+real datasets.
 The world's thumb may lie flat in the palm plane, which no real thumb does (its CMC joint sits in
 front of the palm); here the thumb's CMC flexion starts at `thumb_cmc_min_deg`.
 """
@@ -16,12 +17,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from pifhands.skeletons.anatomy import LEFT_MIRROR, VIEWER_Z_TO_CAMERA
 from pifhands.synthetic.hand import N_KEYPOINTS, hand_points, sample_finger_pose
 
 #: the local-to-camera mirror of the world's right hand (its local z points towards the camera)
-RIGHT_TO_CAMERA = np.array([1.0, 1.0, -1.0])
-#: a left hand is a right hand mirrored in x
-LEFT_MIRROR = np.array([-1.0, 1.0, 1.0])
+RIGHT_TO_CAMERA = VIEWER_Z_TO_CAMERA
 
 
 @dataclass(frozen=True)
@@ -95,12 +95,3 @@ def sample_hands(n: int, seed: int, config: SynthConfig = SynthConfig()) -> dict
     rng = np.random.default_rng(seed)
     return place_hands(articulations(n, rng, config.thumb_cmc_min_deg), rng, config)
 
-
-def chirality(joints: np.ndarray, index: tuple[int, int, int, int] = (0, 5, 17, 4)) -> np.ndarray:
-    """Sign of det[index MCP - wrist, little MCP - wrist, thumb tip - wrist] per hand ((n, 21, 3) -> (n,)).
-
-    `index` = model indices of wrist, index MCP, little MCP, thumb tip (the `hand` order by default).
-    """
-    w, i, l, t = index
-    m = np.stack([joints[:, i] - joints[:, w], joints[:, l] - joints[:, w], joints[:, t] - joints[:, w]], axis=1)
-    return np.sign(np.linalg.det(m))

@@ -1,9 +1,9 @@
-"""The joints masking reads, found by keypoint name in a keypoint model (never by slot number).
+"""The joints masking reads, as the keypoint model's anatomy names them (never by slot number).
 
 Masking needs a person's wrists and elbows (to place hand boxes and to match people across two
 annotations of an image) and, for figures and Panoptic's right hands, the keypoints of each
-hand. The names come from the tables below; `joints_of(model)` looks them up once in the
-model's keypoint names, so any model that uses the same names (a JSON model included) works.
+hand. `joints_of(model)` takes them from the model's anatomy (`skeletons.anatomy`: arms and
+hand joints by name), so any model that uses the same names (a JSON model included) works.
 
     >>> j = joints_of("hand-body-nzl")
     >>> j.arm("right", "wrist"), j.arm("left", "elbow"), j.sided
@@ -19,22 +19,12 @@ from functools import lru_cache
 import numpy as np
 
 from pifhands.skeletons import KeypointModel, get_model
-from pifhands.skeletons.builtin import HAND_NAMES, NZL_ARM_NAMES
+from pifhands.skeletons.anatomy import SIDES
 
-__all__ = ["SIDES", "ARM_NAMES", "HAND_WRIST", "NAME_GROUPS", "ModelJoints", "joints_of"]
+__all__ = ["SIDES", "GROUP_NAMES", "ModelJoints", "joints_of"]
 
-#: the two sides of a person, in the order masking visits them
-SIDES = ("left", "right")
-#: side -> joint -> keypoint name, for models whose joints carry a side (two hands, bodies)
-ARM_NAMES = {side: {"wrist": f"{side}_wrist", "elbow": f"{side}_elbow"} for side in SIDES}
-#: the wrist of a one-hand model (the hand's side comes from its annotation's `is_left`)
-HAND_WRIST = "wrist"
-#: regions of a person by the names of their keypoints, as figures name them
-NAME_GROUPS = {
-    "left hand": tuple(f"left_{n}" for n in HAND_NAMES),
-    "right hand": tuple(f"right_{n}" for n in HAND_NAMES),
-    "arms": NZL_ARM_NAMES,
-}
+#: the regions of a person figures name: label -> which of the anatomy's keypoint sets it is
+GROUP_NAMES = {"left hand": "left", "right hand": "right", "arms": "arms"}
 
 
 @dataclass(frozen=True)
@@ -44,7 +34,7 @@ class ModelJoints:
     n_keypoints: int
     wrist: int | None = None  # a one-hand model's wrist
     arms: dict[str, dict[str, int]] = field(default_factory=dict)  # side -> joint -> slot
-    groups: dict[str, np.ndarray] = field(default_factory=dict)  # NAME_GROUPS entry -> its slots
+    groups: dict[str, np.ndarray] = field(default_factory=dict)  # GROUP_NAMES entry -> its slots
 
     @property
     def sided(self) -> bool:
@@ -56,18 +46,24 @@ class ModelJoints:
         return self.arms.get(side, {}).get(joint)
 
     def group_mask(self, group: str) -> np.ndarray:
-        """(K,) bool: the keypoints of one NAME_GROUPS region (all False when the model has none)."""
+        """(K,) bool: the keypoints of one GROUP_NAMES region (all False when the model has none)."""
         mask = np.zeros(self.n_keypoints, dtype=bool)
         mask[self.groups.get(group, [])] = True
         return mask
 
 
 def _find(model: KeypointModel) -> ModelJoints:
-    slot = {name: i for i, name in enumerate(model.keypoints)}
-    arms = {side: {j: slot[n] for j, n in names.items() if n in slot} for side, names in ARM_NAMES.items()}
-    groups = {g: np.array([slot[n] for n in names if n in slot], dtype=np.int64) for g, names in NAME_GROUPS.items()}
-    return ModelJoints(n_keypoints=len(model.keypoints), wrist=slot.get(HAND_WRIST),
-                       arms={side: j for side, j in arms.items() if j},
+    anatomy = model.anatomy
+    arms = {}
+    for side in SIDES:
+        arm = anatomy.arm(side)
+        joints = {} if arm is None else {j: s for j, s in (("wrist", arm.wrist), ("elbow", arm.elbow)) if s is not None}
+        if joints:
+            arms[side] = joints
+    sets = {**anatomy.hand_joints, "arms": anatomy.arm_joints}
+    groups = {g: np.array(sets.get(key, ()), dtype=np.int64) for g, key in GROUP_NAMES.items()}
+    unsided = anatomy.arm(None)
+    return ModelJoints(n_keypoints=model.n_keypoints, wrist=None if unsided is None else unsided.wrist, arms=arms,
                        groups={g: s for g, s in groups.items() if len(s)})
 
 

@@ -22,29 +22,29 @@ from pifhands.ringsize.config import RingSizeConfig
 from pifhands.ringsize.sizes import sizes_for
 from pifhands.ringsize.width import FrameWidth, measure_width
 from pifhands.skeletons import KeypointModel, get_model
+from pifhands.skeletons.anatomy import SIDES as HANDS, handedness
 
-HANDS = ("left", "right")
-#: the ring finger's base (MCP) and next (PIP) joint names in the hand models
+#: the ring finger's base (MCP) and next (PIP) joint in `hand` order
 RING_JOINTS = ("ring1", "ring2")
-#: for chirality on the side-less `hand` model: wrist, index base, little base, thumb tip
-CHIRALITY_JOINTS = ("wrist", "index1", "little1", "thumb4")
 
 
 def joint_index(model: KeypointModel, name: str, hand: str | None) -> int:
-    """A hand joint's index by name: `left_ring1` or `right_ring1` in a model with two hands, `ring1` in one without."""
-    names = list(model.keypoints)
-    sided = [f"{side}_{name}" for side in HANDS if f"{side}_{name}" in names]
-    if sided:
+    """A hand joint's index by its `hand` name (`ring1`) in the model's hand of that side (its one side-less
+    hand in a model whose hands carry no side), from the model's anatomy."""
+    if has_sides(model):
         if hand is None:
             raise UserError(f"model {model.name} has a left and a right hand: say which with --hand left|right")
-        return names.index(f"{hand}_{name}")
-    if name in names:
-        return names.index(name)
-    raise UserError(f"model {model.name} has no joint named {name!r} (ring-size needs a hand model's ring finger)")
+        found = model.hand(hand)
+    else:
+        found = model.hand(None)
+    if found is None:
+        raise UserError(f"model {model.name} has no joint named {name!r} (ring-size needs a hand model's ring finger)")
+    return found.joint(name)
 
 
 def has_sides(model: KeypointModel) -> bool:
-    return any(k.startswith(("left_", "right_")) for k in model.keypoints)
+    """Whether the model's hands carry a side (`left` / `right`)."""
+    return model.anatomy.sided
 
 
 def _flat(values: Any, k: int) -> np.ndarray | None:
@@ -55,14 +55,10 @@ def _flat(values: Any, k: int) -> np.ndarray | None:
 
 
 def hand_side(points_3d: np.ndarray, model: KeypointModel) -> str | None:
-    """'right' or 'left' from the 3D joints' handedness (camera frame, y down): `lifter.synth.chirality`'s sign."""
-    from pifhands.lifter.synth import chirality
-
-    idx = tuple(list(model.keypoints).index(n) for n in CHIRALITY_JOINTS)
-    sign = float(chirality(np.asarray(points_3d, dtype=np.float64)[None], idx)[0])
-    if not np.isfinite(sign) or sign == 0:
-        return None
-    return "right" if sign > 0 else "left"
+    """'right' or 'left' from the 3D joints of the model's side-less hand (camera frame, y down), by
+    `skeletons.anatomy.handedness`; None when undecided or the model has no such hand."""
+    found = model.hand(None)
+    return None if found is None else handedness(points_3d, found)
 
 
 @dataclass

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from pifhands.depth.camera import Intrinsics, project
-from pifhands.lifter.synth import LEFT_MIRROR, RIGHT_TO_CAMERA
+from pifhands.skeletons.anatomy import LEFT_MIRROR, VIEWER_Z_TO_CAMERA, hand_order, handedness
 from pifhands.skeletons import get_model
 from pifhands.synthetic import hand as sh
 from pifhands.synthetic.depth import DepthWorldConfig, hand_capsules, render_capsules, sensor, wall
@@ -131,7 +131,7 @@ def render_frame(config: RingHandConfig, rng: np.random.Generator) -> RingHandFr
     roll = float(rng.choice([0.0, np.pi]) + np.radians(rng.uniform(-config.max_roll_deg, config.max_roll_deg)))
     pitch = float(np.radians(rng.uniform(-config.max_pitch_deg, config.max_pitch_deg)))
     angle = float(rng.uniform(-np.pi, np.pi))
-    posed = local @ sh.rotation(angle, pitch, roll).T * RIGHT_TO_CAMERA
+    posed = local @ sh.rotation(angle, pitch, roll).T * VIEWER_Z_TO_CAMERA
     if config.left:
         posed = posed * LEFT_MIRROR
     length = config.length_per_width * config.ring_width_mm * (1.0 + rng.uniform(-1.0, 1.0) * config.length_jitter)
@@ -162,9 +162,8 @@ def render_frames(config: RingHandConfig, n: int, seed: int) -> list[RingHandFra
 
 
 def hand_side_ok(frame: RingHandFrame, side: str) -> bool:
-    """Whether the frame's joints have the handedness of `side` (lifter.synth's chirality sign)."""
-    from pifhands.lifter.synth import chirality
-    return bool(chirality(frame.joints_3d[None])[0] == (1.0 if side == "right" else -1.0))
+    """Whether the frame's joints have the handedness of `side` (`skeletons.anatomy.handedness`)."""
+    return handedness(frame.joints_3d, hand_order()) == side
 
 
 def frame_entry(frame: RingHandFrame, file_name: str, with_3d: bool = True) -> dict[str, Any]:

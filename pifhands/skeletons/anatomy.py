@@ -37,7 +37,8 @@ import numpy as np
 
 from pifhands.skeletons.builtin import FINGERS, HAND_NAMES
 
-__all__ = ["SIDES", "HAND_ROOT_NAMES", "FINGER_JOINTS", "LEFT_MIRROR", "Hand", "Arm", "Anatomy", "read_anatomy",
+__all__ = ["SIDES", "HAND_ROOT_NAMES", "FINGER_JOINTS", "LEFT_MIRROR", "VIEWER_Z_TO_CAMERA",
+           "Hand", "Arm", "Anatomy", "read_anatomy",
            "hand_order", "palm_centre", "chirality", "handedness"]
 
 #: the two sides, in the order arms and `hand_joints` list them
@@ -47,7 +48,10 @@ HAND_ROOT_NAMES = ("wrist", "hand_root")
 #: the joints of each finger chain, base to tip (1 to 4), by the role names of `Hand.finger_joint`
 FINGER_JOINTS = ("mcp", "pip", "dip", "tip")
 #: a left hand is a right hand mirrored in x (camera frame)
-LEFT_MIRROR = np.array([-1.0, 1.0, 1.0])
+LEFT_MIRROR = (-1.0, 1.0, 1.0)
+#: a frame whose z points towards the viewer (x right, y down) to the camera frame (z away from it):
+#: a mirror, so a hand built in such a frame keeps its chirality in the camera frame only through it
+VIEWER_Z_TO_CAMERA = (1.0, 1.0, -1.0)
 _ARM_ROLES = ("wrist", "elbow", "shoulder")
 
 
