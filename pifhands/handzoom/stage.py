@@ -1,7 +1,7 @@
 """The zoom stage at prediction time, and its place in a checkpoint.
 
 `HandZoom.refine(image, annotations, model)` takes the scene network's instances in original
-image pixels and, for every hand group of the model (`pifhands.handzoom.groups`):
+image pixels and, for every hand of the model (`KeypointModel.hands()`):
 1. boxes the hand: the square around its found joints (at least `min_scene_joints` with
    confidence > 0, or two when its size is known), widened to the side expected from its forearm
    or from the instance's scale (`expected_side`: a scene network finds few of a small hand's
@@ -17,37 +17,50 @@ geometric mean). Fragments of one hand become the same hand once zoomed: an inst
 nothing but one hand whose box overlaps (IoU > `nms_iou`) the same hand of a stronger instance
 is dropped (`suppress_duplicates`; the hand OKS sigmas are too tight to find such duplicates).
 
-A checkpoint carries the zoom network under the key `hand_zoom` (`zoom_state`), beside the scene
-network's own entries; `HandZoom.from_checkpoint` reads it back (None when there is none).
+The zoom network is a `hand-zoom` artefact (`pifhands._util.artefact`): a file of its own
+(`save_zoom`, `HandZoom.from_file`) and, in a run's last.pt, the checkpoint's entry `hand_zoom`
+(`zoom_state`) beside the scene network's own entries; `HandZoom.from_checkpoint` reads it back
+(None when there is none).
 """
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import replace
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
 
+from pifhands._util.artefact import KINDS, artefact_dict, artefact_from_dict, read_artefact, write_artefact
 from pifhands.annotations.handbox import estimate_hand_box
 from pifhands.errors import UserError
 from pifhands.annotations.sample import Annotation
 from pifhands.handzoom import crops
 from pifhands.handzoom.config import ZoomConfig
-from pifhands.handzoom.groups import HandGroup, hand_groups
 from pifhands.handzoom.network import HandZoomNet, build_from_meta, zoom_meta
 from pifhands.skeletons import KeypointModel
+from pifhands.skeletons.anatomy import Hand
 
-FORMAT = "pifhands-hand-zoom"
-FORMAT_VERSION = 1
+KIND = "hand-zoom"
+FORMAT = "pifhands-" + KIND
+FORMAT_VERSION = KINDS[KIND].version
 FOREARM_BOX_TO_JOINT_BOX = 0.6  # the forearm box (1.6 forearms) is looser than a hand's joints
 
 
+def _zoom_payload(net: HandZoomNet) -> dict[str, Any]:
+    return {"state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()}}
+
+
 def zoom_state(net: HandZoomNet, **info: Any) -> dict[str, Any]:
-    """The checkpoint entry of a zoom network (tensors and JSON-able meta only)."""
-    return {"format": FORMAT, "format_version": FORMAT_VERSION, "meta": {**zoom_meta(net), **info},
-            "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()}}
+    """The checkpoint entry of a zoom network: a hand-zoom artefact's dict (tensors and JSON-able meta only)."""
+    return artefact_dict(KIND, {**zoom_meta(net), **info}, _zoom_payload(net))
+
+
+def save_zoom(path: str | Path, net: HandZoomNet, **info: Any) -> None:
+    """Write a zoom network to its own file (`hand_zoom.pt`), atomically."""
+    write_artefact(path, KIND, {**zoom_meta(net), **info}, _zoom_payload(net))
 
 
 class HandZoom:
@@ -63,31 +76,44 @@ class HandZoom:
         self.seconds = 0.0  # zoom time spent since creation (network and crops)
 
     @classmethod
-    def from_state(cls, state: Mapping[str, Any], device: str = "cpu", **overrides: Any) -> "HandZoom":
-        if not isinstance(state, Mapping) or state.get("format") != FORMAT:
-            raise UserError("the checkpoint's hand zoom entry is not one pifhands wrote; "
-                            "predict with --no-hand-zoom or train the zoom network again")
+    def from_state(cls, state: Mapping[str, Any], device: str = "cpu",
+                   source: str = "the checkpoint's hand zoom entry", **overrides: Any) -> "HandZoom":
+        """A zoom network from its artefact dict (a hand_zoom.pt file's contents or a checkpoint's entry)."""
         try:
-            version = int(state.get("format_version", 0))
-        except (TypeError, ValueError):
-            version = FORMAT_VERSION + 1
-        if version > FORMAT_VERSION:
-            raise UserError(f"hand zoom format {state.get('format_version')!r} is newer than this pifhands reads "
-                            f"({FORMAT_VERSION}): upgrade pifhands, or predict with --no-hand-zoom")
+            art = artefact_from_dict(state, KIND, source)
+        except UserError as exc:
+            raise UserError(f"{exc}; predict with --no-hand-zoom or train the zoom network again") from None
+        return cls._from_artefact(art.meta, art.payload, device, source, **overrides)
+
+    @classmethod
+    def _from_artefact(cls, meta: Mapping[str, Any], payload: Mapping[str, Any], device: str, source: str,
+                       **overrides: Any) -> "HandZoom":
         try:
-            net = build_from_meta(dict(state["meta"]))
-            net.load_state_dict(state["state_dict"])
+            net = build_from_meta(dict(meta))
+            net.load_state_dict(payload["state_dict"])
         except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-            raise UserError(f"the checkpoint's hand zoom entry is damaged ({type(exc).__name__}: "
+            raise UserError(f"{source} is damaged ({type(exc).__name__}: "
                             f"{str(exc).splitlines()[0][:160] if str(exc) else 'missing data'}); "
                             "predict with --no-hand-zoom or train the zoom network again") from None
-        sizes = state["meta"].get("sizes") if isinstance(state.get("meta"), Mapping) else None
+        sizes = meta.get("sizes")
         return cls(net, device, sizes=sizes if isinstance(sizes, Mapping) else None, **overrides)
 
     @classmethod
     def from_checkpoint(cls, data: Mapping[str, Any], device: str = "cpu", **overrides: Any) -> "HandZoom | None":
+        """The zoom network of a checkpoint's contents (`read_checkpoint`), None when it has none."""
         state = data.get("hand_zoom")
         return None if state is None else cls.from_state(state, device, **overrides)
+
+    @classmethod
+    def from_file(cls, path: str | Path, device: str = "cpu", **overrides: Any) -> "HandZoom":
+        """The zoom network of a file: a hand_zoom.pt, or a checkpoint holding one (a run's last.pt)."""
+        art = read_artefact(path, (KIND, "checkpoint"))
+        if art.kind == KIND:
+            return cls._from_artefact(art.meta, art.payload, device, str(path), **overrides)
+        if art.payload.get("hand_zoom") is None:
+            raise UserError(f"{path} is a pose checkpoint without a hand zoom network; give the run's "
+                            "hand_zoom.pt or a last.pt trained with the zoom stage")
+        return cls.from_state(art.payload["hand_zoom"], device, f"{path}: its hand zoom entry", **overrides)
 
     # ---- the network on squares ---------------------------------------------------------------
     def estimate(self, image: np.ndarray, squares: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -117,7 +143,7 @@ class HandZoom:
         conf = 0.5 * (torch.sigmoid(out["visible"]) + torch.sigmoid(mirrored["visible"]))
         return xy, conf
 
-    def expected_side(self, ann: Annotation, group: HandGroup, sigmas: np.ndarray) -> float | None:
+    def expected_side(self, ann: Annotation, group: Hand, sigmas: np.ndarray) -> float | None:
         """The hand's box side from its forearm (wrist and elbow found) or from the instance's
         scale (the decoder's per-joint CIF scales over the model's sigmas), by the ratios measured
         on the training records; None when neither is known."""
@@ -135,7 +161,7 @@ class HandZoom:
                 return self.sizes["side_per_scale"] * float(np.median(scales[use] / sigmas[use]))
         return None
 
-    def _square(self, ann: Annotation, group: HandGroup, sigmas: np.ndarray) -> np.ndarray | None:
+    def _square(self, ann: Annotation, group: Hand, sigmas: np.ndarray) -> np.ndarray | None:
         """(cx, cy, side) of the crop box of one hand of an instance, or None (left as it is).
 
         The box of the found joints, widened to the expected side where few joints span less than
@@ -165,7 +191,7 @@ class HandZoom:
     def refine(self, image: np.ndarray, annotations: Sequence[Annotation], model: KeypointModel) -> list[Annotation]:
         """The instances with their hands re-estimated (see the module docstring)."""
         t0 = time.perf_counter()
-        groups = hand_groups(model)
+        groups = model.hands()
         sigmas = model.sigmas_array()
         cfg = self.config
         jobs, squares = [], []
@@ -224,7 +250,7 @@ def suppress_duplicates(annotations: list[Annotation], model: KeypointModel, thr
     order = sorted(range(len(annotations)), key=lambda i: -annotations[i].score)
     if threshold >= 1.0 or len(annotations) < 2:
         return [annotations[i] for i in order]
-    groups = hand_groups(model)
+    groups = model.hands()
     boxes = [[_hand_box(annotations[i].keypoints[g.index]) for g in groups] for i in range(len(annotations))]
     kept: list[int] = []
     for i in order:
@@ -239,6 +265,6 @@ def suppress_duplicates(annotations: list[Annotation], model: KeypointModel, thr
     return [annotations[i] for i in kept]
 
 
-def available_groups(model: KeypointModel) -> list[HandGroup]:
+def available_groups(model: KeypointModel) -> list[Hand]:
     """The hand groups the zoom stage would refine for a model (empty: the stage does nothing)."""
-    return hand_groups(model)
+    return list(model.hands())
