@@ -65,7 +65,7 @@ def test_a_finished_run_is_not_overwritten_without_resume_or_force(tmp_path, cap
     with pytest.raises(UserError):
         RunFolder(out).__enter__()
     with RunFolder(out, force=True) as folder:
-        assert {p.name for p in folder.removed} >= {"last.pt", "log.jsonl", "epoch001.pt", "epoch009.pt"}
+        assert {p.name for p in folder.removed} >= {"last.pt", "model.pt", "log.jsonl", "epoch009.pt"}
     assert not list(out.glob("*.pt")) and not (out / "log.jsonl").exists()
 
 

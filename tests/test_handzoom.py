@@ -8,7 +8,7 @@ import torch
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.handzoom import crops
 from pifhands.handzoom.bank import build_bank, hand_crops_of_sample
-from pifhands.handzoom.config import ZoomConfig, recipe_section
+from pifhands.handzoom.config import ZoomConfig
 from pifhands.handzoom.groups import hand_groups
 from pifhands.handzoom.network import HandZoomNet
 from pifhands.handzoom.stage import HandZoom, suppress_duplicates, zoom_state
@@ -209,7 +209,6 @@ def test_zoom_checkpoint_round_trip_and_predictor(tmp_path):
     from pifhands.inference.predictor import Predictor
     from pifhands.network.checkpoint import save_checkpoint
     from pifhands.network.model import create_network
-    from pifhands.training.zoom import attach_to_checkpoint
 
     config = ZoomConfig()
     net = HandZoomNet(config, np.random.default_rng(0).uniform(10, 50, (21, 2)))
@@ -217,8 +216,7 @@ def test_zoom_checkpoint_round_trip_and_predictor(tmp_path):
         net.head.bias.normal_()
     state = zoom_state(net, steps=3)
     path = tmp_path / "last.pt"
-    save_checkpoint(path, create_network("hand", backbone="compact-tiny"), {"model": "hand"})
-    attach_to_checkpoint(path, state)
+    save_checkpoint(path, create_network("hand", backbone="compact-tiny"), {"model": "hand"}, hand_zoom=state)
     data = torch.load(path, weights_only=True)
     again = HandZoom.from_checkpoint(data)
     x = torch.rand(2, 3, config.crop_size, config.crop_size)
@@ -247,8 +245,13 @@ def test_zoom_passes_on_the_command_line():
 
 
 def test_recipe_section_and_unknown_settings():
-    section = recipe_section()
-    assert ZoomConfig.from_dict(section) == ZoomConfig()
+    from pifhands.training.recipe import ZoomSettings, default_config
+
+    section = default_config()["hand_zoom"]
+    assert ZoomSettings.from_dict(section) == ZoomSettings()
+    assert ZoomSettings.from_dict(section).config == ZoomConfig()
+    with pytest.raises(ValueError, match="unknown hand_zoom"):
+        ZoomConfig.from_dict(section)  # the run's budget keys are the recipe's, not the zoom network's
     with pytest.raises(ValueError, match="unknown hand_zoom"):
         ZoomConfig.from_dict({"crop_sise": 64})
     # a checkpoint of an earlier version stored a setting since retired: still readable
@@ -257,16 +260,15 @@ def test_recipe_section_and_unknown_settings():
         ZoomConfig(crop_size=63)
 
 
-def _checkpoint_with_zoom(tmp_path):
+def _checkpoint_with_zoom(tmp_path, entry=None):
     from pifhands.network.checkpoint import save_checkpoint
     from pifhands.network.model import create_network
     from pifhands.training import recipe
-    from pifhands.training.zoom import attach_to_checkpoint
 
     path = tmp_path / "last.pt"
     config = recipe.load_recipe("hand")
-    save_checkpoint(path, create_network("hand", backbone="compact-tiny"), config)
-    attach_to_checkpoint(path, zoom_state(HandZoomNet(ZoomConfig(), np.full((21, 2), 16.0))))
+    entry = zoom_state(HandZoomNet(ZoomConfig(), np.full((21, 2), 16.0))) if entry is None else entry
+    save_checkpoint(path, create_network("hand", backbone="compact-tiny"), config, hand_zoom=entry)
     return path
 
 
@@ -285,10 +287,8 @@ def test_eval_uses_the_checkpoints_zoom_unless_told_not_to(tmp_path, flag, expec
 def test_a_damaged_zoom_entry_is_a_clear_error(tmp_path):
     from pifhands.errors import UserError
     from pifhands.inference.predictor import Predictor
-    from pifhands.training.zoom import attach_to_checkpoint
 
-    path = _checkpoint_with_zoom(tmp_path)
-    attach_to_checkpoint(path, {"format": "pifhands-hand-zoom", "format_version": 1, "meta": {"config": {}}})
+    path = _checkpoint_with_zoom(tmp_path, {"format": "pifhands-hand-zoom", "format_version": 1, "meta": {"config": {}}})
     with pytest.raises(UserError, match="hand zoom"):
         Predictor(str(path))
     assert Predictor(str(path), hand_zoom=False).hand_zoom is None
@@ -296,15 +296,18 @@ def test_a_damaged_zoom_entry_is_a_clear_error(tmp_path):
 
 def test_zoom_steps_of_a_run_without_time_limit():
     from pifhands.training import recipe
-    from pifhands.training.zoom import zoom_plan
+    from pifhands.training.plan import RunPlan
 
     config = recipe.load_recipe("hand")
-    plan = zoom_plan(config)
-    assert plan.enabled and plan.zoom_steps(100) == round(100 * 6.0 * 0.35 / 0.65)
-    assert plan.scene_minutes(20.0) == pytest.approx(13.0)
+    plan = RunPlan.from_recipe(config)
+    assert plan.zoom and plan.zoom_budget(0.0, 100).steps == round(100 * 6.0 * 0.35 / 0.65)
+    config["train"]["max_minutes"] = 20.0
+    assert RunPlan.from_recipe(config).scene_minutes == pytest.approx(13.0)
+    assert RunPlan.from_recipe(config).zoom_budget(60.0 * 12.5, 100).minutes == pytest.approx(7.5)
+    config["train"]["max_minutes"] = None
     config["hand_zoom"]["steps"] = 7
-    assert zoom_plan(config).zoom_steps(100) == 7
-    assert not zoom_plan(recipe.load_recipe("body-mpii")).enabled  # no hands: no zoom network
+    assert RunPlan.from_recipe(config).zoom_budget(0.0, 100).steps == 7
+    assert not RunPlan.from_recipe(recipe.load_recipe("body-mpii")).zoom  # no hands: no zoom network
 
 
 @pytest.mark.parametrize("extra, zoomed", [([], True), (["--no-hand-zoom"], False)])
@@ -319,7 +322,9 @@ def test_train_stores_the_zoom_network_in_last_pt(tmp_path, extra, zoomed):
                "--set", f"data.cache_dir={tmp_path / 'cache'}", *extra])
     assert rc == 0
     data = torch.load(out / "last.pt", weights_only=True)
-    assert ("hand_zoom" in data) is zoomed and (out / "hand_zoom.pt").is_file() is zoomed
+    weights = torch.load(out / "model.pt", weights_only=True)
+    assert ("hand_zoom" in data) is zoomed and ("hand_zoom" in weights) is zoomed
+    assert sorted(p.name for p in out.glob("*.pt")) == ["last.pt", "model.pt"]  # no separate zoom file
     if zoomed:
         summary = json.loads((out / "hand_zoom.json").read_text())
         assert summary["steps"] == round(4 * 6.0 * 0.35 / 0.65) and summary["hand_crops"] > 0

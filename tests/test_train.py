@@ -57,11 +57,11 @@ def tiny_config(**train):
 
 
 def test_schedule_shapes():
-    o = {"warmup_steps": 10, "schedule": "cosine", "min_lr_ratio": 0.0}
+    o = cfg.OptimSettings(warmup_steps=10, schedule="cosine", min_lr_ratio=0.0)
     assert lr_factor(0, 0.0, o) == pytest.approx(0.1)
     assert lr_factor(10, 0.0, o) == pytest.approx(1.0)
     assert lr_factor(100, 1.0, o) == pytest.approx(0.0)
-    s = {"warmup_steps": 0, "schedule": "step", "step_milestones": [0.5], "step_gamma": 0.1}
+    s = cfg.OptimSettings(warmup_steps=0, schedule="step", step_milestones=(0.5,), step_gamma=0.1)
     assert lr_factor(5, 0.6, s) == pytest.approx(0.1)
 
 

@@ -35,7 +35,7 @@ FLAG_KEYS = {
     "backbone": "network.backbone", "pretrained": "network.pretrained",
     "epochs": "train.epochs", "max_minutes": "train.max_minutes", "max_steps": "train.max_steps", "batch_size": "train.batch_size",
     "workers": "train.workers", "seed": "train.seed", "device": "train.device", "threads": "train.threads",
-    "checkpoint_every": "train.checkpoint_every",
+    "checkpoint_every": "train.checkpoint_every", "keep_epochs": "train.keep_epochs",
     "lr": "optim.lr", "optimizer": "optim.optimizer", "schedule": "optim.schedule",
     "warmup_steps": "optim.warmup_steps", "ema": "optim.ema_decay", "clip_grad_norm": "optim.clip_grad_norm",
     "crop_size": "augment.crop_size", "base_scale": "augment.base_scale",
@@ -56,10 +56,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"keypoint model (hand, hand-body-nzl, body-mpii, wholebody, or a JSON file; default {DEFAULT_MODEL}, "
                         "or the resumed run's)")
     p.add_argument("--recipe", help="recipe name in configs/ or JSON path (default: the model's)")
-    p.add_argument("--out", required=True, help="output folder: checkpoints, log.jsonl, loss.png, ap.png")
+    p.add_argument("--out", required=True,
+                   help="output folder: last.pt (to resume), model.pt (to predict), log.jsonl, loss.png, ap.png")
     p.add_argument("--resume", nargs="?", const=True, default=None, metavar="CHECKPOINT",
                    help="continue a run (default checkpoint: OUT/last.pt) with its saved recipe; flags given "
-                        "again override it, each change named in a warning")
+                        "again override it, each change named in a warning. A finished run is left as it is "
+                        "unless a larger --epochs, --max-minutes or --max-steps is given")
     p.add_argument("--force", action="store_true",
                    help="delete the checkpoints, log and plots of a previous run in --out and start afresh")
     p.add_argument("--dataset", help="dataset name; 'synthetic' trains on the generated world")
@@ -92,6 +94,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--device", type=device_name, help="auto, cpu, cuda, cuda:1 ...")
     p.add_argument("--checkpoint-every", type=nonnegative_int, metavar="STEPS", help="also checkpoint every N steps")
+    p.add_argument("--keep-epochs", type=nonnegative_int, metavar="N",
+                   help="also keep a checkpoint of each epoch, the newest N (epoch<N>.pt; default 0: none)")
     p.add_argument("--amp", choices=tuple(AMP_FLAG),
                    help="mixed precision: fp16 (GPUs, with gradient scaling), bf16 (GPUs and CPUs) or off "
                         "(default: the recipe's optim.amp, fp16 on GPUs only)")
@@ -112,8 +116,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-#: recipe keys a resumed run cannot change (the checkpoint's weights are of this network)
-FIXED_ON_RESUME = ("model", "network.backbone")
 def flag_values(args: argparse.Namespace) -> dict[str, object]:
     """Recipe key -> value of every flag given on the command line (the model included)."""
     given = {key: getattr(args, flag) for flag, key in FLAG_KEYS.items() if getattr(args, flag, None) is not None}
@@ -143,59 +145,21 @@ def resume_checkpoint(args: argparse.Namespace) -> Path:
     return path
 
 
-def _get(config: dict, dotted: str) -> object:
-    node: object = config
-    for k in dotted.split("."):
-        node = node.get(k) if isinstance(node, dict) else None
-    return node
-
-
-def resumed_config(args: argparse.Namespace, saved: dict) -> tuple[dict, dict[str, tuple[object, object]]]:
-    """The saved run's recipe with the flags and --set given again applied; the changed values
-    (key -> (saved, new)). Changing the network (model, backbone) is refused."""
-    import copy
-
-    from pifhands.training import recipe as cfg
-
-    if args.recipe:
-        raise UserError("--resume restores the run's own recipe; change single values with flags or --set, "
-                        "or start a new --out with --recipe")
-    saved = cfg.deep_merge(cfg.default_config(), saved)  # keys added since the run was saved
-    config = copy.deepcopy(saved)
-    for key, value in flag_values(args).items():
-        cfg.set_path(config, key, value)
-    cfg.apply_overrides(config, args.overrides)
-    changed = {}
-    for key in sorted(set(_leaves(saved)) | set(_leaves(config))):
-        old, new = _get(saved, key), _get(config, key)
-        if old != new:
-            changed[key] = (old, new)
-    for key in FIXED_ON_RESUME:
-        if key in changed:
-            raise UserError(f"--resume: the run was trained with {key} {changed[key][0]!r}, not {changed[key][1]!r}; "
-                            f"drop that flag, or train the other network into a new --out")
-    return config, changed
-
-
-def _leaves(config: dict, prefix: str = "") -> list[str]:
-    out = []
-    for k, v in config.items():
-        key = f"{prefix}{k}"
-        out += _leaves(v, key + ".") if isinstance(v, dict) and v else [key]
-    return out
-
-
 def run_config(args: argparse.Namespace) -> dict:
     """The recipe of this run: a new one, or (--resume) the saved run's with the flags given again."""
     if not args.resume:
         return build_config(args)
     from pifhands.network.checkpoint import read_checkpoint
+    from pifhands.training import recipe as cfg
 
     path = resume_checkpoint(args)
     saved = read_checkpoint(path)["meta"].get("config")
     if not isinstance(saved, dict) or "train" not in saved:
         raise UserError(f"--resume: {path} stores no training recipe; start a new run")
-    config, changed = resumed_config(args, saved)
+    if args.recipe:
+        raise UserError("--resume restores the run's own recipe; change single values with flags or --set, "
+                        "or start a new --out with --recipe")
+    config, changed = cfg.resumed_config(saved, flag_values(args), args.overrides)
     for key, (old, new) in changed.items():
         LOG.warning("--resume: %s changed from %s to %s (given again on the command line)",
                     key, json.dumps(old), json.dumps(new))
@@ -205,10 +169,12 @@ def run_config(args: argparse.Namespace) -> dict:
 def run(args: argparse.Namespace) -> int:
     from pifhands.training.distributed import init_from_env, shutdown
 
+    from pifhands.training.recipe import Recipe
+
     config = run_config(args)
-    t = config["train"]
+    t = Recipe.from_config(config).train
     # under torchrun: this process's rank and device (a single process otherwise, as always)
-    ctx = init_from_env(str(t.get("device", "auto")), str(t.get("dist_backend", "auto")))
+    ctx = init_from_env(str(t.device), str(t.dist_backend))
     if not ctx.is_main:
         logging.getLogger().setLevel(logging.WARNING)  # one process speaks
     try:
@@ -218,10 +184,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def train_run(args: argparse.Namespace, config: dict, ctx: Any) -> int:
-    """The run of one process: rank 0 holds the folder and trains the zoom network; every process trains."""
+    """The run of one process: rank 0 holds the folder and trains the zoom network; every process trains.
+    Resuming a finished run trains nothing and writes nothing (`pifhands.training.run.finished_run`)."""
     from pifhands.cli.common import print_table
     from pifhands.training.distributed import barrier, in_turn
     from pifhands.training.records import dataset_records
+    from pifhands.training.run import finished_message, finished_run, train_networks
+    from pifhands.training.recipe import Recipe
     from pifhands.training.run_folder import RunFolder
     from pifhands.training.trainer import Trainer, TrainingDiverged, prepare_process
 
@@ -232,12 +201,19 @@ def train_run(args: argparse.Namespace, config: dict, ctx: Any) -> int:
         if held is not None and held.removed:
             LOG.info("removed %d files of a previous run or of killed writes in %s", len(held.removed), out)
         barrier(ctx)  # the folder is checked (and --force has cleared it) before any process goes on
+        finished = finished_run(config, resume_checkpoint(args)) if args.resume else None
+        if finished is not None:
+            if ctx.is_main:
+                print(finished_message(config, out, finished))
+            return 0
+
+        recipe = Recipe.from_config(config)
 
         def load() -> tuple[list, list]:
             try:
-                train = dataset_records(config, "train", int(config["data"]["train_images"]), progress=progress)
-                val = (dataset_records(config, "val", int(config["train"]["val_images"]), progress=progress)
-                       if config["train"]["val_images"] and ctx.is_main else [])
+                train = dataset_records(config, "train", int(recipe.data["train_images"]), progress=progress)
+                val = (dataset_records(config, "val", int(recipe.train.val_images), progress=progress)
+                       if recipe.train.val_images and ctx.is_main else [])
             except UserError as exc:
                 raise UserError(f"{exc} (data.root is --data-root, the dataset --dataset)") from None
             return train, val
@@ -246,28 +222,10 @@ def train_run(args: argparse.Namespace, config: dict, ctx: Any) -> int:
         trainer = Trainer(config, out, train, val, resume=args.resume and resume_checkpoint(args), progress=progress,
                           dist=ctx)
         try:
-            trainer.run()
+            rows = train_networks(trainer, train, progress)
         except TrainingDiverged:
             trainer.write_plots()
             raise
-        zoom = train_hand_zoom(config, train, out, trainer, progress) if ctx.is_main else []
     if ctx.is_main:
-        print_table(trainer.summary() + zoom, title=f"finished {out}")
+        print_table(rows, title=f"finished {out}")
     return 0
-
-
-def train_hand_zoom(config: dict, train: list, out: Path, trainer: Any, progress: bool) -> list[tuple[str, Any]]:
-    """After the scene network: the recipe's hand zoom network for the rest of the budget (rows for
-    the summary table; none when the recipe trains no zoom network)."""
-    from pifhands.training.zoom import train_run_zoom, zoom_plan
-
-    plan = zoom_plan(config)
-    if not plan.enabled:
-        return []
-    total = config["train"].get("max_minutes")
-    minutes = None if not total else max(0.0, float(total) - trainer.train_seconds / 60)
-    summary = train_run_zoom(config, train, out, minutes, progress=progress, seed=int(config["train"].get("seed", 0)),
-                             device=str(trainer.device), scene_steps=trainer.step)
-    return [("hand zoom", f"{summary['steps']} steps on {summary['hand_crops']} hand crops, "
-                          f"{(summary['train_seconds'] + summary['bank_seconds']) / 60:.1f} min"),
-            ("hand zoom network", str(out / "hand_zoom.pt") + " (also inside last.pt)")]

@@ -1,4 +1,5 @@
-"""The zoom stage's settings as one frozen record (recipe section `hand_zoom`)."""
+"""The zoom stage's settings as one frozen record (the zoom network's part of the recipe section
+`hand_zoom`; the run's part, its budget, is `pifhands.training.recipe.ZoomSettings`)."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
@@ -84,22 +85,8 @@ class ZoomConfig:
         known = {f.name for f in fields(cls)}
         for old in RETIRED & set(data):  # settings of older versions, stored in their checkpoints
             data.pop(old)
-        unknown = sorted(set(data) - known - {"enabled", "share", "steps", "step_ratio"})
+        unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown hand_zoom settings {unknown}; known: {sorted(known)}")
         kw = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in known}
         return cls(**kw)
-
-
-#: zoom network steps per scene network step in the same time (recipe batches, this 2-core CPU:
-#: 0.41 s against 0.067 s per step)
-STEP_RATIO = 6.0
-
-
-def recipe_section(enabled: bool = False, share: float = 0.4, steps: int | None = None,
-                   step_ratio: float = STEP_RATIO) -> dict[str, Any]:
-    """The recipe's `hand_zoom` section with its defaults: `enabled`, `share` (the fraction of a
-    run's `--max-minutes` that trains the zoom network), `steps` (its budget when the run has no
-    time limit; None: `step_ratio` zoom steps per scene step in the same share, so that a run
-    counted in epochs splits its time about as a timed run does) and every `ZoomConfig` field."""
-    return {"enabled": enabled, "share": share, "steps": steps, "step_ratio": step_ratio, **ZoomConfig().to_dict()}

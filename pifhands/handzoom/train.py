@@ -117,7 +117,8 @@ def zoom_loss(out: dict[str, torch.Tensor], joints: torch.Tensor, config: ZoomCo
 
 @dataclass
 class ZoomRun:
-    """What a zoom training did: steps, crops seen, seconds, and the loss every `log_every` steps."""
+    """What a zoom training did: steps, crops seen, seconds, and every `log_every` steps (and at the end)
+    the mean loss terms of those steps with `lr`, the learning rate of the last one."""
 
     steps: int = 0
     crops_seen: int = 0
@@ -132,8 +133,9 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
                evaluate_every: float | None = None) -> tuple[HandZoomNet, ZoomRun]:
     """A zoom network trained on the bank for `minutes` (training clock) or `steps`, whichever ends first.
 
-    The learning rate warms up over `warmup_steps`, then follows a cosine over the budget (time or
-    steps) down to `min_lr_ratio`. `progress(step, fraction, losses)` is called every `log_every`
+    The learning rate warms up over `warmup_steps`, then follows a cosine over the budget down to
+    `min_lr_ratio` at its end: its progress is the larger spent fraction of the minutes and the steps
+    given, so a time budget runs it on the training clock and a step budget on the step count. `progress(step, fraction, losses)` is called every `log_every`
     steps; `on_evaluate(net, run)` every `evaluate_every` training minutes (in eval mode, with the
     clock stopped: evaluation is not training time).
     """
@@ -149,6 +151,12 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
     paused = 0.0
     next_eval = evaluate_every * 60 if evaluate_every else None
     sums: dict[str, float] = {}
+    window = 0
+    lr = config.lr
+
+    def record() -> None:
+        means = {k: v / max(1, window) for k, v in sums.items()}
+        run.history.append({"step": run.steps, "seconds": time.perf_counter() - t0 - paused, "lr": lr, **means})
     net.train()
     while True:
         elapsed = time.perf_counter() - t0 - paused
@@ -168,8 +176,9 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
             break
         warm = min(1.0, (run.steps + 1) / max(1, config.warmup_steps))
         cosine = config.min_lr_ratio + (1 - config.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * frac))
+        lr = config.lr * warm * cosine
         for g in opt.param_groups:
-            g["lr"] = config.lr * warm * cosine
+            g["lr"] = lr
         index = rng.integers(0, len(bank), config.batch_size)
         crops_, joints = draw_batch(bank, index, config, rng)
         out = net(crops_.to(device))
@@ -182,12 +191,14 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
         run.crops_seen += len(index)
         for k, v in losses.items():
             sums[k] = sums.get(k, 0.0) + float(v.detach())
+        window += 1
         if run.steps % log_every == 0:
-            means = {k: v / log_every for k, v in sums.items()}
-            sums = {}
-            run.history.append({"step": run.steps, "seconds": time.perf_counter() - t0 - paused, **means})
+            record()
+            sums, window = {}, 0
             if progress is not None:
-                progress(run.steps, frac, means)
+                progress(run.steps, frac, {k: v for k, v in run.history[-1].items() if k not in ("step", "seconds")})
+    if window:  # the steps after the last full window
+        record()
     run.seconds = time.perf_counter() - t0 - paused
     net.eval()
     return net, run

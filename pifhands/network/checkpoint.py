@@ -69,11 +69,28 @@ def network_meta(net: PoseNetwork, config: Mapping[str, Any] | None = None, **ex
 
 def save_checkpoint(path: str | Path, net: PoseNetwork, config: Mapping[str, Any] | None = None,
                     ema_state: Mapping[str, torch.Tensor] | None = None,
-                    train_state: Mapping[str, Any] | None = None, **meta: Any) -> None:
+                    train_state: Mapping[str, Any] | None = None,
+                    hand_zoom: Mapping[str, Any] | None = None, **meta: Any) -> None:
+    """A checkpoint to resume training from (`hand_zoom`: the zoom network's entry, when there is one)."""
     write_artefact(path, KIND, network_meta(net, config, **meta), {
         "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
         "ema_state_dict": None if ema_state is None else {k: v.detach().cpu() for k, v in ema_state.items()},
         "train_state": None if train_state is None else dict(train_state),
+        **({"hand_zoom": dict(hand_zoom)} if hand_zoom else {}),
+    })
+
+
+def save_weights(path: str | Path, net: PoseNetwork, config: Mapping[str, Any] | None = None,
+                 ema_state: Mapping[str, torch.Tensor] | None = None,
+                 hand_zoom: Mapping[str, Any] | None = None, **meta: Any) -> None:
+    """The weights prediction needs (a run's `model.pt`): float32 tensors, the EMA weights when given,
+    the zoom network's entry; no optimiser, RNG or training state. Read like any checkpoint."""
+    state = net.state_dict() if ema_state is None else ema_state
+    write_artefact(path, KIND, network_meta(net, config, weights="ema" if ema_state is not None else "trained", **meta), {
+        "state_dict": {k: v.detach().cpu().float() if v.is_floating_point() else v.detach().cpu()
+                       for k, v in state.items()},
+        "ema_state_dict": None, "train_state": None,
+        **({"hand_zoom": dict(hand_zoom)} if hand_zoom else {}),
     })
 
 

@@ -1,8 +1,10 @@
 """The training log (`log.jsonl`): writing it, the per-window loss means, reading it back, its figures.
 
-One JSON object per line: first a `config` record, then `train` records (the mean of every named
-loss term over the steps since the previous record, under `loss`, with `lr` and `grad_norm`
-beside the terms) and `val` records (`val_loss`, `val_losses` per term, AP/AR, ...). Lines that
+One JSON object per line: first a `config` record (with the run's plan), then `train` records
+(the mean of every named loss term over the steps since the previous record, under `loss`, with
+the means of `lr` and `grad_norm` beside the terms; `lr` at the top level is the learning rate of
+the record's last step), `val` records (`val_loss`, `val_losses` per term, AP/AR, ...) and, after
+the scene network, the hand zoom network's `zoom` records (its own `step`, `train_seconds`, `lr`, `loss`). Lines that
 are not JSON objects (a run killed mid-write) are skipped and counted when the log is read.
 The figures are drawn by `pifhands.viz.curves`; this module picks their series from the records.
 """
@@ -46,6 +48,22 @@ def drop_records_after(path: str | Path, step: int) -> bool:
     if bad or len(kept) != len(records):
         write_text_atomic(p, "".join(json.dumps(r) + "\n" for r in kept))
     return bool(kept)
+
+
+def drop_records_of_type(path: str | Path, kind: str) -> bool:
+    """Remove the records of one type (e.g. `zoom`, when the zoom network trains again); the log is
+    rewritten atomically when it held any. Returns whether it did."""
+    from pifhands._util.atomic import write_text_atomic
+
+    p = Path(path)
+    if not p.is_file():
+        return False
+    records, bad = read_log_records(p)
+    kept = [r for r in records if r.get("type") != kind]
+    if len(kept) == len(records):
+        return False
+    write_text_atomic(p, "".join(json.dumps(r) + "\n" for r in kept))
+    return True
 
 
 def _step(record: Mapping[str, Any]) -> float:

@@ -24,11 +24,12 @@ from typing import Any, Mapping
 from pifhands.decoder import DecoderConfig
 from pifhands.errors import UserError
 from pifhands.fields.meta import FieldConfig
-from pifhands.handzoom.config import recipe_section as zoom_recipe_section
+from pifhands.handzoom.config import ZoomConfig
 from pifhands.inference.thresholds import recipe_decoder_settings, resolve_decoder_config
 from pifhands.masking import MaskConfig
 from pifhands.network.heads import HeadConfig
 from pifhands.network.losses import LossConfig
+from pifhands.network.model import NetworkConfig
 from pifhands.training.augment import AugmentConfig
 
 
@@ -91,8 +92,7 @@ class OptimSettings:
     nesterov: bool = True
     weight_decay: float = 1e-4
     warmup_steps: int = 100
-    schedule: str = "cosine"
-    schedule_clock: str = "steps"
+    schedule: str = "cosine"  # over the run's budget: see pifhands.training.plan.RunPlan.progress
     step_milestones: tuple[float, ...] = (0.7, 0.9)
     step_gamma: float = 0.1
     min_lr_ratio: float = 0.02
@@ -116,6 +116,7 @@ class TrainSettings:
     max_minutes: float | None = None
     max_steps: int | None = None
     checkpoint_every: int = 0
+    keep_epochs: int = 0          # epoch<N>.pt files kept (the newest N); 0: none
     log_every: int = 10
     val_images: int = 50
     val_every: int = 1
@@ -146,9 +147,55 @@ class NetworkSettings:
         view = _section(cls, "network", {k: v for k, v in d.items()})
         return NetworkSettings(view.backbone, dict(view.backbone_options or {}), head, view.pretrained)
 
+    @property
+    def network_config(self) -> NetworkConfig:
+        """The architecture the network is built with (everything but the pretrained weights)."""
+        return NetworkConfig(self.backbone, dict(self.backbone_options), self.head)
+
     def to_dict(self) -> dict[str, Any]:
         return {"backbone": self.backbone, "backbone_options": dict(self.backbone_options),
                 "head": self.head.to_dict(), "pretrained": self.pretrained}
+
+
+@dataclass(frozen=True)
+class ZoomSettings:
+    """The `hand_zoom` section: whether a run trains a zoom network, its share of the run's budget,
+    and the zoom network's own settings (`pifhands.handzoom.config.ZoomConfig`, kept flat in the recipe).
+
+    `share` is the fraction of `train.max_minutes` that trains the zoom network; a run without a
+    time limit gives it `steps` steps, or (None) `step_ratio` zoom steps per scene step in the
+    same share, so that a run counted in epochs splits its time about as a timed run does (the
+    zoom network runs about 6 steps in the time of one scene step at the recipes' batch sizes).
+    """
+
+    enabled: bool = False
+    share: float = 0.4
+    steps: int | None = None
+    step_ratio: float = 6.0
+    config: ZoomConfig = ZoomConfig()
+
+    def __post_init__(self) -> None:
+        if not 0.0 < float(self.share) < 1.0:
+            raise UserError(f"hand_zoom.share must lie strictly between 0 and 1, not {self.share}")
+        if self.steps is not None and int(self.steps) < 1:
+            raise UserError(f"hand_zoom.steps must be a positive number of steps (or null), not {self.steps}")
+        if float(self.step_ratio) <= 0:
+            raise UserError(f"hand_zoom.step_ratio must be positive, not {self.step_ratio}")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any] | None) -> "ZoomSettings":
+        d = dict(data or {})
+        own = {f.name for f in dataclass_fields(cls)} - {"config"}
+        plan = {k: d.pop(k) for k in list(d) if k in own}
+        try:
+            zoom = ZoomConfig.from_dict(d)
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"recipe section hand_zoom: {exc}") from None
+        return cls(config=zoom, **plan)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"enabled": self.enabled, "share": self.share, "steps": self.steps, "step_ratio": self.step_ratio,
+                **self.config.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -190,15 +237,20 @@ class Recipe:
     train: TrainSettings
     masking: MaskConfig
     decoder: DecoderSection
+    hand_zoom: ZoomSettings
+    #: the merged recipe this view was made of (what logs and checkpoints store)
+    config: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
-    def from_config(cls, config: Mapping[str, Any]) -> "Recipe":
+    def from_config(cls, config: "Mapping[str, Any] | Recipe") -> "Recipe":
         """The view of `config` over the defaults (sections it lacks take `default_config()`'s)."""
-        c = deep_merge(default_config(), config)
+        if isinstance(config, Recipe):
+            return config
+        c = merged_config(config)
         return cls(str(c["model"]), str(c["dataset"]), dict(c["data"]), NetworkSettings.from_dict(c["network"]),
                    field_config(c), loss_config(c), augment_config(c), _section(OptimSettings, "optim", c["optim"]),
                    _section(TrainSettings, "train", c["train"]), MaskConfig.from_dict(c["masking"]),
-                   DecoderSection.from_dict(c["decoder"]))
+                   DecoderSection.from_dict(c["decoder"]), ZoomSettings.from_dict(c["hand_zoom"]), c)
 
 
 # ---- defaults, reading, overrides --------------------------------------------------------------
@@ -218,8 +270,22 @@ def default_config() -> dict[str, Any]:
         "train": TrainSettings().to_dict(),
         "decoder": {"default": {"seed_threshold": 0.2, "instance_threshold": 0.15, "keypoint_threshold": 0.15}},
         "masking": MaskConfig().to_dict(),
-        "hand_zoom": zoom_recipe_section(),
+        "hand_zoom": ZoomSettings().to_dict(),
     }
+
+
+#: settings that earlier versions stored and this one no longer has (read from older checkpoints and dropped):
+#: `optim.schedule_clock` (the run's plan decides the schedule's clock, `pifhands.training.plan`)
+RETIRED = {"optim": ("schedule_clock",)}
+
+
+def merged_config(config: Mapping[str, Any]) -> dict[str, Any]:
+    """`config` over `default_config()`, without retired settings: the JSON-clean dict a run stores."""
+    c = deep_merge(default_config(), json.loads(json.dumps(config)))
+    for section, keys in RETIRED.items():
+        for key in keys:
+            c.get(section, {}).pop(key, None)
+    return c
 
 
 def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
@@ -325,3 +391,52 @@ def decoder_config_for(model: str, dataset: str | None = None,
                        overrides: Mapping[str, Any] | None = None) -> DecoderConfig:
     """The decoder settings of a keypoint model's recipe file for a dataset, with overrides on top."""
     return resolve_decoder_config(read_recipe(model), dataset, overrides)
+
+
+# ---- a resumed run's recipe ---------------------------------------------------------------------
+#: recipe keys a resumed run cannot change (the checkpoint's weights are of this network)
+FIXED_ON_RESUME = ("model", "network.backbone")
+
+
+def get_path(config: Mapping[str, Any], dotted: str) -> Any:
+    """The value at `a.b.c` (None where a key is missing)."""
+    node: Any = config
+    for k in dotted.split("."):
+        node = node.get(k) if isinstance(node, Mapping) else None
+    return node
+
+
+def leaf_keys(config: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """The dotted keys of every value that is not a non-empty section."""
+    out: list[str] = []
+    for k, v in config.items():
+        key = f"{prefix}{k}"
+        out += leaf_keys(v, key + ".") if isinstance(v, Mapping) and v else [key]
+    return out
+
+
+def changed_values(old: Mapping[str, Any], new: Mapping[str, Any]) -> dict[str, tuple[Any, Any]]:
+    """key -> (old, new) for every leaf that differs."""
+    changed = {}
+    for key in sorted(set(leaf_keys(old)) | set(leaf_keys(new))):
+        a, b = get_path(old, key), get_path(new, key)
+        if a != b:
+            changed[key] = (a, b)
+    return changed
+
+
+def resumed_config(saved: Mapping[str, Any], given: Mapping[str, Any],
+                   overrides: list[str] | None = None) -> tuple[dict[str, Any], dict[str, tuple[Any, Any]]]:
+    """A saved run's recipe with values given again (dotted key -> value, then `KEY=VALUE` overrides)
+    applied; and the changed values (key -> (saved, new)). Changing the network (`FIXED_ON_RESUME`) is refused."""
+    base = merged_config(saved)  # keys added since the run was saved
+    config = copy.deepcopy(base)
+    for key, value in given.items():
+        set_path(config, key, value)
+    apply_overrides(config, list(overrides or []))
+    changed = changed_values(base, config)
+    for key in FIXED_ON_RESUME:
+        if key in changed:
+            raise UserError(f"--resume: the run was trained with {key} {changed[key][0]!r}, not {changed[key][1]!r}; "
+                            f"drop that flag, or train the other network into a new --out")
+    return config, changed

@@ -16,7 +16,7 @@ from pifhands.errors import RunFailure, UserError
 
 LOCK_NAME = ".pifhands-train.lock"
 #: the files a run writes into its folder (what --force removes)
-RUN_FILES = ("last.pt", "log.jsonl", "loss.png", "ap.png")
+RUN_FILES = ("last.pt", "model.pt", "log.jsonl", "loss.png", "ap.png", "hand_zoom.json", "hand_zoom.pt")
 RUN_PATTERNS = ("epoch*.pt",)
 
 

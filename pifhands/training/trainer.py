@@ -16,6 +16,12 @@ Several processes (`torchrun`, `pifhands.training.distributed`): each process ge
 its slice of every global batch (`train.batch_size` is the global batch), the logged losses are
 means over the processes, and rank 0 alone logs, validates, checkpoints and plots. The clock of
 the time budget is the slowest process's, so every process stops at the same step.
+
+The recipe in force is the typed `Recipe` (`pifhands.training.recipe`), made once from the dict
+the trainer is given; the run's budget, its split with the hand zoom network and the schedule's
+clock are its `RunPlan` (`pifhands.training.plan`). A save writes `last.pt` (everything a resumed
+run needs, the zoom network's entry included when there is one) and `model.pt` (the weights that
+prediction needs); `epoch<N>.pt` files only when `train.keep_epochs` asks for them.
 """
 from __future__ import annotations
 
@@ -30,13 +36,13 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from pifhands.training.zoom import zoom_plan
 from pifhands.training.datasets import EpochSampler, PoseDataset, collate, load_rgb, to_float
 from pifhands.errors import RunFailure, UserError
-from pifhands.network.checkpoint import read_checkpoint, rng_state, save_checkpoint, set_rng_state
+from pifhands.network.checkpoint import read_checkpoint, rng_state, save_checkpoint, save_weights, set_rng_state
 from pifhands.network.losses import composite_loss
-from pifhands.network.model import NetworkConfig, PoseNetwork
-from pifhands.training import recipe as cfg
+from pifhands.network.model import PoseNetwork
+from pifhands.training.plan import RunPlan
+from pifhands.training.recipe import OptimSettings, Recipe
 from pifhands.training.distributed import SINGLE, DistContext, ShardSampler, all_max, all_mean, barrier, \
     per_process_batch, wrap_model
 from pifhands.training.ema import WeightEMA
@@ -62,14 +68,14 @@ def set_threads(n: int | None) -> None:
         torch.set_num_threads(int(n))
 
 
-def prepare_process(config: Mapping[str, Any]) -> None:
+def prepare_process(config: Mapping[str, Any] | Recipe) -> None:
     """The process-wide settings a recipe asks for: `train.threads`, then the global seeds from `train.seed`.
 
     Call it once before constructing the `Trainer` (as `pifhands train` does).
     """
-    t = config["train"]
-    set_threads(t.get("threads"))
-    seed_everything(int(t["seed"]))
+    t = Recipe.from_config(config).train
+    set_threads(t.threads)
+    seed_everything(int(t.seed))
 
 
 def pick_device(name: str) -> torch.device:
@@ -109,28 +115,34 @@ def autocast_dtype(amp: bool | str | None, device: torch.device) -> torch.dtype 
     return None
 
 
-def build_optimizer(net: torch.nn.Module, optim: Mapping[str, Any]) -> torch.optim.Optimizer:
+def build_optimizer(net: torch.nn.Module, optim: OptimSettings) -> torch.optim.Optimizer:
     """SGD (Nesterov) or AdamW from the recipe's `optim` section; no weight decay on biases and norms."""
     decay, no_decay = [], []
     for name, p in net.named_parameters():
         (no_decay if p.ndim <= 1 else decay).append(p)
-    groups = [{"params": decay, "weight_decay": float(optim["weight_decay"])},
+    groups = [{"params": decay, "weight_decay": float(optim.weight_decay)},
               {"params": no_decay, "weight_decay": 0.0}]
-    kind = optim["optimizer"].lower()
+    kind = optim.optimizer.lower()
     if kind == "sgd":
-        return torch.optim.SGD(groups, lr=float(optim["lr"]), momentum=float(optim["momentum"]),
-                               nesterov=bool(optim.get("nesterov", True)))
+        return torch.optim.SGD(groups, lr=float(optim.lr), momentum=float(optim.momentum),
+                               nesterov=bool(optim.nesterov))
     if kind == "adamw":
-        return torch.optim.AdamW(groups, lr=float(optim["lr"]))
-    raise UserError(f"unknown optimizer {optim['optimizer']!r} (sgd, adamw)")
+        return torch.optim.AdamW(groups, lr=float(optim.lr))
+    raise UserError(f"unknown optimizer {optim.optimizer!r} (sgd, adamw)")
+
+
+def epoch_files(folder: Path) -> list[Path]:
+    """The `epoch<N>.pt` checkpoints in a run folder, oldest epoch first."""
+    found = [p for p in folder.glob("epoch*.pt") if p.stem[5:].isdigit()]
+    return sorted(found, key=lambda p: int(p.stem[5:]))
 
 
 class Trainer:
     """Train a PoseNetwork on records of (image ref, Sample).
 
     Args:
-        config: the merged recipe (see `pifhands.training.recipe.default_config`).
-        out_dir: checkpoints (`last.pt`, `epoch<N>.pt`), `log.jsonl`, `loss.png`, `ap.png`.
+        config: a recipe (a dict over `pifhands.training.recipe.default_config`, or a `Recipe`).
+        out_dir: checkpoints (`last.pt`, `model.pt`, `epoch<N>.pt` when kept), `log.jsonl`, `loss.png`, `ap.png`.
         train_records / val_records: lists of (path or RGB array, Sample).
         resume: checkpoint path to continue from (True: `out_dir/last.pt`).
         validate_fn: optional override `f(net) -> dict` for per-epoch validation.
@@ -138,11 +150,12 @@ class Trainer:
             default: a single process.
     """
 
-    def __init__(self, config: Mapping[str, Any], out_dir: str | Path, train_records: Sequence,
+    def __init__(self, config: Mapping[str, Any] | Recipe, out_dir: str | Path, train_records: Sequence,
                  val_records: Sequence = (), resume: str | Path | bool | None = None,
                  validate_fn: Callable[[PoseNetwork], Mapping[str, Any]] | None = None,
                  progress: bool = True, dist: DistContext = SINGLE) -> None:
-        self.config = json.loads(json.dumps(config))  # a private, JSON-clean copy
+        self.recipe = Recipe.from_config(config)
+        self.config = json.loads(json.dumps(self.recipe.config))  # the merged recipe, as logs and checkpoints store it
         self.dist = dist
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -153,18 +166,19 @@ class Trainer:
         self.val_records = list(val_records)
         self.validate_fn = validate_fn
         self.progress = progress and dist.is_main
-        t = self.config["train"]
-        self.device = dist.device if dist.device is not None else pick_device(t.get("device", "auto"))
-        self.seed = int(t["seed"])
+        t = self.recipe.train
+        self.device = dist.device if dist.device is not None else pick_device(t.device)
+        self.seed = int(t.seed)
         self._build_model()
-        self.batch_size = int(t["batch_size"])  # the global batch, over all processes
+        self.batch_size = int(t.batch_size)  # the global batch, over all processes
         self.process_batch = per_process_batch(self.batch_size, dist)
         if len(self.train_records) < self.batch_size:
             # full batches only (drop_last): an epoch would hold no step, and training would loop
             raise UserError(f"the training set holds {len(self.train_records)} images, fewer than one batch "
                             f"of {self.batch_size}; use more images or a smaller batch size (train.batch_size)")
         self.steps_per_epoch = max(1, len(self.train_records) // self.batch_size)
-        self.total_steps = self.steps_per_epoch * int(t["epochs"])
+        self.plan = RunPlan.from_recipe(self.recipe, self.steps_per_epoch)
+        self.total_steps = int(self.plan.total_steps)
         self.epoch = 0
         self.epoch_step = 0
         self.step = 0
@@ -172,12 +186,14 @@ class Trainer:
         self.train_seconds = 0.0
         self.history: list[dict[str, Any]] = []
         self._rng_to_restore: Mapping[str, Any] | None = None
-        self.dataset = PoseDataset(self.train_records, cfg.augment_config(self.config), cfg.field_config(self.config))
+        #: the zoom network's checkpoint entry (`pifhands.handzoom.stage.zoom_state`), saved with the scene network
+        self.zoom_entry: Mapping[str, Any] | None = None
+        self.dataset = PoseDataset(self.train_records, self.recipe.augment, self.recipe.fields)
         self._probe: tuple[torch.Tensor, dict[str, torch.Tensor]] | None = None  # the last batch, for checks
         self.saved_step: int | None = None  # the step of the newest checkpoint this run wrote or resumed from
         record = {"type": "config", "config": self.config, "resumed_from": str(resume) if resume else None,
                   "n_train": len(self.train_records), "n_val": len(self.val_records),
-                  "steps_per_epoch": self.steps_per_epoch, "device": str(self.device)}
+                  "steps_per_epoch": self.steps_per_epoch, "plan": self.plan.to_dict(), "device": str(self.device)}
         if dist.is_distributed:
             record.update(processes=dist.world_size, backend=dist.backend)
         if resume:
@@ -194,42 +210,55 @@ class Trainer:
         `self.net` is the network itself (checkpoints, EMA, validation); `self.model` the module a
         training step calls: `self.net`, or DistributedDataParallel around it for several processes.
         """
-        netcfg = NetworkConfig.from_dict(self.config["network"])
-        t = self.config["train"]
+        network, t = self.recipe.network, self.recipe.train
         with torch.random.fork_rng(devices=[]):  # torch's CPU generator is restored on exit
             torch.default_generator.manual_seed(self.seed)  # the weights are initialised on the CPU
-            net = PoseNetwork(self.config["model"], netcfg, pretrained=self.config["network"].get("pretrained"))
-        self.channels_last = bool(t.get("channels_last"))
+            net = PoseNetwork(self.recipe.model, network.network_config, pretrained=network.pretrained)
+        self.channels_last = bool(t.channels_last)
         net = net.to(self.device)
         if self.channels_last:
             net = net.to(memory_format=torch.channels_last)
-        self.net, self.model = wrap_model(net, self.dist, sync_batchnorm=bool(t.get("sync_batchnorm")))
-        self.optim_cfg = self.config["optim"]
+        self.net, self.model = wrap_model(net, self.dist, sync_batchnorm=bool(t.sync_batchnorm))
+        self.optim_cfg = self.recipe.optim
         self.optimizer = build_optimizer(self.net, self.optim_cfg)
-        self.ema = WeightEMA(self.net, float(self.optim_cfg["ema_decay"])) if self.optim_cfg.get("ema_decay") else None
-        self.amp_dtype = autocast_dtype(self.optim_cfg.get("amp"), self.device)
+        self.ema = WeightEMA(self.net, float(self.optim_cfg.ema_decay)) if self.optim_cfg.ema_decay else None
+        self.amp_dtype = autocast_dtype(self.optim_cfg.amp, self.device)
         self.use_amp = self.amp_dtype is not None
         # fp16 needs its gradients scaled (bf16 has float32's range)
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16 and self.device.type == "cuda")
 
     # ---- state -----------------------------------------------------------
     def train_state(self) -> dict[str, Any]:
+        """Everything a resumed run restores, with the plan it ran under and whether the scene network is done."""
         return {"epoch": self.epoch, "epoch_step": self.epoch_step, "step": self.step,
                 "images_seen": self.images_seen, "train_seconds": self.train_seconds,
                 "optimizer": self.optimizer.state_dict(),
-                "scheduler": {"kind": self.optim_cfg.get("schedule"), "step": self.step,
+                "scheduler": {"kind": self.optim_cfg.schedule, "step": self.step, "clock": self.plan.clock,
                               "total_steps": self.total_steps, "train_seconds": self.train_seconds},
+                "plan": self.plan.to_dict(), "finished": self.ended_by is not None,
                 "scaler": self.scaler.state_dict() if self.scaler.is_enabled() else {},
                 "rng": rng_state(), "history": self.history}
 
-    def save(self, path: Path) -> None:
-        """Checkpoint the run; refuses (TrainingDiverged) weights that are not finite or give non-finite
-        fields, so that `last.pt` always holds the last good state. Rank 0 alone writes; the others return."""
+    @property
+    def ended_by(self) -> str | None:
+        """What ended the scene network's training (None: its budget is not spent)."""
+        return self.plan.ended_by(self.epoch, self.step, self.train_seconds)
+
+    def save(self, path: Path | None = None) -> None:
+        """Checkpoint the run: `last.pt` (or `path`) to resume from, holding the zoom network's entry when
+        there is one, and `model.pt` beside it, the weights prediction needs. Refuses (TrainingDiverged)
+        weights that are not finite or give non-finite fields, so that both always hold the last good
+        state. Rank 0 alone writes; the others return."""
         if not self.dist.is_main:
             return
         self._check_healthy()
-        save_checkpoint(path, self.net, self.config, ema_state=self.ema.state if self.ema else None,
-                        train_state=self.train_state(), epoch=self.epoch, step=self.step)
+        path = self.out / "last.pt" if path is None else Path(path)
+        ema = self.ema.state if self.ema else None
+        save_checkpoint(path, self.net, self.config, ema_state=ema, train_state=self.train_state(),
+                        hand_zoom=self.zoom_entry, epoch=self.epoch, step=self.step)
+        if path.name == "last.pt":
+            save_weights(path.with_name("model.pt"), self.net, self.config, ema_state=ema, hand_zoom=self.zoom_entry,
+                         epoch=self.epoch, step=self.step)
         self.saved_step = self.step
 
     def _diverged(self, what: str) -> TrainingDiverged:
@@ -254,7 +283,7 @@ class Trainer:
         self.net.eval()
         try:
             with torch.no_grad():
-                _, parts = composite_loss(self.net(x), tg, self.net.config.head, cfg.loss_config(self.config))
+                _, parts = composite_loss(self.net(x), tg, self.net.config.head, self.recipe.loss)
         finally:
             self.net.train(was_training)
         if not math.isfinite(parts["total"]):
@@ -276,6 +305,7 @@ class Trainer:
         self.train_seconds = float(ts["train_seconds"])
         self.history = list(ts.get("history", []))
         self._rng_to_restore = ts["rng"]  # global generators: set when the run continues, not here
+        self.zoom_entry = data.get("hand_zoom")
         self.saved_step = self.step
         LOG.info("resumed from %s at epoch %d step %d", path, self.epoch, self.step)
 
@@ -288,51 +318,37 @@ class Trainer:
         """The epoch as logs and bars count it, from 1: the one in progress, else the last one finished."""
         return self.epoch + (1 if self.epoch_step else 0)
 
-    def _log_train(self, loss: Mapping[str, float]) -> None:
-        """A `train` record: the mean loss parts of the steps since the previous one."""
+    def _log_train(self, loss: Mapping[str, float], lr: float) -> None:
+        """A `train` record: the mean loss parts of the steps since the previous one, and `lr`, the
+        learning rate of its last step."""
         self._log({"type": "train", "epoch": self.epoch_number, "step": self.step, "images_seen": self.images_seen,
-                   "train_seconds": round(self.train_seconds, 2), "loss": dict(loss)})
+                   "train_seconds": round(self.train_seconds, 2), "lr": lr, "loss": dict(loss)})
 
     # ---- loop ------------------------------------------------------------
-    @property
-    def max_minutes(self) -> float | None:
-        """The scene network's time budget: `train.max_minutes`, less the hand zoom network's share
-        when the recipe trains one (`pifhands.training.zoom`)."""
-        mm = self.config["train"].get("max_minutes")
-        return zoom_plan(self.config).scene_minutes(float(mm)) if mm else None
-
-    def _progress(self) -> float:
-        p = self.step / max(1, self.total_steps)
-        mm = self.max_minutes
-        if self.optim_cfg.get("schedule_clock") == "time" and mm:
-            p = max(p, self.train_seconds / (60.0 * float(mm)))
-        return p
-
     def _set_lr(self) -> float:
-        lr = float(self.optim_cfg["lr"]) * lr_factor(self.step, self._progress(), self.optim_cfg)
+        """The learning rate of the next step: the schedule at the plan's progress (`RunPlan.progress`)."""
+        progress = self.plan.progress(self.step, self.train_seconds)
+        lr = float(self.optim_cfg.lr) * lr_factor(self.step, progress, self.optim_cfg)
         for g in self.optimizer.param_groups:
             g["lr"] = lr
         return lr
 
     def _loader(self) -> DataLoader:
-        t = self.config["train"]
+        t = self.recipe.train
         start = self.epoch_step * self.batch_size
         fused = self._weighted_sampler
         sampler = (fused(self.seed, self.epoch, start) if fused is not None
                    else EpochSampler(len(self.train_records), self.seed, self.epoch, start))
         if self.dist.is_distributed:  # every process draws the same order and takes its slice of each batch
             sampler = ShardSampler(sampler, self.dist.rank, self.dist.world_size, self.process_batch)
-        workers = int(t.get("workers", 0))
-        pin = bool(t.get("pin_memory", True)) and self.device.type == "cuda"
+        workers = int(t.workers)
+        pin = bool(t.pin_memory) and self.device.type == "cuda"
         return DataLoader(self.dataset, batch_size=self.process_batch, sampler=sampler, num_workers=workers,
                           collate_fn=collate, drop_last=True, persistent_workers=False,
                           prefetch_factor=4 if workers else None, pin_memory=pin)
 
     def _out_of_budget(self) -> bool:
-        t = self.config["train"]
-        if self.max_minutes and self.train_seconds >= 60.0 * self.max_minutes:
-            return True
-        return bool(t.get("max_steps")) and self.step >= int(t["max_steps"])
+        return self.plan.out_of_budget(self.step, self.train_seconds)
 
     def train_step(self, images: torch.Tensor, targets: Mapping[str, torch.Tensor]) -> dict[str, float]:
         """One optimiser step on a batch; returns the named loss parts, `lr` and (when clipping) `grad_norm`."""
@@ -344,7 +360,7 @@ class Trainer:
         tg = {k: v.to(self.device, non_blocking=True) for k, v in targets.items()}
         with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.use_amp):
             raw = self.model(x)
-        total, parts = composite_loss(raw, tg, self.net.config.head, cfg.loss_config(self.config))
+        total, parts = composite_loss(raw, tg, self.net.config.head, self.recipe.loss)
         if self.dist.is_distributed:  # the global batch's loss parts, the same on every process
             parts = dict(zip(parts, all_mean(self.dist, list(parts.values()))))
         if not math.isfinite(parts["total"]):
@@ -362,7 +378,7 @@ class Trainer:
 
     def _clip_gradients(self, parts: dict[str, float]) -> None:
         """Clip the gradient norm to `optim.clip_grad_norm` (if set), recording the norm before clipping."""
-        clip = float(self.optim_cfg.get("clip_grad_norm") or 0)
+        clip = float(self.optim_cfg.clip_grad_norm or 0)
         if clip <= 0:
             return
         self.scaler.unscale_(self.optimizer)
@@ -372,11 +388,14 @@ class Trainer:
             raise self._diverged(f"gradient norm became {parts['grad_norm']}")
 
     def run(self) -> dict[str, Any]:
-        """Train until `train.epochs`, `train.max_minutes` or `train.max_steps`; returns the last validation."""
+        """Train until `train.epochs`, `train.max_minutes` or `train.max_steps` (the plan's budget); returns
+        the last validation. A run whose budget is spent (a resumed finished run) does nothing and writes nothing."""
+        if self.ended_by is not None:
+            return {}
         if self._rng_to_restore is not None:  # a resumed run continues the process state it saved
             set_rng_state(self._rng_to_restore)
             self._rng_to_restore = None
-        epochs = int(self.config["train"]["epochs"])
+        epochs = int(self.recipe.train.epochs)
         last_val: dict[str, Any] = {}
         stopped = False
         while self.epoch < epochs and not stopped:
@@ -384,7 +403,7 @@ class Trainer:
             self._close_epoch(stopped)
             if self._validation_due(stopped) and self.dist.is_main:
                 last_val = self.validate()
-                self.save(self.out / "last.pt")
+                self.save()
             barrier(self.dist)  # the next epoch's clock starts on every process after rank 0's validation
         self.write_plots()
         barrier(self.dist)  # rank 0's last checkpoint is written when every process returns
@@ -394,10 +413,10 @@ class Trainer:
         """The steps of the current epoch from `epoch_step` on, logged and checkpointed; True if the budget ran out."""
         from tqdm import tqdm
 
-        t = self.config["train"]
-        log_every = max(1, int(t.get("log_every", 10)))
-        ckpt_every = int(t.get("checkpoint_every", 0) or 0)
-        epochs = int(t["epochs"])
+        t = self.recipe.train
+        log_every = max(1, int(t.log_every))
+        ckpt_every = int(t.checkpoint_every or 0)
+        epochs = int(t.epochs)
         bar = tqdm(total=self.steps_per_epoch, initial=self.epoch_step, desc=f"epoch {self.epoch + 1}/{epochs}",
                    unit="step", disable=not self.progress, leave=False, dynamic_ncols=True)
         steps_before, seconds_before = self.step, self.train_seconds
@@ -418,9 +437,9 @@ class Trainer:
                                 f"{self.eta_text(self.step - steps_before, self.train_seconds - seconds_before)}",
                                 refresh=False)
             if self.step % log_every == 0:
-                self._log_train(window.take_mean())
+                self._log_train(window.take_mean(), parts["lr"])
             if ckpt_every and self.step % ckpt_every == 0:
-                self.save(self.out / "last.pt")
+                self.save()
                 barrier(self.dist)
                 t_last = time.perf_counter()  # checkpoint writing is not training time
             if self._out_of_budget():
@@ -428,34 +447,25 @@ class Trainer:
                 break
         bar.close()
         if window:  # the tail of the epoch that did not fill a logging window
-            self._log_train(window.take_mean())
+            self._log_train(window.take_mean(), parts["lr"])
         return stopped
 
     def eta_text(self, steps: int, seconds: float) -> str:
-        """The run's remaining time at the pace of `steps` in `seconds`, bounded by `train.max_minutes`."""
-        t = self.config["train"]
+        """The run's remaining time at the pace of `steps` in `seconds`, bounded by the scene network's time budget."""
         left_steps = self.total_steps - self.step
-        if t.get("max_steps"):
-            left_steps = min(left_steps, int(t["max_steps"]) - self.step)
         left = max(0, left_steps) * seconds / max(1, steps)
         text = ""
-        if self.max_minutes:
-            budget = 60.0 * self.max_minutes
+        if self.plan.scene_minutes:
+            budget = 60.0 * self.plan.scene_minutes
             left = min(left, max(0.0, budget - self.train_seconds))
             text = f" (budget {self.train_seconds / 60:.1f}/{budget / 60:.1f} min)"
         return f"run ends in {int(left // 60)}:{int(left % 60):02d}{text}"
 
     def summary(self) -> list[tuple[str, Any]]:
         """Rows of the end-of-run table: length, stop reason, best and last validation."""
-        t = self.config["train"]
-        if self.epoch >= int(t["epochs"]):
-            reason = f"all {t['epochs']} epochs"
-        elif self.max_minutes and self.train_seconds >= 60.0 * self.max_minutes:
-            reason = f"time budget ({self.max_minutes:g} min)"
-        else:
-            reason = "step budget" if t.get("max_steps") else "stopped"
+        reason = self.ended_by or "stopped"
         rows: list[tuple[str, Any]] = [
-            ("epochs", f"{self.epoch_number}/{t['epochs']}"), ("steps", self.step), ("images seen", self.images_seen),
+            ("epochs", f"{self.epoch_number}/{self.plan.epochs}"), ("steps", self.step), ("images seen", self.images_seen),
             ("training minutes", f"{self.train_seconds / 60.0:.2f}"), ("ended by", reason)]
         scored = [h for h in self.history if isinstance(h.get("AP"), (int, float))]
         if scored:
@@ -465,25 +475,29 @@ class Trainer:
         losses = [h["val_loss"] for h in self.history if isinstance(h.get("val_loss"), (int, float))]
         if losses:
             rows.append(("last val loss", round(losses[-1], 4)))
-        rows.append(("checkpoint", str(self.out / "last.pt")))
+        rows.append(("checkpoint", f"{self.out / 'last.pt'} (to resume), {self.out / 'model.pt'} (to predict)"))
         return rows
 
     def _close_epoch(self, stopped: bool) -> None:
-        """Count a finished epoch and checkpoint (`last.pt`; `epoch<N>.pt` unless the budget stopped it)."""
+        """Count a finished epoch and checkpoint (`last.pt`, `model.pt`; with `train.keep_epochs` N, also
+        `epoch<N>.pt` unless the budget stopped the epoch, keeping the newest N)."""
         if not stopped or self.epoch_step >= self.steps_per_epoch:
             self.epoch += 1
             self.epoch_step = 0
-        self.save(self.out / "last.pt")
-        if not stopped:
+        self.save()
+        keep = int(self.recipe.train.keep_epochs or 0)
+        if not stopped and keep > 0 and self.dist.is_main:
             self.save(self.out / f"epoch{self.epoch:03d}.pt")
+            for old in epoch_files(self.out)[:-keep]:
+                old.unlink(missing_ok=True)
 
     def _validation_due(self, stopped: bool) -> bool:
         """Validate every `train.val_every` epochs, after the last one and when the budget stops the run."""
         if not (self.val_records or self.validate_fn):
             return False
-        t = self.config["train"]
-        every = max(1, int(t.get("val_every", 1)))
-        return stopped or self.epoch % every == 0 or self.epoch >= int(t["epochs"])
+        t = self.recipe.train
+        every = max(1, int(t.val_every))
+        return stopped or self.epoch % every == 0 or self.epoch >= int(t.epochs)
 
     # ---- validation ------------------------------------------------------
     def eval_network(self) -> PoseNetwork:
@@ -515,12 +529,12 @@ class Trainer:
         """Loss terms and OKS AP/AR of `net` on the first `train.val_images` validation records."""
         from pifhands.evaluation.networks import Predictor, evaluate_predictor
 
-        n = int(self.config["train"].get("val_images", 50) or len(self.val_records))
+        n = int(self.recipe.train.val_images or len(self.val_records))
         recs = self.val_records[:n]
         losses = self._validation_losses(net, recs)
         stats: dict[str, Any] = {"val_loss": losses.get("total", float("nan")), "val_losses": losses}
         predictor = Predictor(net, recipe=self.config,  # thresholds as for the run's checkpoint
-                              scale=float(self.config["augment"]["base_scale"]), device=str(self.device))
+                              scale=float(self.recipe.augment.base_scale), device=str(self.device))
         try:
             stats.update(evaluate_predictor(predictor, ((load_rgb(r), s) for r, s in recs)))
         except ValueError as exc:  # no ground truth to score against
@@ -529,14 +543,14 @@ class Trainer:
 
     def _validation_losses(self, net: PoseNetwork, records: Sequence) -> dict[str, float]:
         """Mean loss parts over the records, each at the evaluation scale (no augmentation)."""
-        ds = PoseDataset(records, cfg.augment_config(self.config), cfg.field_config(self.config), train=False)
+        ds = PoseDataset(records, self.recipe.augment, self.recipe.fields, train=False)
         losses: dict[str, float] = {}
         with torch.no_grad():
             for i in range(len(ds)):
                 img, tg, _ = ds[i]
                 raw = net(to_float(img[None].to(self.device)))
                 _, parts = composite_loss(raw, {k: v[None].to(self.device) for k, v in tg.items()},
-                                          net.config.head, cfg.loss_config(self.config))
+                                          net.config.head, self.recipe.loss)
                 for k, v in parts.items():
                     losses[k] = losses.get(k, 0.0) + v / len(ds)
         return losses
