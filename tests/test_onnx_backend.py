@@ -13,8 +13,8 @@ pytest.importorskip("onnxruntime")
 
 from pifhands.cli.main import main  # noqa: E402
 from pifhands.errors import UserError  # noqa: E402
-from pifhands.inference.backends import OnnxRuntimeBackend, TorchBackend  # noqa: E402
-from pifhands.inference.export import export_onnx, field_differences, onnx_metadata, read_metadata  # noqa: E402
+from pifhands.inference.backends import OnnxRuntimeBackend, TorchBackend, field_differences  # noqa: E402
+from pifhands.inference.export import export_onnx, onnx_metadata, read_metadata  # noqa: E402
 from pifhands.inference.predictor import Predictor  # noqa: E402
 from pifhands.network.checkpoint import save_checkpoint  # noqa: E402
 from pifhands.network.model import create_network  # noqa: E402

@@ -75,6 +75,7 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
 
 #: ONNX metadata written before `json_keys`: how to read its strings back (other keys stay strings)
 _LEGACY_ONNX_TYPES: dict[str, Any] = {"keypoint_model_data": json.loads, "network": json.loads, "decoder": json.loads,
+                                      "recipe_decoder": json.loads,
                                       "n_keypoints": int, "n_bones": int, "stride": int, "opset": int,
                                       "base_scale": float}
 

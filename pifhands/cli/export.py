@@ -31,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pifhands.inference.export import OPSET, export_onnx, field_differences, onnx_metadata
+    from pifhands.inference.backends import field_differences
+    from pifhands.inference.export import OPSET, export_onnx, onnx_metadata
     from pifhands.inference.thresholds import checkpoint_recipe
     from pifhands.network.checkpoint import load_network, read_checkpoint
 

@@ -12,24 +12,25 @@ PyTorch and no preprocessing code beyond resizing and padding:
 
 The model's ``metadata_props`` describe it (`onnx_metadata`): the keypoint model (name and full
 skeleton as JSON), the network config, stride, opset, channel names, the decoder settings of the
-checkpoint's recipe and the pifhands version.
+checkpoint's recipe and the pifhands version. They are an `onnx` artefact's envelope and meta
+(`pifhands._util.artefact.artefact_props`); `read_onnx_artefact` reads them back as an `Artefact`
+whose meta has the values `onnx_metadata` gave (dicts, numbers, strings).
 
     >>> data = export_onnx(net, "model.onnx")                               # doctest: +SKIP
-    >>> field_differences(net, data, [(1, 129, 193)])                    # doctest: +SKIP
+    >>> read_onnx_artefact(data).meta["stride"]                            # doctest: +SKIP
+    8
 """
 from __future__ import annotations
 
 import io
-import json
 import warnings
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
-import numpy as np
 import torch
 from torch import nn
 
-from pifhands import __version__
+from pifhands._util.artefact import KINDS, Artefact, artefact_props, read_artefact
 from pifhands._util.atomic import write_bytes_atomic
 from pifhands.errors import UserError
 from pifhands.fields.meta import CAF_CHANNELS, CIF_CHANNELS
@@ -40,8 +41,9 @@ OPSET = 17
 INPUT_NAME = "images_rgb_uint8"
 CIF_NAME = "cif_decoded"
 CAF_NAME = "caf_decoded"
-FORMAT = "pifhands-onnx"
-FORMAT_VERSION = 1
+KIND = "onnx"
+FORMAT = "pifhands-" + KIND
+FORMAT_VERSION = KINDS[KIND].version
 
 
 class FieldsModule(nn.Module):
@@ -66,8 +68,8 @@ def _require(module: str) -> Any:
 
 
 def onnx_metadata(net: nn.Module, recipe: Mapping[str, Any] | None = None, opset: int = OPSET,
-                  source: str = "", decoder: Mapping[str, Any] | None = None) -> dict[str, str]:
-    """The key/value strings stored in the exported model's `metadata_props`.
+                  source: str = "", decoder: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The meta of the exported model (plain data), stored in its `metadata_props` (`export_onnx`).
 
     `decoder`: the settings to decode with; None: those the checkpoint's roads use, the stored
     recipe's for the dataset it was trained on (`thresholds.stored_decoder_config`). The recipe's
@@ -77,23 +79,25 @@ def onnx_metadata(net: nn.Module, recipe: Mapping[str, Any] | None = None, opset
     km = net.keypoint_model
     recipe = dict(recipe or {})
     return {
-        "format": FORMAT, "format_version": str(FORMAT_VERSION), "pifhands_version": __version__,
-        "keypoint_model": km.name, "keypoint_model_data": json.dumps(km.to_dict()),
-        "n_keypoints": str(km.n_keypoints), "n_bones": str(km.n_bones),
-        "network": json.dumps(net.config.to_dict()), "stride": str(net.stride), "opset": str(opset),
+        "keypoint_model": km.name, "keypoint_model_data": km.to_dict(),
+        "n_keypoints": km.n_keypoints, "n_bones": km.n_bones,
+        "network": net.config.to_dict(), "stride": int(net.stride), "opset": int(opset),
         "input": f"{INPUT_NAME}: (N, H, W, 3) uint8 RGB, H = W = k * stride + 1 padded with gray",
         "cif_channels": ",".join(CIF_CHANNELS), "caf_channels": ",".join(CAF_CHANNELS),
-        "decoder": json.dumps(dict(decoder) if decoder is not None else stored_decoder_config(recipe).to_dict()),
+        "decoder": dict(decoder) if decoder is not None else stored_decoder_config(recipe).to_dict(),
         "decoder_dataset": training_dataset(recipe) or "",
-        "recipe_decoder": json.dumps(dict(recipe.get("decoder") or {})),
-        "base_scale": str(float((recipe.get("augment") or {}).get("base_scale", 1.0))),
+        "recipe_decoder": dict(recipe.get("decoder") or {}),
+        "base_scale": float((recipe.get("augment") or {}).get("base_scale", 1.0)),
         "source_checkpoint": Path(source).name if source else "",
     }
 
 
 def export_onnx(net: nn.Module, path: str | Path | None = None, opset: int = OPSET,
-                metadata: Mapping[str, str] | None = None, example_side: int = 129) -> bytes:
-    """The ONNX model of `net` (dynamic batch, height and width) as bytes; written atomically to `path` if given."""
+                metadata: Mapping[str, Any] | None = None, example_side: int = 129) -> bytes:
+    """The ONNX model of `net` (dynamic batch, height and width) as bytes; written atomically to `path` if given.
+
+    `metadata` (default `onnx_metadata(net)`) becomes the model's `metadata_props` with the artefact
+    envelope (`artefact_props`)."""
     onnx = _require("onnx")
     module = FieldsModule(net).eval()
     example = torch.full((1, example_side, example_side + 8 * 4, 3), 128, dtype=torch.uint8)
@@ -110,9 +114,9 @@ def export_onnx(net: nn.Module, path: str | Path | None = None, opset: int = OPS
                               do_constant_folding=True)
     model = onnx.load_from_string(buf.getvalue())
     meta = dict(metadata if metadata is not None else onnx_metadata(net, opset=opset))
-    meta["opset"] = str(opset)
+    meta["opset"] = int(opset)
     del model.metadata_props[:]
-    for key, value in meta.items():
+    for key, value in artefact_props(KIND, meta).items():
         entry = model.metadata_props.add()
         entry.key, entry.value = str(key), str(value)
     model.doc_string = f"pifhands {meta.get('keypoint_model', '')} pose network: RGB uint8 images -> decoded CIF/CAF"
@@ -127,30 +131,14 @@ def export_onnx(net: nn.Module, path: str | Path | None = None, opset: int = OPS
     return data
 
 
+def read_onnx_artefact(model: str | Path | bytes) -> Artefact:
+    """The envelope and meta of an exported model (a file or its bytes), older exports included."""
+    return read_artefact(model, KIND)
+
+
 def read_metadata(model: str | Path | bytes) -> dict[str, str]:
-    """The `metadata_props` of an exported model (a file or its bytes)."""
+    """The raw `metadata_props` strings of an exported model (a file or its bytes)."""
     onnx = _require("onnx")
     proto = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(str(model))
     return {p.key: p.value for p in proto.metadata_props}
 
-
-def field_differences(net: nn.Module, model: str | Path | bytes, shapes: Sequence[tuple[int, int, int]],
-                      seed: int = 0) -> tuple[float, float]:
-    """The largest absolute difference between PyTorch's and ONNX Runtime's decoded fields on random
-    images of the (N, H, W) `shapes`, and the largest difference relative to max(1, |value|)
-    (positions are pixels: one float32 step at x = 640 is 6e-5)."""
-    from pifhands.inference.backends import OnnxRuntimeBackend, TorchBackend
-
-    rng = np.random.default_rng(seed)
-    torch_backend = TorchBackend(net)
-    ort_backend = OnnxRuntimeBackend(model)
-    absolute = relative = 0.0
-    for n, h, w in shapes:
-        pixels = rng.integers(0, 256, size=(n, h, w, 3), dtype=np.uint8)
-        for a, b in zip(torch_backend(pixels), ort_backend(pixels)):
-            if a.shape != b.shape:
-                raise AssertionError(f"ONNX output shape {b.shape} differs from PyTorch's {a.shape} at {(n, h, w)}")
-            d = np.abs(a.astype(np.float64) - b)
-            absolute = max(absolute, float(d.max()))
-            relative = max(relative, float((d / np.maximum(1.0, np.abs(a))).max()))
-    return absolute, relative
