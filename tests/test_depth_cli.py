@@ -160,6 +160,7 @@ def test_lift_cli_reads_coco_visibility_and_a_lifter_prior(tmp_path, capsys):
 def test_predict_with_depth_and_lifter_lifts_by_depth_with_the_lifter_as_prior(tmp_path):
     import argparse
 
+    from pifhands.annotations.prediction import ImageRecord
     from pifhands.cli.predict import _depth_lifting, _learned_lifting
     from pifhands.lifter.checkpoint import LifterBundle, save_lifter
     from pifhands.lifter.graph import adjacency, normalised_adjacency
@@ -175,9 +176,11 @@ def test_predict_with_depth_and_lifter_lifts_by_depth_with_the_lifter_as_prior(t
     image = tmp_path / "img1.jpg"
     lift = _learned_lifting(args, _depth_lifting(args, [image]))
     entry = json.loads(pred.read_text())[0]
-    record = {"image": str(image), "file_name": "img1.jpg", "model": "hand", "annotations": [entry]}
-    out = lift(record)["annotations"][0]
+    record = ImageRecord.from_json({"image": str(image), "file_name": "img1.jpg", "model": "hand",
+                                    "annotations": [entry]})
+    out = lift(record).to_json()["annotations"][0]
+    assert out["keypoints_3d_frame"] == "camera_mm"
     assert out["keypoints_3d_status"][:20] == ["measured"] * 20  # depth lifting, not the lifter's own 3D
-    assert "keypoints_3d_source" not in out
+    assert out["keypoints_3d_source"] == "depth"
     z = np.array(out["keypoints_3d"][2:60:3])
     assert np.allclose(z, 700.0 + np.asarray(get_model("hand").surface_offset_mm[:20]))

@@ -50,10 +50,16 @@ def test_predict_video_writes_one_line_per_frame(inputs, tmp_path):
     assert [r["frame"] for r in records] == list(range(FRAMES))
     np.testing.assert_allclose([r["timestamp"] for r in records], np.arange(FRAMES) / FPS, atol=1e-3)
     assert all(r["width"] == 320 and r["height"] == 240 and r["model"] == "hand" for r in records)
-    found = [i for r in records for i in r["instances"]]
+    found = [i for r in records for i in r["annotations"]]
     assert found and all(isinstance(i["track_id"], int) and len(i["keypoints"]) == 63 for i in found)
     # within a frame, ids are distinct
-    assert all(len({i["track_id"] for i in r["instances"]}) == len(r["instances"]) for r in records)
+    assert all(len({i["track_id"] for i in r["annotations"]}) == len(r["annotations"]) for r in records)
+    # the lines read back as prediction records
+    from pifhands.annotations.prediction import read_prediction_file
+
+    back = read_prediction_file(out / "clip.jsonl")
+    assert back.layout == "lines" and [r.frame for r in back.records] == list(range(FRAMES))
+    assert [d.track_id for r in back.records for d in r.detections] == [i["track_id"] for i in found]
     video = cv2.VideoCapture(str(tmp_path / "annotated.avi"))
     n = 0
     while video.read()[0]:
@@ -71,3 +77,14 @@ def test_video_errors(inputs, tmp_path, capsys):
     assert main(["predict", str(inputs / "clip.mp4"), "--checkpoint", ck, "--video-output",
                  str(tmp_path / "x.gif"), "-o", str(tmp_path)]) == 2
     assert "--video-output" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flags", [["--depth", "x"], ["--lifter", "l.pt"], ["--image-output"], ["--batch-size", "4"],
+                                   ["--intrinsics", "cam.json", "--depth-window", "2"]])
+def test_video_refuses_the_flags_it_cannot_honour(inputs, tmp_path, capsys, flags):
+    out = tmp_path / "out"
+    rc = main(["predict", str(inputs / "clip.mp4"), "--checkpoint", str(inputs / "model.pt"), "-o", str(out),
+               "--no-progress", *flags])
+    err = capsys.readouterr().err
+    assert rc == 2 and "cannot honour" in err and flags[0] in err
+    assert not out.exists()  # refused before anything was written

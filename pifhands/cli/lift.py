@@ -1,4 +1,5 @@
-"""`pifhands lift PREDICTIONS --depth DEPTH --intrinsics cam.json -o OUT.json`: 3D joints from saved 2D predictions."""
+"""`pifhands lift PREDICTIONS --depth DEPTH --intrinsics cam.json -o OUT`: 3D joints from saved 2D predictions
+(a file to a file, a folder to a folder)."""
 from __future__ import annotations
 
 import argparse
@@ -7,17 +8,21 @@ from pifhands.depth.config import STATISTICS, LiftConfig
 from pifhands.errors import UserError
 
 HELP = "lift saved 2D predictions to 3D with depth maps"
-DESCRIPTION = ("Read a COCO-results-style predictions JSON (a list of entries with keypoints, score and file_name "
-               "or image_id; or a `pifhands predict` record), read each entry's depth map (the file with the "
-               "image's name in DEPTH, or DEPTH itself when it is one file: 16-bit PNG in mm unless the intrinsics "
-               "give depth_scale_mm; 0 = no reading) and write the same entries with keypoints_3d (x, y, z in mm, "
-               "camera frame) and keypoints_3d_status (measured, filled, rejected, occluded, missing). See docs/3d.md.")
+DESCRIPTION = ("Read predictions (a `pifhands predict` folder or record, or a COCO-results-style list of entries "
+               "with keypoints, score and file_name or image_id), find each image's depth map (in a DEPTH folder: "
+               "the file with the image's name, else the one with its stem and .png or .npy; or DEPTH itself when "
+               "it is one file and the predictions hold one image; 16-bit PNG in mm unless the intrinsics give "
+               "depth_scale_mm; 0 = no reading) and write the same records with keypoints_3d (x, y, z in mm, "
+               "keypoints_3d_frame camera_mm) and keypoints_3d_status (measured, filled, rejected, occluded, "
+               "missing). A predictions folder is written to the folder -o under the same file names; nothing is "
+               "written when any input is bad, and no output replaces an input. See docs/3d.md.")
 
 
 def add_lift_arguments(p: argparse.ArgumentParser, required: bool) -> None:
     """--depth, --intrinsics and the lifting knobs (shared with `pifhands predict`)."""
     p.add_argument("--depth", required=required, metavar="DEPTH",
-                   help="folder of depth maps named like the images (or one depth map)")
+                   help="folder of depth maps named like the images (matched by file stem), or one depth map "
+                        "(predictions of one image)")
     p.add_argument("--intrinsics", required=required, metavar="JSON",
                    help="camera intrinsics: a JSON object with fx, fy, cx, cy, optional distortion (OpenCV order) "
                         "and depth_scale_mm")
@@ -58,8 +63,9 @@ def lift_config_from_args(args: argparse.Namespace) -> LiftConfig:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("lift", help=HELP, description=DESCRIPTION)
-    p.add_argument("predictions", help="predictions JSON file")
-    p.add_argument("-o", "--out", required=True, help="output JSON file (never the predictions file)")
+    p.add_argument("predictions", help="predictions: a JSON file, or a folder of them (pifhands predict -o)")
+    p.add_argument("-o", "--out", required=True,
+                   help="output JSON file, or folder for a predictions folder (never one of the inputs)")
     p.add_argument("--model", help="keypoint model of entries that do not name one (default: by keypoint count)")
     add_lift_arguments(p, required=True)
     p.add_argument("--lifter", metavar="L",
@@ -80,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
     intr = read_intrinsics(args.intrinsics)
     config = lift_config_from_args(args)
     prior = lifter_prior(args.lifter, args.hand_length_mm)
-    counts = lift_file(args.predictions, args.depth, intr, args.out, config, args.model, prior, args.visibility)
+    counts = lift_file(args.predictions, args.depth, intr, args.out, config, args.model, prior, args.visibility,
+                       other_inputs=[args.intrinsics])
     total = sum(counts.values())
     parts = ", ".join(f"{k} {v} ({100 * v / max(total, 1):.1f} %)" for k, v in counts.most_common())
     print(f"lifted {total} keypoints: {parts or 'none'}")

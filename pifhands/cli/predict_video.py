@@ -18,6 +18,30 @@ def add_video_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-frames", type=positive_int, default=None, help="stop after this many frames")
 
 
+def _unhonoured_flags(args: argparse.Namespace) -> list[str]:
+    """The predict flags given that the video path cannot honour (each compared with its default)."""
+    from pifhands.depth.config import LiftConfig
+
+    defaults = (("depth", "--depth", None), ("intrinsics", "--intrinsics", None),
+                ("depth_statistic", "--depth-statistic", LiftConfig.statistic),
+                ("depth_window", "--depth-window", LiftConfig.window),
+                ("no_surface_correction", "--no-surface-correction", False),
+                ("surface_fit", "--surface-fit", "sphere"), ("prior_front_mm", "--prior-front-mm", LiftConfig.prior_front_mm),
+                ("lifter", "--lifter", None), ("lifter_side", "--lifter-side", "right"),
+                ("hand_length_mm", "--hand-length-mm", None), ("image_output", "--image-output", None),
+                ("batch_size", "--batch-size", 1))
+    return [flag for dest, flag, default in defaults if hasattr(args, dest) and getattr(args, dest) != default]
+
+
+def refuse_unhonoured_flags(args: argparse.Namespace) -> None:
+    """A UserError naming the predict flags a video run would ignore (3D lifting, overlays, batches)."""
+    flags = _unhonoured_flags(args)
+    if flags:
+        raise UserError(f"a video is predicted frame by frame into JSON lines (and --video-output); it cannot "
+                        f"honour {', '.join(flags)}: leave {'it' if len(flags) == 1 else 'them'} out, or predict "
+                        "the frames as image files")
+
+
 def is_video_request(args: argparse.Namespace) -> bool:
     """Whether the command names a camera or a video file."""
     from pifhands.video.frames import VIDEO_SUFFIXES
@@ -37,6 +61,7 @@ def run_video(args: argparse.Namespace) -> int:
         raise UserError("give either --camera or paths, not both")
     if args.camera is None and (len(args.paths) != 1 or Path(args.paths[0]).suffix.lower() not in VIDEO_SUFFIXES):
         raise UserError("give one video at a time (images and videos are predicted by separate runs)")
+    refuse_unhonoured_flags(args)
     device = resolve_device(args.device)
     source = FrameSource(args.camera if args.camera is not None else args.paths[0], args.max_frames)
     name = f"camera{args.camera}" if args.camera is not None else Path(args.paths[0]).stem

@@ -1,15 +1,17 @@
-"""Lifting saved predictions: COCO-results-style JSON in, the same entries with 3D fields out.
+"""Lifting saved predictions: prediction records (`annotations.prediction`) in, the same records with
+camera-frame 3D joints out.
 
-An entry is a JSON object with `keypoints` (x, y, score for each keypoint), `score`, and
-`file_name` or `image_id`, optionally `model` (a `pifhands predict` record, an object with
-`annotations`, `file_name` and `model`, works too). Its depth map is the file of the same name in
-the depth folder, else the one with the same stem and a depth suffix (.png, .npy), else, for an
-entry with only an `image_id`, the one whose stem is that number; or the depth path itself when it
-is one file. Each entry gains `keypoints_3d` (x, y, z in mm per keypoint, camera frame; null where
-unknown) and `keypoints_3d_status` (one of `lifting.STATUSES` per keypoint).
+A detection's depth map is, in a folder of depth maps, the file with the image's name, else the one
+with the image's stem (`annotations.prediction.image_key`) and a depth suffix (.png, .npy), else,
+for a detection with only an `image_id`, the one whose stem is that number; or the depth path
+itself when it is one file (then the predictions may hold one image only). Each detection gains
+`keypoints_3d` (x, y, z in mm per keypoint; null where unknown) in the frame `camera_mm` and
+`keypoints_3d_status` (one of `lifting.STATUSES` per keypoint). `lift_file` lifts a predictions
+file, or a folder of them into another folder, and never writes over an input.
 """
 from __future__ import annotations
 
+import json
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
@@ -17,8 +19,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from pifhands._util.atomic import write_json_atomic
-from pifhands._util.json_file import read_json
+from pifhands._util.atomic import write_text_atomic
+from pifhands.annotations.prediction import (CAMERA_MM, DetectionRecord, ImageRecord, PredictionFile, image_key,
+                                             parse_predictions, prediction_paths, read_prediction_file)
 from pifhands.annotations.sample import Annotation
 from pifhands.depth.camera import Intrinsics
 from pifhands.depth.config import LiftConfig
@@ -28,70 +31,48 @@ from pifhands.errors import UserError
 from pifhands.skeletons import KeypointModel, get_model, list_models
 
 
-def model_for(entry: dict, model: str | None, n_values: int, where: str) -> KeypointModel:
-    """The entry's keypoint model: its own `model`, else `model`, else the one built-in model with that many keypoints."""
-    name = entry.get("model") or model
+def model_for(name: str | None, model: str | None, n_keypoints: int, where: str) -> KeypointModel:
+    """A detection's keypoint model: its own `name`, else `model`, else the one built-in model with that many
+    keypoints."""
+    name = name or model
     if name:
         return get_model(name)
-    fits = [m for m in list_models() if 3 * get_model(m).n_keypoints == n_values]
+    fits = [m for m in list_models() if get_model(m).n_keypoints == n_keypoints]
     if len(fits) != 1:
-        raise UserError(f"{where}: cannot tell the keypoint model of an entry with {n_values // 3} keypoints "
+        raise UserError(f"{where}: cannot tell the keypoint model of an entry with {n_keypoints} keypoints "
                         f"({'several fit' if fits else 'no built-in model has that many'}); name it with --model")
     return get_model(fits[0])
 
 
-def depth_file_for(entry: dict, depth: Path) -> Path:
-    """The depth map of an entry (see the module doc); a UserError names what was looked for."""
+def depth_file_for(name: str | None, depth: Path, image_id: int | None = None) -> Path:
+    """The depth map of the image `name` (else of image `image_id`), see the module doc; a UserError names what
+    was looked for."""
+    depth = Path(depth)
     if depth.is_file():
         return depth
     if not depth.is_dir():
         raise UserError(f"depth {depth} is neither a depth map nor a folder of them")
-    name = entry.get("file_name")
-    tried = []
     if name:
         base = Path(str(name)).name
-        tried = [depth / base] + [depth / (Path(base).stem + s) for s in DEPTH_SUFFIXES]
-    elif entry.get("image_id") is not None:
-        try:
-            image_id = int(entry["image_id"])
-        except (TypeError, ValueError):
-            raise UserError(f"an entry's image_id is not a number: {entry['image_id']!r}") from None
+        tried = [depth / base] + [depth / (image_key(base) + s) for s in DEPTH_SUFFIXES]
+        for p in tried:
+            if p.is_file():
+                return p
+        raise UserError(f"no depth map for {name} in {depth} (looked for {', '.join(p.name for p in tried)})")
+    if image_id is not None:
         found = [p for p in sorted(depth.iterdir()) if p.suffix.lower() in DEPTH_SUFFIXES
-                 and p.stem.isdigit() and int(p.stem) == image_id]
+                 and p.stem.isdigit() and int(p.stem) == int(image_id)]
         if found:
             return found[0]
         raise UserError(f"no depth map for image_id {image_id} in {depth} (looked for a .png or .npy file "
                         "whose name is that number; give entries a file_name)")
-    else:
-        raise UserError("an entry has neither a file_name nor an image_id, so its depth map cannot be found")
-    for p in tried:
-        if p.is_file():
-            return p
-    raise UserError(f"no depth map for {name} in {depth} (looked for {', '.join(p.name for p in tried)})")
+    raise UserError("an entry has neither a file_name nor an image_id, so its depth map cannot be found")
 
 
-def _keypoints(entry: Any, where: str) -> np.ndarray:
-    raw = entry.get("keypoints") if isinstance(entry, dict) else None
-    if not isinstance(raw, list) or len(raw) % 3 or not raw:
-        raise UserError(f"{where}: an entry needs 'keypoints', a list of x, y, score triples; got "
-                        f"{type(raw).__name__ if not isinstance(raw, list) else f'{len(raw)} values'}")
-    try:
-        return np.array([np.nan if v is None else float(v) for v in raw], dtype=np.float64).reshape(-1, 3)
-    except (TypeError, ValueError):
-        raise UserError(f"{where}: an entry's keypoints hold a value that is not a number") from None
-
-
-def result_fields(result: LiftResult, i: int, decimals: int = 2) -> dict[str, Any]:
-    """The JSON fields of instance i of a lift: keypoints_3d (flat x, y, z; null unknown), keypoints_3d_status."""
-    pts = np.round(result.points[i], decimals).reshape(-1)
-    return {"keypoints_3d": [None if not np.isfinite(v) else float(v) for v in pts],
-            "keypoints_3d_status": [STATUSES[s] for s in result.status[i]]}
-
-
-def _bbox_areas(entries: Sequence[dict]) -> np.ndarray | None:
+def _bbox_areas(dets: Sequence[DetectionRecord]) -> np.ndarray | None:
     areas = []
-    for e in entries:
-        box = e.get("bbox")
+    for d in dets:
+        box = d.bbox
         if not (isinstance(box, list) and len(box) == 4 and all(isinstance(v, (int, float)) for v in box)):
             return None
         areas.append(max(float(box[2]) * float(box[3]), 1.0))
@@ -111,30 +92,32 @@ def _lift(kps: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics, model: Keypoi
                           prior=prior(model, kps) if prior is not None else None)
 
 
-def lift_entries(entries: Sequence[dict], depth_mm: np.ndarray, intr: Intrinsics, model: KeypointModel,
-                 config: LiftConfig = LiftConfig(), pixels: ValidPixels | None = None,
-                 where: str = "predictions", prior: PriorFn | None = None, visibility: bool = False) -> list[dict]:
-    """Entries of one image and one model, each a copy with the 3D fields added.
+def lift_detections(dets: Sequence[DetectionRecord], depth_mm: np.ndarray, intr: Intrinsics, model: KeypointModel,
+                    config: LiftConfig = LiftConfig(), pixels: ValidPixels | None = None,
+                    where: str = "predictions", prior: PriorFn | None = None,
+                    visibility: bool = False) -> list[DetectionRecord]:
+    """Detections of one image and one model, each a copy with camera-frame 3D joints and their statuses.
 
     `prior`: a shape source judging the readings (`lifting.PriorFn`, e.g. the learned lifter's
     `lifter.results.depth_prior`); `visibility`: the keypoints' third values are COCO visibility
     (0 none, 1 covered, 2 visible; ground truth), so covered joints are occluded, never read.
     """
-    if not entries:
+    if not dets:
         return []
-    kps = np.stack([_keypoints(e, where) for e in entries])
-    if kps.shape[1] != model.n_keypoints:
-        raise UserError(f"{where}: entries have {kps.shape[1]} keypoints but model {model.name} has "
+    if any(d.n_keypoints != model.n_keypoints for d in dets):
+        raise UserError(f"{where}: entries have {dets[0].n_keypoints} keypoints but model {model.name} has "
                         f"{model.n_keypoints}")
-    result = _lift(kps, depth_mm, intr, model, config, _bbox_areas(entries), pixels, prior, visibility)
-    return [{**e, **result_fields(result, i)} for i, e in enumerate(entries)]
+    kps = np.stack([d.keypoints for d in dets])
+    result = _lift(kps, depth_mm, intr, model, config, _bbox_areas(dets), pixels, prior, visibility)
+    return [d.with_3d(result.points[i], CAMERA_MM, "depth", [STATUSES[s] for s in result.status[i]])
+            for i, d in enumerate(dets)]
 
 
 def lift_annotations(annotations: Sequence[Annotation], depth_mm: np.ndarray, intr: Intrinsics,
                      config: LiftConfig = LiftConfig(), prior: PriorFn | None = None,
                      visibility: bool = False) -> list[Annotation]:
     """Copies of one image's annotations with `extra['keypoints_3d']` ((K, 3) mm lists, None unknown) and
-    `extra['keypoints_3d_status']`; instances of several models are lifted model by model (`prior` and
+    `extra['keypoints_3d_status']` (camera frame: `extra['keypoints_3d_frame']`); instances of several models are lifted model by model (`prior` and
     `visibility` as in `lift_entries`)."""
     out = list(annotations)
     pixels = ValidPixels(depth_mm)
@@ -147,89 +130,124 @@ def lift_annotations(annotations: Sequence[Annotation], depth_mm: np.ndarray, in
         areas = np.array([annotations[i].instance_area() for i in idx])
         result = _lift(kps, depth_mm, intr, km, config, areas, pixels, prior, visibility)
         for j, i in enumerate(idx):
-            fields = result_fields(result, j)
-            flat = fields["keypoints_3d"]
-            extra = {**annotations[i].extra, "keypoints_3d": [flat[3 * k:3 * k + 3] for k in range(km.n_keypoints)],
-                     "keypoints_3d_status": fields["keypoints_3d_status"]}
+            pts = np.round(result.points[j], 2)
+            extra = {**annotations[i].extra,
+                     "keypoints_3d": [[float(v) if np.isfinite(v) else None for v in p] for p in pts],
+                     "keypoints_3d_status": [STATUSES[st] for st in result.status[j]],
+                     "keypoints_3d_frame": CAMERA_MM, "keypoints_3d_source": "depth"}
             out[i] = replace(annotations[i], extra=extra)
     return out
 
 
-def is_predict_record(data: Any) -> bool:
-    """Whether a loaded JSON value is one `pifhands predict` record (an object holding `annotations`)."""
-    return isinstance(data, dict) and isinstance(data.get("annotations"), list)
-
-
-def record_entries(record: dict) -> list[dict]:
-    """A `pifhands predict` record's annotations as result entries: each keeps its own `file_name`, else
-    takes the record's (its `file_name`, else the name of its `image`)."""
-    name = record.get("file_name") or Path(str(record.get("image", ""))).name
-    return [{**e, "file_name": e.get("file_name") or name} for e in record["annotations"]]
-
-
-def lift_predictions(data: Any, depth: str | Path, intr: Intrinsics, config: LiftConfig = LiftConfig(),
-                     model: str | None = None, where: str = "predictions", prior: PriorFn | None = None,
-                     visibility: bool = False) -> Any:
-    """A predictions list (or one `pifhands predict` record) with the 3D fields added to every entry
-    (`prior` and `visibility` as in `lift_entries`).
+def lift_image_record(record: ImageRecord, depth: str | Path, intr: Intrinsics, config: LiftConfig = LiftConfig(),
+                      model: str | None = None, where: str = "predictions", prior: PriorFn | None = None,
+                      visibility: bool = False) -> ImageRecord:
+    """A copy of an image record (or of a COCO results list's records) with every detection lifted.
 
     Each depth map is read once, and its size checked against the record's image where the record
     states one; any problem raises a UserError before anything is returned.
     """
     depth = Path(depth)
-    if is_predict_record(data):
-        record = data
-        entries = record_entries(record)
-        lifted = lift_predictions(entries, depth, intr, config, model or record.get("model"), where, prior,
-                                  visibility)
-        for e, orig in zip(lifted, record["annotations"]):
-            if "file_name" not in orig:
-                e.pop("file_name", None)
-        size = (record.get("width"), record.get("height"))
-        if all(isinstance(v, int) for v in size) and record["annotations"]:
-            read_depth(depth_file_for(entries[0], depth), intr.depth_scale_mm, size=size)
-        return {**record, "annotations": lifted}
-    if not isinstance(data, list):
-        raise UserError(f"{where}: expected a JSON list of results (or a pifhands predict record), "
-                        f"got {type(data).__name__}")
     groups: dict[tuple[Path, str], list[int]] = {}
     models: dict[str, KeypointModel] = {}
-    for i, e in enumerate(data):
-        if not isinstance(e, dict):
-            raise UserError(f"{where}: entry {i} is {type(e).__name__}, not a JSON object")
-        km = model_for(e, model, len(_keypoints(e, f"{where}: entry {i}").reshape(-1)), where)
+    for i, d in enumerate(record.detections):
+        name, image_id = record.image_of(d)
+        km = model_for(d.model or record.model, model, d.n_keypoints, where)
         models[km.name] = km
-        groups.setdefault((depth_file_for(e, depth), km.name), []).append(i)
-    out: list[Any] = list(data)
+        groups.setdefault((depth_file_for(name, depth, image_id), km.name), []).append(i)
+    size = (record.width, record.height)
+    size = size if all(isinstance(v, int) for v in size) else None
+    out = list(record.detections)
     maps: dict[Path, tuple[np.ndarray, ValidPixels]] = {}
     for (path, name), idx in groups.items():
         if path not in maps:
-            d = read_depth(path, intr.depth_scale_mm)
+            d = read_depth(path, intr.depth_scale_mm, size=size)
             maps[path] = (d, ValidPixels(d))
         d, pixels = maps[path]
-        for i, e in zip(idx, lift_entries([data[i] for i in idx], d, intr, models[name], config, pixels, where,
-                                          prior, visibility)):
-            out[i] = e
-    return out
+        for i, lifted in zip(idx, lift_detections([record.detections[i] for i in idx], d, intr, models[name],
+                                                   config, pixels, where, prior, visibility)):
+            out[i] = lifted
+    return replace(record, detections=out)
 
 
-def status_counts(data: Any) -> Counter:
+def lift_predictions(data: Any, depth: str | Path, intr: Intrinsics, config: LiftConfig = LiftConfig(),
+                     model: str | None = None, where: str = "predictions", prior: PriorFn | None = None,
+                     visibility: bool = False) -> Any:
+    """Loaded predictions JSON (a `pifhands predict` record, a list of them, or a COCO results list) with the 3D
+    fields added to every entry, in the same layout (`prior` and `visibility` as in `lift_detections`)."""
+    pf = parse_predictions(data, where)
+    lifted = _lift_file(pf, Path(depth), intr, config, model, where, prior, visibility)
+    return json.loads(lifted.to_text())
+
+
+def _lift_file(pf: PredictionFile, depth: Path, intr: Intrinsics, config: LiftConfig, model: str | None, where: str,
+               prior: PriorFn | None, visibility: bool) -> PredictionFile:
+    return replace(pf, records=[lift_image_record(r, depth, intr, config, model, where, prior, visibility)
+                                for r in pf.records])
+
+
+def status_counts(files: Sequence[PredictionFile]) -> Counter:
     """How many keypoints got each status in lifted predictions."""
-    entries = data["annotations"] if isinstance(data, dict) else data
-    return Counter(s for e in entries for s in e.get("keypoints_3d_status", []))
+    return Counter(s for pf in files for _, d in pf.detections() for s in (d.keypoints_3d_status or []))
+
+
+def _images_named(files: Sequence[PredictionFile]) -> set:
+    return {(image_key(n) if n else None, i) for pf in files for r, d in pf.detections() for n, i in [r.image_of(d)]}
+
+
+def lift_targets(predictions: str | Path, out: str | Path,
+                 other_inputs: Sequence[str | Path] = ()) -> list[tuple[Path, Path]]:
+    """(input file, output file) pairs of `lift_file`: a file to `out` (or into `out` when it is a folder), a
+    folder's predictions files (`prediction_paths`) to the same relative names below the folder `out`.
+    A UserError, before anything is read, where an output would replace an input: a predictions file, or
+    one of `other_inputs` (the depth maps, the intrinsics: files, or folders nothing may be written into)."""
+    predictions, out = Path(predictions), Path(out)
+    if predictions.is_dir():
+        if out.exists() and not out.is_dir():
+            raise UserError(f"the predictions {predictions} are a folder, so -o must name a folder, not the file {out}")
+        if out.resolve() == predictions.resolve():
+            raise UserError(f"the output folder {out} is the predictions folder itself; write the lifted results "
+                            "to another folder")
+        inputs = prediction_paths(predictions, exclude=[out])
+        pairs = [(p, out / p.relative_to(predictions)) for p in inputs]
+    else:
+        inputs = prediction_paths(predictions)
+        pairs = [(predictions, out / predictions.name if out.is_dir() else out)]
+    sources = {p.resolve() for p in inputs}
+    others = [Path(p).resolve() for p in other_inputs]
+    for _, target in pairs:
+        t = target.resolve()
+        if t in sources:
+            raise UserError(f"the output {target} is one of the predictions files; write the lifted results "
+                            "elsewhere")
+        if any(t == o or t.is_relative_to(o) for o in others):
+            raise UserError(f"the output {target} is (or lies in) an input of the lift (the depth maps or the "
+                            "intrinsics); write the lifted results elsewhere")
+    return pairs
 
 
 def lift_file(predictions: str | Path, depth: str | Path, intr: Intrinsics, out: str | Path,
               config: LiftConfig = LiftConfig(), model: str | None = None, prior: PriorFn | None = None,
-              visibility: bool = False) -> Counter:
-    """Read a predictions file, lift it, write the result atomically to `out` (never over the input)."""
-    predictions, out = Path(predictions), Path(out)
-    if out.resolve() == predictions.resolve():
-        raise UserError(f"the output {out} is the predictions file itself; write the lifted results elsewhere")
-    data = read_json(predictions, "predictions file")
-    lifted = lift_predictions(data, depth, intr, config, model, str(predictions), prior, visibility)
-    try:
-        write_json_atomic(out, lifted)
-    except OSError as e:
-        raise UserError(f"cannot write {out}: {e}") from None
+              visibility: bool = False, other_inputs: Sequence[str | Path] = ()) -> Counter:
+    """Lift a predictions file, or a folder of them, and write the results (`lift_targets`) atomically;
+    `other_inputs`: more files (the intrinsics) that no output may replace.
+
+    `depth` is one depth map or a folder of them matched by image (module doc); one depth map serves
+    predictions of one image only. Everything is read and lifted before the first file is written,
+    so a bad input leaves nothing written; no output replaces an input.
+    """
+    depth = Path(depth)
+    pairs = lift_targets(predictions, out, [depth, *other_inputs])
+    files = [read_prediction_file(src) for src, _ in pairs]
+    if depth.is_file() and len(_images_named(files)) > 1:
+        raise UserError(f"depth {depth} is one depth map but the predictions hold {len(_images_named(files))} "
+                        "images; give a folder of depth maps named like the images")
+    lifted = [_lift_file(pf, depth, intr, config, model, str(src), prior, visibility)
+              for pf, (src, _) in zip(files, pairs)]
+    for pf, (_, target) in zip(lifted, pairs):
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            write_text_atomic(target, pf.to_text())
+        except OSError as e:
+            raise UserError(f"cannot write {target}: {e.strerror or e}") from None
     return status_counts(lifted)

@@ -1,40 +1,46 @@
-"""What `pifhands predict` writes per image (a JSON record: COCO results plus names; an overlay), and
-the check of a detection read back from such files (`detection_annotations`)."""
+"""What `pifhands predict` writes per image: the prediction record (`annotations.prediction`) as an atomic
+JSON file and an overlay, under output names that are safe and unique (`output_names`) in folders
+checked before anything runs (`output_folders`).
+
+    >>> record = image_record(prediction, model.name, model.keypoints)              # doctest: +SKIP
+    >>> write_outputs(record, names[path], json_dir, None)                          # doctest: +SKIP
+"""
 from __future__ import annotations
 
+import errno
 import logging
+import re
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Callable, Sequence
 
 import cv2
 import numpy as np
 
 from pifhands._util.atomic import write_bytes_atomic, write_text_atomic
-from pifhands.annotations.sample import Annotation
+from pifhands.annotations.prediction import ImageRecord, PredictionFile, image_id_of
 from pifhands.errors import UserError
+from pifhands.inference.inputs import OVERLAY_SUFFIX
 from pifhands.inference.predictor import Prediction
-from pifhands.skeletons import get_model
 
 LOG = logging.getLogger(__name__)
 
+__all__ = ["image_id_of", "image_record", "prediction_record", "output_names", "output_folders", "output_target",
+           "write_outputs", "WriteStopped", "atomic_write_text", "atomic_write_image", "OVERLAY_SUFFIX"]
 
-def image_id_of(path: str | Path) -> int | None:
-    """The image id a file name states (its stem, when all digits), else None."""
-    stem = Path(path).stem
-    return int(stem) if stem.isdigit() else None
+#: errors of a write that stop the run: the next writes would fail the same way
+FATAL_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS}
 
 
-def prediction_record(pred: Prediction, model_name: str, keypoint_names: Sequence[str]) -> dict[str, Any]:
-    """One image's results: COCO-results detections plus the keypoint names and the model name."""
-    image_id = image_id_of(pred.source)
-    detections = []
-    for a in pred.annotations:
-        d = a.to_coco(image_id if image_id is not None else 0)
-        detections.append({"image_id": d["image_id"], "category_id": 1, "keypoints": d["keypoints"],
-                           "score": d["score"], "bbox": d["bbox"]})
-    return {"image": str(pred.source), "file_name": Path(pred.source).name, "image_id": image_id,
-            "width": pred.width, "height": pred.height, "model": model_name,
-            "keypoint_names": list(keypoint_names), "annotations": detections}
+def image_record(pred: Prediction, model_name: str, keypoint_names: Sequence[str]) -> ImageRecord:
+    """One image's prediction record: its detections (COCO results, the decoder's and the zoom stage's
+    extras kept), the image's name, size and id, the keypoint names and the model name."""
+    return ImageRecord.from_annotations(pred.annotations, pred.source, pred.width, pred.height, model_name,
+                                        keypoint_names)
+
+
+def prediction_record(pred: Prediction, model_name: str, keypoint_names: Sequence[str]) -> dict:
+    """`image_record` as the JSON object `pifhands predict` writes."""
+    return image_record(pred, model_name, keypoint_names).to_json()
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
@@ -51,34 +57,104 @@ def atomic_write_image(path: str | Path, rgb: np.ndarray) -> None:
     write_bytes_atomic(path, buf.tobytes())
 
 
-def detection_annotations(entry: Any, model: str, n_keypoints: int | None = None, source: str = "") -> list[Annotation]:
-    """The annotation of one COCO-results detection read back (a list of one, or empty when it is
-    unusable); what `eval --predictions` scores.
+# ---- output names -------------------------------------------------------------------------------
+_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
 
-    Keypoints with NaN/inf values become (0, 0, 0): a miss, never a match. A detection without
-    any finite keypoint, or with a score that is not a finite number, is dropped (logged). A
-    wrong number of keypoint values, or values that are not numbers, raise a UserError naming
-    `source`.
-    """
-    where = f"{source}: " if source else ""
-    n_keypoints = get_model(model).n_keypoints if n_keypoints is None else n_keypoints
-    raw = entry.get("keypoints") if isinstance(entry, dict) else None
-    if not isinstance(raw, (list, tuple)) or len(raw) != 3 * n_keypoints:
-        got = f"{len(raw)} values" if isinstance(raw, (list, tuple)) else type(raw).__name__
-        raise UserError(f"{where}a detection's keypoints must be {3 * n_keypoints} numbers (x, y, score for each "
-                        f"of the {n_keypoints} keypoints of {model}), got {got}")
+
+def _safe_part(part: str) -> str:
+    """A path component usable inside one file name: no separators, no leading dots ('..', hidden)."""
+    return _UNSAFE.sub("_", part).lstrip(".") or "_"
+
+
+def output_names(paths: list[Path]) -> dict[Path, str]:
+    """A unique, safe output stem per input: the file stem; where stems collide, as many of the
+    last folder names as make them unique, joined with '__' (never a path: no '/', no '..')."""
+    groups: dict[str, list[Path]] = {}
+    for p in paths:
+        groups.setdefault(_safe_part(p.stem), []).append(p)
+    out: dict[Path, str] = {}
+    for stem, members in groups.items():
+        if len(members) == 1:
+            out[members[0]] = stem
+            continue
+        parts = {p: [_safe_part(x) for x in p.resolve().parent.parts[1:]] for p in members}
+        depth = 1
+        while True:
+            names = {p: "__".join(parts[p][-depth:] + [stem]) if depth <= len(parts[p]) else None for p in members}
+            if all(names.values()) and len(set(names.values())) == len(members):
+                break
+            if depth > max(len(v) for v in parts.values()):
+                names = {p: "__".join(parts[p] + [stem]) for p in members}
+                break
+            depth += 1
+        for p in members:
+            out[p] = names[p]
+    # the same folders and stem but another suffix (a.jpg, a.png), or names equal once made safe
+    taken: dict[str, int] = {}
+    for p in paths:
+        name = out[p]
+        if name in taken:
+            base = f"{name}_{_safe_part(p.suffix[1:])}" if p.suffix else name
+            name, k = base, 2
+            while name in taken:
+                name, k = f"{base}_{k}", k + 1
+            out[p] = name
+        taken[name] = 1
+    return out
+
+
+def output_folders(json_output: str | Path, image_output: str | Path | bool | None) -> tuple[Path, Path | None]:
+    """The JSON folder and the overlay folder (None: no overlays; True: the JSON folder), created; a
+    UserError if either is a file or cannot be made."""
+    json_dir = Path(json_output)
+    image_dir = None if not image_output else (json_dir if image_output is True else Path(image_output))
+    for flag, d in (("-o/--json-output", json_dir), ("--image-output", image_dir)):
+        if d is None:
+            continue
+        if d.exists() and not d.is_dir():
+            raise UserError(f"{flag} {d} is a file, not a folder; name a folder for the outputs")
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create the output folder {d}: {exc.strerror or exc}; name another with {flag}") from None
+    return json_dir, image_dir
+
+
+def output_target(folder: Path, name: str, suffix: str) -> Path:
+    """folder/name+suffix, checked to lie directly in `folder`."""
+    target = folder / f"{name}{suffix}"
+    if target.resolve().parent != folder.resolve():
+        raise UserError(f"refusing to write {target}: outside the output folder {folder}")
+    return target
+
+
+class WriteStopped(Exception):
+    """A write failed in a way that the next writes would repeat (disk full, read-only)."""
+
+    def __init__(self, target: Path, exc: OSError) -> None:
+        super().__init__(f"cannot write {target}: {exc.strerror or exc}")
+        self.target, self.exc = target, exc
+
+
+def write_outputs(record: ImageRecord, name: str, json_dir: Path, image_dir: Path | None = None,
+                  draw: Callable[[], np.ndarray] | None = None) -> str | None:
+    """Write one image's JSON (`json_dir/name.json`) and, with `image_dir` and `draw` (the overlay's RGB
+    pixels, drawn on demand), its overlay. Returns why the overlay could not be written (None: written or
+    not asked for); a write that the next ones would repeat (full disk, read-only) raises WriteStopped."""
+    problem = None
+    if image_dir is not None and draw is not None:
+        target = output_target(image_dir, name, OVERLAY_SUFFIX)
+        try:
+            atomic_write_image(target, draw())
+        except OSError as exc:
+            if exc.errno in FATAL_WRITE_ERRNOS:
+                raise WriteStopped(target, exc) from None
+            problem = f"{type(exc).__name__}: {exc}"
+        except Exception as exc:  # an overlay that cannot be drawn must not lose the JSON
+            problem = f"{type(exc).__name__}: {exc}"
+    target = output_target(json_dir, name, ".json")
     try:
-        kps = np.array([np.nan if v is None else float(v) for v in raw], dtype=np.float64).reshape(-1, 3)
-        score = float(entry.get("score", 1.0))
-    except (TypeError, ValueError):
-        raise UserError(f"{where}a detection holds a value that is not a number: {str(entry)[:80]}") from None
-    bad = ~np.isfinite(kps).all(axis=1)
-    if bad.all() or not np.isfinite(score):
-        LOG.warning("%sa detection of image %s dropped: %s", where, entry.get("image_id"),
-                    "no finite keypoint" if bad.all() else f"score {score}")
-        return []
-    if bad.any():
-        LOG.warning("%s%d non-finite keypoints of a detection of image %s count as misses", where, int(bad.sum()),
-                    entry.get("image_id"))
-        kps[bad] = 0.0
-    return [Annotation(model, kps, score=score)]
+        atomic_write_text(target, PredictionFile([record], "record").to_text())
+    except OSError as exc:
+        raise WriteStopped(target, exc) from None
+    return problem

@@ -1,26 +1,25 @@
 """The video loop: each frame through the predictor and the tracker, one JSON line per frame, and
 optionally the annotated video.
 
-A JSON line (one per frame read, frames with nothing found included)::
+A JSON line (one per frame read, frames with nothing found included) is the prediction record of
+the frame (`annotations.prediction.ImageRecord`), each detection with its track ids::
 
     {"frame": 12, "timestamp": 0.4, "width": 640, "height": 480, "model": "hand-body-nzl",
-     "instances": [{"track_id": 3, "score": 0.71, "keypoints": [x, y, c, ...], "bbox": [x, y, w, h],
-                    "hands": {"left_hand": 7}}]}
+     "annotations": [{"category_id": 1, "keypoints": [x, y, c, ...], "score": 0.71, "bbox": [x, y, w, h],
+                      "model": "hand-body-nzl", "track_id": 3, "hands": {"left_hand": 7},
+                      "pifhands_extra": {"scales": [...]}}]}
 
 Nothing per frame is kept once its line is written, so memory stays flat over long runs
 (`benchmarks/memory.py` measures it).
 """
 from __future__ import annotations
 
-import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
-import numpy as np
-
+from pifhands.annotations.prediction import DetectionRecord, ImageRecord, PredictionFile
 from pifhands.annotations.sample import Annotation
 from pifhands.skeletons import KeypointModel
 from pifhands.video.frames import Frame, VideoSink
@@ -44,29 +43,14 @@ class VideoSummary:
 
 
 def frame_record(frame: Frame, annotations: Sequence[Annotation], ids: Sequence[int],
-                 hand_ids: Sequence[dict[str, int]], model: KeypointModel, error: str | None = None) -> dict[str, Any]:
-    """The JSON line of one frame (keypoints rounded to 0.01 px; non-finite values become misses)."""
+                 hand_ids: Sequence[dict[str, int]], model: KeypointModel, error: str | None = None) -> ImageRecord:
+    """The prediction record of one frame (keypoints rounded to 0.01 px; non-finite values become misses),
+    each detection with its track id and its hands' track ids."""
     h, w = frame.rgb.shape[:2]
-    instances = []
-    for a, tid, hands in zip(annotations, ids, hand_ids):
-        kps = np.asarray(a.keypoints, dtype=np.float64).copy()
-        bad = ~np.isfinite(kps).all(axis=1)
-        kps[bad] = 0.0
-        seen = kps[:, 2] > 0
-        if seen.any():
-            lo, hi = kps[seen, :2].min(axis=0), kps[seen, :2].max(axis=0)
-            bbox = [round(float(v), 2) for v in (lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1])]
-        else:
-            bbox = [0.0, 0.0, 0.0, 0.0]
-        score = float(a.score) if math.isfinite(float(a.score)) else 0.0
-        instances.append({"track_id": int(tid), "score": round(score, 4),
-                          "keypoints": [round(float(v), 2) for v in kps.ravel()], "bbox": bbox,
-                          "hands": {str(k): int(v) for k, v in hands.items()}})
-    record = {"frame": int(frame.index), "timestamp": float(frame.timestamp), "width": int(w), "height": int(h),
-              "model": model.name, "instances": instances}
-    if error:
-        record["error"] = error
-    return record
+    dets = [DetectionRecord.from_annotation(a, decimals=2, track_id=int(tid), hands=hands)
+            for a, tid, hands in zip(annotations, ids, hand_ids)]
+    return ImageRecord(detections=dets, frame=int(frame.index), timestamp=float(frame.timestamp), width=int(w),
+                       height=int(h), model=model.name, error=error or None)
 
 
 def predict_video(predictor: Any, frames: Iterable[Frame], jsonl: str | Path, video: VideoSink | None = None,
@@ -92,8 +76,7 @@ def predict_video(predictor: Any, frames: Iterable[Frame], jsonl: str | Path, vi
                 annotations, error = [], f"prediction failed: {type(exc).__name__}: {exc}"
                 summary.failed_frames += 1
             ids, hand_ids = tracker.update(annotations)
-            out.write(json.dumps(frame_record(frame, annotations, ids, hand_ids, model, error), allow_nan=False))
-            out.write("\n")
+            out.write(PredictionFile([frame_record(frame, annotations, ids, hand_ids, model, error)], "lines").to_text())
             summary.frames += 1
             summary.instances += len(annotations)
             summary.seconds = time.perf_counter() - start
