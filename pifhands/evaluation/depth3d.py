@@ -6,9 +6,9 @@ carries the same field (and `keypoints_3d_status`). Each image's predictions are
 ground truth one-to-one by OKS (`evaluation.matching`); a labelled ground-truth joint whose
 prediction is missing or has no 3D position counts as missed. Where the ground truth says which
 joints the depth map does not show (`keypoints_3d_occluded`), the scores are repeated over the
-joints it does show (`parts_depth_visible`). Parts are the model's `parts`; a hand
-part (it has a wrist and a middle MCP) is also scored root-relative to its palm centre
-0.5 (wrist + middle MCP).
+joints it does show (`parts_depth_visible`). Parts are the model's `parts`; a part that holds one of
+the model's hands (`KeypointModel.hands()`, the first such hand) is also scored root-relative to
+that hand's palm centre 0.5 (wrist + middle MCP).
 """
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ import numpy as np
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.errors import UserError
 from pifhands.skeletons import KeypointModel, get_model
+from pifhands.skeletons.anatomy import palm_centre
 
 
 def _metrics3d():
@@ -85,12 +86,13 @@ def gather_3d(samples: Sequence[Sample], predictions: Mapping[int, Sequence[Anno
 
 
 def _hand_root(km: KeypointModel, sel: list[int]) -> Callable[[np.ndarray], np.ndarray] | None:
-    names = [km.keypoints[i] for i in sel]
-    for prefix in ("", "left_", "right_"):
-        if f"{prefix}wrist" in names and f"{prefix}middle1" in names:
-            w, m = names.index(f"{prefix}wrist"), names.index(f"{prefix}middle1")
-            return lambda p: 0.5 * (p[:, w] + p[:, m])
-    return None
+    """The palm centre of the first of the model's hands that lies in `sel`, on arrays cut to `sel`; None without."""
+    inside = set(sel)
+    hand = next((h for h in km.hands() if inside.issuperset(h.joints)), None)
+    if hand is None:
+        return None
+    local = hand.reindexed(sel)
+    return lambda p: palm_centre(p, local)
 
 
 def score_3d(samples: Sequence[Sample], predictions: Mapping[int, Sequence[Annotation]],

@@ -9,8 +9,8 @@ Definitions (written from the protocols, not from any evaluation code):
   `per_joint` the mean of each joint type over the instances.
 - Absolute: `pred` against `gt` as given (camera frame).
 - Root-relative (RHD/STB protocol): each skeleton minus its own root, the root given by `root_fn`
-  ((N, K, 3) -> (N, 3)); `palm_centre_fn` gives the palm centre 0.5 (wrist + middle MCP), found by
-  the model's keypoint names. An instance whose ground-truth root cannot be formed (a root joint not
+  ((N, K, 3) -> (N, 3)); `palm_centre_fn` gives the palm centre 0.5 (wrist + middle MCP) of one of
+  the model's hands (`KeypointModel.hand(side)`, `skeletons.anatomy.palm_centre`). An instance whose ground-truth root cannot be formed (a root joint not
   valid) is left out of this variant.
 - Procrustes-aligned (FreiHAND): per instance, the similarity transform (scale s, rotation R,
   translation t, no reflection) minimising sum |s R p + t - g|^2 over the instance's counted
@@ -29,6 +29,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from pifhands.skeletons import KeypointModel, get_model
+from pifhands.skeletons.anatomy import Hand, palm_centre
 
 RootFn = Callable[[np.ndarray], np.ndarray]
 
@@ -39,18 +40,25 @@ DEFAULT_THRESHOLDS_MM: dict[str, np.ndarray] = {
 }
 
 
-def palm_centre_indices(model: KeypointModel | str, prefix: str = "") -> tuple[int, int]:
-    """Indices of the wrist and the middle-finger MCP (`middle1`) of a hand, by name (`prefix` e.g. 'left_')."""
+def _hand(model: KeypointModel | str, side: str | None) -> Hand:
     km = get_model(model) if isinstance(model, str) else model
-    return km.index(f"{prefix}wrist"), km.index(f"{prefix}middle1")
+    hand = km.hand(side)
+    if hand is None:
+        raise KeyError(f"keypoint model {km.name!r} has no {side or 'side-less'} hand")
+    return hand
 
 
-def palm_centre_fn(model: KeypointModel | str, prefix: str = "") -> RootFn:
-    """Root function: 0.5 (wrist + middle MCP) of each skeleton, (N, K, 3) -> (N, 3)."""
-    wrist, middle = palm_centre_indices(model, prefix)
+def palm_centre_indices(model: KeypointModel | str, side: str | None = None) -> tuple[int, int]:
+    """Indices of the wrist and the middle-finger MCP (`middle1`) of the model's hand of `side` (None: side-less)."""
+    return _hand(model, side).palm
+
+
+def palm_centre_fn(model: KeypointModel | str, side: str | None = None) -> RootFn:
+    """Root function: 0.5 (wrist + middle MCP) of the hand of `side` in each skeleton, (N, K, 3) -> (N, 3)."""
+    hand = _hand(model, side)
 
     def root(points: np.ndarray) -> np.ndarray:
-        return 0.5 * (points[:, wrist] + points[:, middle])
+        return palm_centre(points, hand)
 
     return root
 

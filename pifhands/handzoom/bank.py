@@ -15,7 +15,6 @@ import numpy as np
 from pifhands.annotations.sample import Sample
 from pifhands.handzoom import crops
 from pifhands.handzoom.config import ZoomConfig
-from pifhands.handzoom.groups import hand_groups
 from pifhands.skeletons import get_model
 
 
@@ -47,7 +46,7 @@ def bank_size(config: ZoomConfig) -> int:
 def hand_crops_of_sample(image: np.ndarray, sample: Sample, config: ZoomConfig) -> tuple[np.ndarray, np.ndarray]:
     """Bank crops (n, B, B, 3) and joints (n, 21, 3) of the labelled hands of one sample."""
     model = get_model(sample.model) if isinstance(sample.model, str) else sample.model
-    groups = hand_groups(model)
+    groups = model.hands()
     size = bank_size(config)
     squares, joints = [], []
     for ann in sample.annotations:
@@ -83,7 +82,7 @@ def size_ratios(samples: Iterable[Sample], min_joints: int = 15) -> dict[str, fl
     per_scale, per_forearm = [], []
     for sample in samples:
         model = get_model(sample.model) if isinstance(sample.model, str) else sample.model
-        groups = hand_groups(model)
+        groups = model.hands()
         for ann in sample.annotations:
             if ann.iscrowd:
                 continue

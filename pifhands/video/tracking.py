@@ -15,7 +15,7 @@
    frames are forgotten.
 
 `VideoTracker` runs one `OksTracker` on whole instances (people, or hands for the `hand`
-model) and, for models with hands among their parts (`pifhands.handzoom.groups`), one more on
+model) and, for models with hands among their parts (`KeypointModel.hands()`), one more on
 each instance's hands, all hands in one pool: a hand keeps its id while it moves, even when the
 decoder gives it to another person for a frame.
 
@@ -30,7 +30,6 @@ from typing import Sequence
 import numpy as np
 
 from pifhands.annotations.sample import Annotation
-from pifhands.handzoom.groups import hand_groups
 from pifhands.skeletons import KeypointModel
 
 
@@ -161,7 +160,7 @@ class VideoTracker:
         self.config = config
         sigmas = model.sigmas_array()
         self.instances = OksTracker(sigmas, config)
-        self.groups = [g for g in hand_groups(model) if len(g.joints) < model.n_keypoints]
+        self.groups = [h for h in model.hands() if len(h.joints) < model.n_keypoints]
         self.hands = OksTracker(sigmas[self.groups[0].index], config) if self.groups else None
 
     def update(self, annotations: Sequence[Annotation]) -> tuple[list[int], list[dict[str, int]]]:
