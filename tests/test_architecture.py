@@ -1,5 +1,6 @@
 """The package's layout obeys docs/ARCHITECTURE.md: each sub-package imports only what its row in
-the dependency table allows (function-level imports included), and no module-level import cycle."""
+the dependency table allows (function-level imports included), no module-level import cycle, and
+no two modules import each other (function-level imports included)."""
 from __future__ import annotations
 
 import ast
@@ -95,17 +96,46 @@ def test_sub_packages_import_only_what_the_table_allows():
     assert not bad, "imports the table in docs/ARCHITECTURE.md does not allow:\n" + "\n".join(sorted(bad))
 
 
-def test_no_module_level_import_cycle():
-    modules = all_modules()
+def import_graph(modules: dict[str, Path], module_level_only: bool) -> dict[str, set[str]]:
+    """module -> the package's modules it imports (all imports, or those run at import time)."""
     graph: dict[str, set[str]] = {m: set() for m in modules}
     for name, path in modules.items():
         for target, top in imports_of(path):
-            if not top:
+            if module_level_only and not top:
                 continue
             # `from pifhands.x import y`: y may be a module or a name in pifhands.x
             dest = target if target in modules else target.rpartition(".")[0]
             if dest in modules and dest != name:
                 graph[name].add(dest)
+    return graph
+
+
+def mutual_pairs(graph: dict[str, set[str]]) -> list[tuple[str, str]]:
+    """The pairs of modules that import each other, each pair once, sorted."""
+    return sorted({(min(a, b), max(a, b)) for a, targets in graph.items() for b in targets if a in graph.get(b, ())})
+
+
+def test_mutual_pairs_are_found_through_function_level_imports():
+    graph = {"pifhands.a": {"pifhands.b"}, "pifhands.b": {"pifhands.a", "pifhands.c"}, "pifhands.c": set()}
+    assert mutual_pairs(graph) == [("pifhands.a", "pifhands.b")]
+    assert mutual_pairs({"pifhands.a": {"pifhands.b"}, "pifhands.b": set()}) == []
+
+
+def test_imports_of_sees_function_level_imports(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text("import os\nfrom pifhands.errors import UserError\n\n\n"
+                 "def g():\n    from pifhands.synthetic import writer\n    return writer\n")
+    assert imports_of(f) == [("pifhands.errors.UserError", True), ("pifhands.synthetic.writer", False)]
+
+
+def test_no_two_modules_import_each_other():
+    """Function-level imports count: a pair importing each other is one module in two files."""
+    pairs = mutual_pairs(import_graph(all_modules(), module_level_only=False))
+    assert not pairs, "modules that import each other:\n" + "\n".join(f"{a} <-> {b}" for a, b in pairs)
+
+
+def test_no_module_level_import_cycle():
+    graph = import_graph(all_modules(), module_level_only=True)
     state: dict[str, int] = {}
     stack: list[str] = []
 

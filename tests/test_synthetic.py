@@ -132,9 +132,6 @@ def test_public_face():
     for name in synthetic.__all__:
         assert getattr(synthetic, name) is not None
     assert synthetic.write_synthetic is write_synthetic and synthetic.PRESETS is PRESETS
-    from pifhands.synthetic import scene
-
-    assert scene.write_synthetic is write_synthetic  # the old place still answers
     light = "import sys, pifhands.synthetic; assert 'cv2' not in sys.modules, 'cv2 imported'"
     subprocess.run([sys.executable, "-c", light], check=True)
 

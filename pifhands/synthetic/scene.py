@@ -308,15 +308,3 @@ def overlap_stats(scenes: Iterable[Scene | Sequence[Person]]) -> dict[str, Any]:
         "hand_size_hist": [int(c) for c in hist],
         "people_per_image": {str(k): people_hist[k] for k in sorted(people_hist)},
     }
-
-
-#: names that moved to `pifhands.synthetic.writer`, still importable from here
-_MOVED_TO_WRITER = ("write_synthetic", "encode_jpeg", "draw_scene")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _MOVED_TO_WRITER:
-        from pifhands.synthetic import writer
-
-        return getattr(writer, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
