@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections import Counter
 from pathlib import Path
 
 from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, fraction, positive_float,
@@ -25,14 +26,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     d = RingSizeConfig()
     p = sub.add_parser("ring-size", help=HELP, description=DESCRIPTION)
     p.add_argument("frames", nargs="+", help="image files or folders of them (searched recursively)")
-    p.add_argument("--depth", required=True, metavar="DEPTH", help="folder of depth maps named like the images (or one map)")
+    p.add_argument("--depth", required=True, metavar="DEPTH",
+                   help="folder of depth maps named like the images (matched by file stem), or one map for one frame")
     p.add_argument("--intrinsics", required=True, metavar="JSON",
                    help="camera intrinsics: fx, fy, cx, cy, optional distortion and depth_scale_mm")
     p.add_argument("--hand", choices=("left", "right"), default=None,
                    help="which hand (needed with a two-hand model; with the `hand` model, from the lifted joints' handedness)")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--predictions", metavar="JSON", help="keypoints: a predictions file (COCO results style, "
-                                                           "or a `pifhands predict` record)")
+    src.add_argument("--predictions", metavar="P", help="keypoints: a predictions file or folder (`pifhands predict "
+                                                        "-o P`, `pifhands lift`, or COCO results style), matched to "
+                                                        "the frames by file stem; 3D joints are used only in the "
+                                                        "camera frame (keypoints_3d_frame camera_mm), else lifted "
+                                                        "from the depth map")
     src.add_argument("--checkpoint", help="keypoints: run this checkpoint's 2D network on the frames")
     p.add_argument("--model", help="keypoint model of entries that do not name one (default: hand)")
     p.add_argument("--json", metavar="OUT", help="write the per-frame and combined results here")
@@ -91,26 +96,22 @@ def config_from_args(args: argparse.Namespace):
 
 
 def _entries_by_frame(path: str, frames: list[Path]) -> dict[Path, list[dict]]:
-    """The predictions file's entries per frame: by file name, else by image_id = the frame's numeric stem."""
-    from pifhands._util.json_file import read_json
-    from pifhands.depth.results import is_predict_record, record_entries
+    """The predictions' detections per frame (a file or a folder, matched by `annotations.prediction.match_images`),
+    as entries that name their model and their 3D frame; a note for 3D points that are not camera mm."""
+    from pifhands.annotations.prediction import CAMERA_MM, match_images, read_prediction_files
 
-    data = read_json(path, "predictions file")
-    if is_predict_record(data):
-        data = [{**e, "model": e.get("model") or data.get("model")} for e in record_entries(data)]
-    if not isinstance(data, list) or not all(isinstance(e, dict) for e in data):
-        raise UserError(f"{path}: expected a list of result entries (or a pifhands predict record)")
-    by_name: dict[str, list[dict]] = {}
-    by_id: dict[int, list[dict]] = {}
-    for e in data:
-        if e.get("file_name"):
-            by_name.setdefault(Path(str(e["file_name"])).name, []).append(e)
-        elif isinstance(e.get("image_id"), int):
-            by_id.setdefault(e["image_id"], []).append(e)
-    return {f: by_name.get(f.name) or (by_id.get(int(f.stem), []) if f.stem.isdigit() else []) for f in frames}
+    matched = match_images(frames, read_prediction_files(path))
+    other = Counter(d.keypoints_3d_frame for dets in matched.values() for d in dets
+                    if d.keypoints_3d is not None and d.keypoints_3d_frame != CAMERA_MM)
+    for frame, n in other.items():
+        print(f"note: {n} detection{'s' if n > 1 else ''} in {path} hold keypoints_3d in frame {frame}, not camera "
+              "mm (pifhands predict --lifter writes each hand about its palm centre): their joints are lifted "
+              "from the depth maps instead", file=sys.stderr)
+    return {f: [d.to_json() for d in dets] for f, dets in matched.items()}
 
 
 def _entries_from_checkpoint(args: argparse.Namespace, frames: list[Path]) -> dict[Path, list[dict]]:
+    from pifhands.annotations.prediction import DetectionRecord
     from pifhands.cli.common import predictor_from_args
     from pifhands.network.checkpoint import resolve_device
 
@@ -119,19 +120,16 @@ def _entries_from_checkpoint(args: argparse.Namespace, frames: list[Path]) -> di
     for frame, pred in zip(frames, predictor.predict_paths(frames)):
         if pred.error:
             print(f"skipped {frame}: {pred.error}", file=sys.stderr)
-            out[frame] = []
-            continue
-        out[frame] = [{"keypoints": a.keypoints.reshape(-1).tolist(), "score": float(a.score), "model": a.model}
-                      for a in pred.annotations]
+        out[frame] = [] if pred.error else [DetectionRecord.from_annotation(a).to_json() for a in pred.annotations]
     return out
 
 
 def run(args: argparse.Namespace) -> int:
     from pifhands._util.atomic import write_json_atomic
-    from pifhands.cli.predict import collect_inputs
     from pifhands.depth.camera import read_intrinsics
     from pifhands.depth.depth_io import read_depth
     from pifhands.depth.results import depth_file_for
+    from pifhands.inference.inputs import collect_inputs
     from pifhands.ringsize.measure import FrameResult, combine_frames, measure_frame
 
     config = config_from_args(args)
@@ -142,7 +140,10 @@ def run(args: argparse.Namespace) -> int:
     if not frames:
         raise UserError(f"no frames found in {' '.join(args.frames)}")
     depth = Path(args.depth)
-    depth_files = {f: depth_file_for({"file_name": f.name}, depth) for f in frames}  # every map found first
+    if depth.is_file() and len(frames) > 1:
+        raise UserError(f"--depth {depth} is one depth map for {len(frames)} frames; give a folder of depth maps "
+                        "named like the frames")
+    depth_files = {f: depth_file_for(f.name, depth) for f in frames}  # every map found first
     entries = (_entries_by_frame(args.predictions, frames) if args.predictions
                else _entries_from_checkpoint(args, frames))
     results = []

@@ -4,7 +4,8 @@ combined (`combine`) and the sizes (`sizes`). Frames that fail are reported with
 never enter the combination.
 
 Keypoints come as COCO-results-style entries (what `pifhands predict` writes and `pifhands lift`
-reads): `keypoints` (x, y, score per keypoint), optionally `score`, `model` and `keypoints_3d`.
+reads): `keypoints` (x, y, score per keypoint), optionally `score`, `model` and `keypoints_3d` with its
+`keypoints_3d_frame` (used only in the camera frame, `camera_mm`).
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from pifhands.annotations.prediction import camera_points
 from pifhands.depth.camera import Intrinsics
 from pifhands.depth.config import LiftConfig
 from pifhands.depth.lifting import lift_keypoints
@@ -78,7 +80,8 @@ def measure_frame(depth_mm: np.ndarray, intr: Intrinsics, entries: Sequence[dict
                   config: RingSizeConfig = RingSizeConfig(), model: str | None = None,
                   lift: LiftConfig = LiftConfig(), keep_steps: bool = False) -> tuple[FrameWidth, int | None]:
     """The width in one frame from its keypoint entries: the best-scoring hand of the wanted side with
-    both ring joints, lifted with the depth map where the entry has no `keypoints_3d`."""
+    both ring joints, lifted with the depth map where the entry has no `keypoints_3d` in camera-frame mm
+    (`annotations.prediction.camera_points`: the learned lifter's root-relative points are lifted anew)."""
     candidates = []
     for i, e in enumerate(entries):
         km = get_model(e.get("model") or model or "hand")
@@ -95,8 +98,8 @@ def measure_frame(depth_mm: np.ndarray, intr: Intrinsics, entries: Sequence[dict
         return FrameWidth(ok=False, reason="no-finger: no hand with both ring-finger joints in this frame"), None
     rejected_side = 0
     for _, i, km, kps, a, b in candidates:
-        pts = _flat(entries[i].get("keypoints_3d"), km.n_keypoints)
-        pts = pts[:, :3] if pts is not None else lift_keypoints(kps[None], depth_mm, intr, km, lift).points[0]
+        pts = camera_points(entries[i], km.n_keypoints)  # 3D points in another frame are never taken for camera mm
+        pts = pts if pts is not None else lift_keypoints(kps[None], depth_mm, intr, km, lift).points[0]
         if hand is not None and not has_sides(km):
             if hand_side(pts, km) != hand:
                 rejected_side += 1
