@@ -179,6 +179,11 @@ def _describe(expected: tuple[str, ...]) -> str:
     return " or ".join(KINDS[k].description for k in expected)
 
 
+def _a(words: str) -> str:
+    """`words` with its indefinite article."""
+    return ("an " if words[:1].lower() in "aeiou" or words.startswith("ONNX") else "a ") + words
+
+
 def check_kind_and_version(kind: str, version: Any, expected: str | Sequence[str] | None, source: str,
                            written_by: str = "") -> int:
     """The one check every reader runs: the kind is one of `expected` and its format is not newer than
@@ -188,7 +193,7 @@ def check_kind_and_version(kind: str, version: Any, expected: str | Sequence[str
         raise UserError(f"{source} is a pifhands file of kind {kind!r}, unknown to this pifhands "
                         f"({_describe(wanted)} expected); it may have been written by a newer pifhands")
     if kind not in wanted:
-        raise UserError(f"{source} is a {KINDS[kind].description}, not a {_describe(wanted)}; {KINDS[kind].use}")
+        raise UserError(f"{source} is {_a(KINDS[kind].description)}, not {_a(_describe(wanted))}; {KINDS[kind].use}")
     if isinstance(version, bool):
         version = None
     try:
