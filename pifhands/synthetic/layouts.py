@@ -196,7 +196,8 @@ def _stage_images(cfg: SceneConfig, base: int, n_images: int, share: float, out:
     tasks = [_StagedTask(cfg, base, i, str(staging), str(out / "overlays") if i < draw else None)
              for i in range(n_images)]
     picker, staged = UnannotatedPicker(base, share), _StagedSet()
-    rendered = render_map(_render_staged, tasks, workers, progress=progress, desc=desc)
+    # a list, as the other writers take it: a generator left at its last item never completes its progress bar
+    rendered = list(render_map(_render_staged, tasks, workers, progress=progress, desc=desc))
     for task, (people, w, h) in zip(tasks, rendered):
         name = f"{task.index:06d}.jpg"
         unannotated, eligible = picker.pick(task.index, people)
