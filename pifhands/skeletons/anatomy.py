@@ -217,7 +217,8 @@ def chirality(joints: np.ndarray, hand: Hand) -> np.ndarray:
     joints = np.asarray(joints, dtype=np.float64)
     w, i, l, t = hand.wrist, hand.joint("index1"), hand.joint("little1"), hand.joint("thumb4")
     m = np.stack([joints[:, i] - joints[:, w], joints[:, l] - joints[:, w], joints[:, t] - joints[:, w]], axis=1)
-    return np.sign(np.linalg.det(m))
+    with np.errstate(invalid="ignore"):
+        return np.sign(np.linalg.det(m))
 
 
 def handedness(points: np.ndarray, hand: Hand) -> str | None:
