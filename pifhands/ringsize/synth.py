@@ -22,6 +22,7 @@ import numpy as np
 from pifhands.depth.camera import Intrinsics, project
 from pifhands.skeletons.anatomy import LEFT_MIRROR, VIEWER_Z_TO_CAMERA, hand_order, handedness
 from pifhands.skeletons import get_model
+from pifhands.skeletons.builtin import FINGERS
 from pifhands.synthetic import hand as sh
 from pifhands.synthetic.depth import DepthWorldConfig, hand_capsules, render_capsules, sensor, wall
 
@@ -99,16 +100,20 @@ def widen_palm(local: np.ndarray, gap: float) -> np.ndarray:
     for fingers this wide; a real hand's knuckle spacing is about one finger width). The ring
     finger stays; the palm's knuckle-edge helper points follow the index and little fingers."""
     out = local.copy()
+    hand = hand_order()
+    fingers = FINGERS[1:]  # index, middle, ring, little
+    mcp = list(hand.finger_joint("mcp")[1:])
     widths = np.asarray(FINGER_WIDTH_RATIOS[1:]) / 10.0  # finger width / hand length at length_per_width 10
     target = np.zeros(4)  # MCP x of index, middle, ring, little; ring (2) kept where the model has it
-    target[2] = local[13, 0]
-    sign = np.sign(local[5, 0] - local[17, 0])  # + towards the index side (x is mirrored on a left hand)
+    target[2] = local[hand.joint("ring1"), 0]
+    # + towards the index side (x is mirrored on a left hand)
+    sign = np.sign(local[hand.joint("index1"), 0] - local[hand.joint("little1"), 0])
     for f in (1, 0):
         target[f] = target[f + 1] + sign * gap * 0.5 * (widths[f] + widths[f + 1])
     target[3] = target[2] - sign * gap * 0.5 * (widths[2] + widths[3])
-    shift = target - local[[5, 9, 13, 17], 0]
-    for f in range(4):
-        out[5 + 4 * f:9 + 4 * f, 0] += shift[f]
+    shift = target - local[mcp, 0]
+    for f, finger in enumerate(fingers):
+        out[list(hand.finger(finger)), 0] += shift[f]
     out[sh.N_KEYPOINTS + 2, 0] += shift[0]
     out[sh.N_KEYPOINTS + 3, 0] += shift[3]
     return out
@@ -116,11 +121,12 @@ def widen_palm(local: np.ndarray, gap: float) -> np.ndarray:
 
 def joint_radii(ring_width_mm: float) -> np.ndarray:
     """(21,) sphere radius (mm) of each joint: fingers by `FINGER_WIDTH_RATIOS`, the wrist from the model."""
-    r = np.empty(21)
-    r[0] = get_model("hand").surface_offset_mm[0] * ring_width_mm / 18.0
-    for f, ratio in enumerate(FINGER_WIDTH_RATIOS):
+    hand = hand_order()
+    r = np.empty(len(hand.joints))
+    r[hand.wrist] = get_model("hand").surface_offset_mm[hand.wrist] * ring_width_mm / 18.0
+    for finger, ratio in zip(FINGERS, FINGER_WIDTH_RATIOS):
         base = 0.5 * ring_width_mm * ratio
-        r[1 + 4 * f:5 + 4 * f] = [base, base, base * DISTAL_RATIOS[0], base * DISTAL_RATIOS[1]]
+        r[list(hand.finger(finger))] = [base, base, base * DISTAL_RATIOS[0], base * DISTAL_RATIOS[1]]
     return r
 
 
@@ -136,8 +142,8 @@ def render_frame(config: RingHandConfig, rng: np.random.Generator) -> RingHandFr
         posed = posed * LEFT_MIRROR
     length = config.length_per_width * config.ring_width_mm * (1.0 + rng.uniform(-1.0, 1.0) * config.length_jitter)
     pts = posed * length
-    names = get_model("hand").keypoints
-    ring = 0.5 * (pts[names.index("ring1")] + pts[names.index("ring2")])
+    hand = hand_order()
+    ring = 0.5 * (pts[hand.joint("ring1")] + pts[hand.joint("ring2")])
     z = rng.uniform(*config.distance_mm)
     offset = rng.uniform(-config.offset_px, config.offset_px, 2)
     target = np.array([offset[0] * z / config.focal_px, offset[1] * z / config.focal_px, z])
