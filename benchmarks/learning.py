@@ -2,10 +2,11 @@
 
     python benchmarks/learning.py --model hand-body-nzl --minutes 20 --json [--preset bench|sign]
 
-The budget counts every network trained: with the recipe's hand zoom stage on (`hand_zoom.
-enabled`, or `--zoom-share S`), the scene network trains for (1 - S) of the minutes and the
-zoom network (crop cutting included) for the rest; `--no-hand-zoom` gives all of them to the
-scene network. Fixed seeds; the training images are rendered once into a cache (rendering time
+The budget counts every network trained, split by the run's plan (`pifhands.training.plan.
+RunPlan`, as in `pifhands train --max-minutes`): with the recipe's hand zoom stage on
+(`hand_zoom.enabled`, or `--zoom-share S`), the scene network trains for (1 - S) of the minutes
+and the zoom network (crop cutting included) for the rest; `--no-hand-zoom` gives all of them to
+the scene network. A time budget runs both learning-rate schedules on the training clock. Fixed seeds; the training images are rendered once into a cache (rendering time
 is reported, not counted); evaluation runs outside the budget.
 
 The JSON holds, for the final networks (with the zoom stage and, when one was trained, the same
@@ -124,8 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from pifhands.synthetic import scene as synthetic
     from pifhands.training.records import synthetic_records
-    from pifhands.training.trainer import Trainer, prepare_process
-    from pifhands.training.zoom import train_run_zoom, zoom_plan
+    from pifhands.training.trainer import Trainer, epoch_files, prepare_process
+    from pifhands.training.zoom import train_run_zoom
     from pifhands.inference.predictor import Predictor
     from pifhands.handzoom.stage import HandZoom
 
@@ -140,11 +141,10 @@ def main(argv: list[str] | None = None) -> int:
         config["hand_zoom"]["enabled"] = False
     config["augment"]["base_scale"] = PRESET_SCALE.get(args.preset, config["augment"]["base_scale"])
     cfg.apply_overrides(config, args.overrides)  # --set augment.base_scale=... still wins
-    plan = zoom_plan(config)
-    # the trainer gives the scene network its share of max_minutes (training.zoom.ZoomPlan)
+    # the trainer's plan gives the scene network its share of max_minutes and runs its schedule over it;
+    # every epoch is kept for the curve
     config["train"].update(max_minutes=args.minutes, epochs=10_000, seed=0, val_images=0, val_every=10**6,
-                           device=args.device)
-    config["optim"]["schedule_clock"] = "time"
+                           device=args.device, keep_epochs=10_000)
     out = Path(args.out or f"/tmp/pifhands-learning-{args.model}-{args.preset}")
     out.mkdir(parents=True, exist_ok=True)
     for f in out.glob("*"):
@@ -157,13 +157,14 @@ def main(argv: list[str] | None = None) -> int:
     prepare_process(config)  # threads and global seeds, as pifhands train sets them
     trainer = Trainer(config, out, train, val[: args.curve_images], progress=not args.json)
     trainer.run()
+    plan = trainer.plan
     decoder = cfg.decoder_settings(config, "synthetic")
     scale = float(config["augment"]["base_scale"])
     curve_pairs = val[: args.curve_images]
 
     # the curve over the scene network's epochs (scored after training, outside the budget)
     curve: list[dict[str, Any]] = []
-    epochs = sorted(out.glob("epoch*.pt"))
+    epochs = epoch_files(out)
     if epochs:
         n = min(args.curve_points, len(epochs))
         picks = sorted({epochs[round(i * (len(epochs) - 1) / max(1, n - 1))] for i in range(n)})
@@ -177,15 +178,18 @@ def main(argv: list[str] | None = None) -> int:
     net = trainer.eval_network().eval()
     scene_train_minutes = trainer.train_seconds / 60
     zoom_summary = None
-    if plan.enabled:
+    if plan.zoom:
         def on_evaluate(znet, run) -> None:
             hz = HandZoom(znet, device=args.device)
             figures = score(Predictor(net, decoder=decoder, scale=scale, hand_zoom=hz, device=args.device), curve_pairs)
             curve.append(curve_point(scene_train_minutes + (zoom_bank_seconds + run.seconds) / 60, "zoom", figures))
-        zoom_minutes = args.minutes - scene_train_minutes
+        budget = plan.zoom_budget(trainer.train_seconds, trainer.step)
         zoom_bank_seconds = 0.0
-        zoom_summary = train_run_zoom(config, train, out, zoom_minutes, progress=not args.json, device=args.device,
-                                      on_evaluate=on_evaluate, evaluate_every=zoom_minutes / 4)
+        zoom_entry, zoom_summary = train_run_zoom(trainer.recipe, plan, train, out, budget, trainer.step,
+                                                  progress=not args.json, device=args.device, on_evaluate=on_evaluate,
+                                                  evaluate_every=budget.minutes / 4)
+        trainer.zoom_entry = zoom_entry
+        trainer.save()  # last.pt and model.pt hold both networks, as pifhands train leaves them
         zoom_bank_seconds = zoom_summary["bank_seconds"]
         for point in curve:  # the bank's seconds were not known while the zoom trained
             if point["phase"] == "zoom":
@@ -201,8 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     scene_only = score(Predictor(net, decoder=decoder, scale=scale, hand_zoom=False, device=args.device), val)
     if zoom_summary is not None:
-        hz = HandZoom.from_state(torch.load(out / "hand_zoom.pt", map_location="cpu", weights_only=True),
-                                 device=args.device)
+        hz = HandZoom.from_state(zoom_entry, device=args.device)
         with_zoom = score(Predictor(net, decoder=decoder, scale=scale, hand_zoom=hz, device=args.device), val)
         result.update(with_zoom)
         result["hand_zoom"] = {k: v for k, v in zoom_summary.items() if k != "history"}
@@ -214,6 +217,10 @@ def main(argv: list[str] | None = None) -> int:
         result.update(scene_only)
         result["hand_zoom"] = None
         curve.append(curve_point(scene_train_minutes, "final", scene_only))
+    from pifhands.training.log import read_log
+    logged = read_log(out / "log.jsonl")
+    result["final_lr"] = {kind: next((r["lr"] for r in reversed(logged) if r.get("type") == kind and "lr" in r), None)
+                          for kind in ("train", "zoom")}  # each schedule's end: lr x min_lr_ratio
     result["eval_seconds"] = round(time.perf_counter() - t1, 1)
     result["curve"] = sorted(curve, key=lambda p: p["minutes"])
     plot_curve(result["curve"], out / "learning.png",

@@ -130,12 +130,15 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
                seed: int = 0, device: str = "cpu", log_every: int = 50,
                progress: Callable[[int, float, dict[str, float]], None] | None = None,
                on_evaluate: Callable[[HandZoomNet, "ZoomRun"], None] | None = None,
-               evaluate_every: float | None = None) -> tuple[HandZoomNet, ZoomRun]:
+               evaluate_every: float | None = None,
+               clock: Callable[[], float] = time.perf_counter) -> tuple[HandZoomNet, ZoomRun]:
     """A zoom network trained on the bank for `minutes` (training clock) or `steps`, whichever ends first.
 
     The learning rate warms up over `warmup_steps`, then follows a cosine over the budget down to
     `min_lr_ratio` at its end: its progress is the larger spent fraction of the minutes and the steps
-    given, so a time budget runs it on the training clock and a step budget on the step count. `progress(step, fraction, losses)` is called every `log_every`
+    given, so a time budget runs it on the training clock and a step budget on the step count; each
+    step takes the rate where it ends (one step, of the mean duration so far, on), so that the last
+    step of the budget runs at the floor. `clock` gives the seconds the time budget counts. `progress(step, fraction, losses)` is called every `log_every`
     steps; `on_evaluate(net, run)` every `evaluate_every` training minutes (in eval mode, with the
     clock stopped: evaluation is not training time).
     """
@@ -147,7 +150,7 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     run = ZoomRun()
     budget = None if minutes is None else minutes * 60.0
-    t0 = time.perf_counter()
+    t0 = clock()
     paused = 0.0
     next_eval = evaluate_every * 60 if evaluate_every else None
     sums: dict[str, float] = {}
@@ -156,26 +159,29 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
 
     def record() -> None:
         means = {k: v / max(1, window) for k, v in sums.items()}
-        run.history.append({"step": run.steps, "seconds": time.perf_counter() - t0 - paused, "lr": lr, **means})
+        run.history.append({"step": run.steps, "seconds": clock() - t0 - paused, "lr": lr, **means})
     net.train()
     while True:
-        elapsed = time.perf_counter() - t0 - paused
+        elapsed = clock() - t0 - paused
         if on_evaluate is not None and next_eval is not None and elapsed >= next_eval:
-            t_eval = time.perf_counter()
+            t_eval = clock()
             run.seconds = elapsed
             net.eval()
             on_evaluate(net, run)
             net.train()
             next_eval += evaluate_every * 60
-            paused += time.perf_counter() - t_eval
+            paused += clock() - t_eval
             continue
         # a budget of 0 (the crop cutting used the whole share) is spent, not "no budget"
         by_time = 0.0 if budget is None else (elapsed / budget if budget > 0 else 1.0)
         frac = max(by_time, run.steps / steps if steps else 0.0)
         if frac >= 1.0:
             break
+        step_seconds = elapsed / run.steps if run.steps else 0.0
+        at_end = max(0.0 if budget is None else (elapsed + step_seconds) / budget if budget > 0 else 1.0,
+                     (run.steps + 1) / steps if steps else 0.0)
         warm = min(1.0, (run.steps + 1) / max(1, config.warmup_steps))
-        cosine = config.min_lr_ratio + (1 - config.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * frac))
+        cosine = config.min_lr_ratio + (1 - config.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * min(1.0, at_end)))
         lr = config.lr * warm * cosine
         for g in opt.param_groups:
             g["lr"] = lr
@@ -199,6 +205,6 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
                 progress(run.steps, frac, {k: v for k, v in run.history[-1].items() if k not in ("step", "seconds")})
     if window:  # the steps after the last full window
         record()
-    run.seconds = time.perf_counter() - t0 - paused
+    run.seconds = clock() - t0 - paused
     net.eval()
     return net, run

@@ -18,7 +18,8 @@ optionally `max_steps` and `max_minutes`; the first budget spent ends the scene 
   budgets: its steps (epochs x steps per epoch, or `max_steps` when fewer) and, with a time
   limit, its minutes. A time budget therefore runs the schedule on the training clock, a step
   budget on the step count, and the learning rate reaches its floor (`optim.min_lr_ratio`)
-  when the run ends, whichever budget ends it. The zoom network's schedule runs over its own
+  when the run ends, whichever budget ends it (each step takes the rate of the progress where it
+  ends, so the last step runs at the floor). The zoom network's schedule runs over its own
   budget the same way (`pifhands.handzoom.train.train_zoom`).
 
 A run is finished when the scene network's budget is spent and, when the plan trains a zoom

@@ -148,15 +148,18 @@ class Trainer:
         validate_fn: optional override `f(net) -> dict` for per-epoch validation.
         dist: this process's place among several (`pifhands.training.distributed.init_from_env`);
             default: a single process.
+        clock: the seconds of the training clock (the time budget counts its differences over the steps).
     """
 
     def __init__(self, config: Mapping[str, Any] | Recipe, out_dir: str | Path, train_records: Sequence,
                  val_records: Sequence = (), resume: str | Path | bool | None = None,
                  validate_fn: Callable[[PoseNetwork], Mapping[str, Any]] | None = None,
-                 progress: bool = True, dist: DistContext = SINGLE) -> None:
+                 progress: bool = True, dist: DistContext = SINGLE,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
         self.recipe = Recipe.from_config(config)
         self.config = json.loads(json.dumps(self.recipe.config))  # the merged recipe, as logs and checkpoints store it
         self.dist = dist
+        self.clock = clock
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         self.log_path = self.out / "log.jsonl"
@@ -326,8 +329,10 @@ class Trainer:
 
     # ---- loop ------------------------------------------------------------
     def _set_lr(self) -> float:
-        """The learning rate of the next step: the schedule at the plan's progress (`RunPlan.progress`)."""
-        progress = self.plan.progress(self.step, self.train_seconds)
+        """The learning rate of the next step: the schedule where the step ends (`RunPlan.progress` after one
+        more step, and the mean step's seconds so far), so that the last step of the budget runs at the floor."""
+        step_seconds = self.train_seconds / self.step if self.step else 0.0
+        progress = self.plan.progress(self.step + 1, self.train_seconds + step_seconds)
         lr = float(self.optim_cfg.lr) * lr_factor(self.step, progress, self.optim_cfg)
         for g in self.optimizer.param_groups:
             g["lr"] = lr
@@ -422,10 +427,10 @@ class Trainer:
         steps_before, seconds_before = self.step, self.train_seconds
         window = LossWindow()
         stopped = False
-        t_last = time.perf_counter()
+        t_last = self.clock()
         for images, targets, _ in self._loader():
             parts = self.train_step(images, targets)
-            now = time.perf_counter()
+            now = self.clock()
             self.train_seconds += all_max(self.dist, now - t_last)  # one clock for all processes
             t_last = now
             self.step += 1
@@ -441,7 +446,7 @@ class Trainer:
             if ckpt_every and self.step % ckpt_every == 0:
                 self.save()
                 barrier(self.dist)
-                t_last = time.perf_counter()  # checkpoint writing is not training time
+                t_last = self.clock()  # checkpoint writing is not training time
             if self._out_of_budget():
                 stopped = True
                 break
