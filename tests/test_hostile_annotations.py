@@ -176,7 +176,7 @@ def _results(tmp_path: Path, keypoints: list) -> Path:
 
 def test_nan_predictions_score_nothing(tmp_path, caplog):
     """Point 12: all-NaN predictions scored AP 0.663 through `eval --predictions`."""
-    from pifhands.cli.eval import read_predictions
+    from pifhands.annotations.prediction import read_annotations as read_predictions
     from pifhands.evaluation.coco import evaluate_oks
 
     samples = _ground_truth(tmp_path, nan=False)
@@ -193,7 +193,7 @@ def test_nan_predictions_score_nothing(tmp_path, caplog):
 
 @pytest.mark.parametrize("keypoints", [[1.0] * 60, "x", None, [1.0] * 62 + ["a"]])
 def test_malformed_predictions_are_one_line_errors(tmp_path, keypoints):
-    from pifhands.cli.eval import read_predictions
+    from pifhands.annotations.prediction import read_annotations as read_predictions
 
     with pytest.raises(UserError) as info:
         read_predictions(str(_results(tmp_path, keypoints)), "hand")

@@ -213,5 +213,7 @@ def test_one_command_scores_an_official_results_file(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     stats = json.loads(out.read_text())
-    assert stats["protocol"] == "coco-wholebody" and "left_hand" in proc.stdout
-    assert stats["results"]["foot"]["AP"] == pytest.approx(reference(data, results, ("foot_kpts",), FOOT)[0], abs=1e-4)
+    protocol = stats["metrics"]["protocol"]  # the layout of every stats file
+    assert protocol["protocol"] == "coco-wholebody" and "left_hand" in proc.stdout
+    assert protocol["results"]["foot"]["AP"] == pytest.approx(reference(data, results, ("foot_kpts",), FOOT)[0], abs=1e-4)
+    assert stats["AP"] == protocol["results"]["wholebody"]["AP"]

@@ -549,6 +549,20 @@ def annotations_by_image(files: Sequence[PredictionFile], model: str, n_keypoint
     return out
 
 
+def read_annotations(path: str | Path, model: str, samples: Sequence[Any] = ()) -> dict[int, list[Annotation]]:
+    """Saved predictions (a file or a folder, `read_prediction_files`) per image id of `samples` (the ground
+    truth: their file names' keys, where unique, give the ids, `annotations_by_image`), as `model`'s
+    annotations."""
+    from pifhands.skeletons import get_model
+
+    ids: dict[str, list[int]] = {}
+    for s in samples:
+        if getattr(s, "file_name", None):
+            ids.setdefault(image_key(Path(s.file_name).name), []).append(int(s.image_id))
+    return annotations_by_image(read_prediction_files(path), model, get_model(model).n_keypoints,
+                                {k: v[0] for k, v in ids.items() if len(v) == 1})
+
+
 def camera_points(entry: Mapping[str, Any], n_keypoints: int) -> np.ndarray | None:
     """An entry's (K, 3) `keypoints_3d` in camera-frame mm (NaN unknown), or None where it holds none or holds
     them in another frame (`frame_of`): no stage takes 3D points for camera mm unless their frame says so."""

@@ -9,6 +9,7 @@ import numpy as np
 
 from pifhands.errors import UserError
 from pifhands.evaluation.oracle import DEFAULT_NOISE
+from pifhands.evaluation.report import eval_stats, official_summary
 from pifhands.fields.meta import FieldConfig
 from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, add_progress_argument, checkpoint_meta,
                                  decoder_config_from_args, device_name, hand_zoom_setting, labelled_samples,
@@ -31,6 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"number of synthetic images (default {DEFAULT_IMAGES}; the network takes about a second "
                         f"per image on a CPU)")
     p.add_argument("--annotations", help="ground-truth file or folder of a real dataset (see datasets/README.md)")
+    p.add_argument("--data-root", metavar="DIR",
+                   help="folder holding the datasets, as `pifhands train --data-root` takes it: the ground truth of "
+                        "--dataset is found in DIR/<dataset> (its --split annotations); default datasets/ for a "
+                        "dataset that is not synthetic when --annotations is not given")
     p.add_argument("--format", help="format of --annotations (detected when omitted)")
     p.add_argument("--oracle", action="store_true", help="encode the ground truth to fields and decode them")
     p.add_argument("--checkpoint", help="evaluate this trained checkpoint (runs the network on the images)")
@@ -84,7 +89,7 @@ def _depth_source(args: argparse.Namespace):
     from pifhands.depth.results import depth_file_for
 
     intr, folder = read_intrinsics(args.intrinsics), Path(args.depth)
-    return lambda s: (read_depth(depth_file_for({"file_name": Path(s.file_name).name}, folder), intr.depth_scale_mm,
+    return lambda s: (read_depth(depth_file_for(Path(s.file_name).name, folder), intr.depth_scale_mm,
                                  size=(s.width, s.height) if s.width and s.height else None), intr)
 
 
@@ -138,7 +143,7 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
     Returns samples, or (image loader, sample) pairs with `with_images` (images are read lazily).
     """
     if getattr(args, "rgbd", False):
-        if args.annotations or args.dataset != "synthetic":
+        if args.annotations or getattr(args, "data_root", None) or args.dataset != "synthetic":
             raise UserError("--rgbd is the synthetic RGB-D world; for a dataset's depth maps give --depth and --intrinsics")
         pairs = _rgbd_pairs(args)
         return pairs if with_images else [s for _, s in pairs]
@@ -150,53 +155,59 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
         if with_images:
             return [((lambda s=s: read_image(image_path(s))), s) for s in samples]
         return samples
+    if getattr(args, "data_root", None) or not args.dataset.startswith("synthetic"):
+        from pifhands._util.image_io import read_image
+
+        records = _data_root_records(args)
+        return [((lambda p=p: read_image(p)), s) for p, s in records] if with_images else [s for _, s in records]
     synthetic = synthetic_world(args)
     pairs = [((lambda im=im: im), s) for im, s in synthetic.iter_samples(args.preset, args.split, args.images, args.model)]
     return pairs if with_images else [s for _, s in pairs]
 
 
-def read_predictions(path: str, model: str, ids_by_name: dict[str, int] | None = None) -> dict[int, list]:
-    """Predictions per image id from a COCO results file or a folder/file of `pifhands predict` JSON.
+def _data_root_folder(args: argparse.Namespace) -> Path:
+    """<data root>/<dataset>: where `pifhands train` finds the dataset (`training.records.dataset_records`)."""
+    if args.annotations and getattr(args, "data_root", None):
+        raise UserError("give the ground truth either as --annotations FILE_OR_DIR or as --data-root DIR with "
+                        "--dataset NAME, not both")
+    if args.dataset == "synthetic" or "+" in args.dataset:
+        raise UserError(f"--data-root names a real dataset's folder; {args.dataset!r} is "
+                        f"{'a mix of sources' if '+' in args.dataset else 'the generated world'}: evaluate one "
+                        "dataset at a time, or leave --data-root out for the synthetic world")
+    return Path(args.data_root or "datasets") / args.dataset
 
-    A `pifhands predict` record names its image (`file_name`); where that name is in
-    `ids_by_name` (the ground truth's image file names, without folders), the record belongs to
-    that image whatever number its file name holds (MPII, say, numbers images by order, not by
-    name). COCO results entries, and records of unknown names, go by their `image_id`.
-    """
-    import json
 
-    from pifhands.inference.outputs import detection_annotations
+def _data_root_records(args: argparse.Namespace) -> list:
+    """(image path, sample) of --dataset's --split in the data root, those with a labelled instance."""
+    from pifhands.datasets.registry import load_records
 
-    root = Path(path)
-    if not root.exists():
-        raise UserError(f"predictions {path} do not exist")
-    files = sorted(root.rglob("*.json")) if root.is_dir() else [root]
-    out: dict[int, list] = {}
-    for f in files:
-        try:
-            data = json.loads(f.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise UserError(f"cannot read predictions {f}: {exc}") from None
-        records = data if isinstance(data, list) else [data]
-        for rec in records:
-            detections = rec.get("annotations") if isinstance(rec, dict) and "annotations" in rec else [rec]
-            named = None
-            if isinstance(rec, dict) and "annotations" in rec and ids_by_name and rec.get("file_name") in ids_by_name:
-                named = ids_by_name[rec["file_name"]]
-            for d in detections:
-                if not isinstance(d, dict) or "keypoints" not in d or (d.get("image_id") is None and named is None):
-                    raise UserError(f"{f}: not a COCO results entry (needs image_id, keypoints, score): {str(d)[:80]}")
-                found = detection_annotations(d, model, source=str(f))  # NaN/inf and wrong lengths checked
-                for a in found:  # lifted predictions (pifhands lift) keep their 3D joints
-                    if isinstance(d.get("keypoints_3d"), list) and len(d["keypoints_3d"]) == 3 * len(a.keypoints):
-                        a.extra["keypoints_3d"] = [d["keypoints_3d"][3 * k:3 * k + 3] for k in range(len(a.keypoints))]
-                        a.extra["keypoints_3d_status"] = d.get("keypoints_3d_status")
-                out.setdefault(named if named is not None else int(d["image_id"]), []).extend(found)
-            if named is not None:
-                out.setdefault(named, [])
-            elif isinstance(rec, dict) and "annotations" in rec and rec.get("image_id") is not None:
-                out.setdefault(int(rec["image_id"]), [])
-    return out
+    folder = _data_root_folder(args)
+    try:
+        records = load_records(args.dataset, folder, args.model, args.split)
+    except FileNotFoundError:
+        records = []
+    records = [(p, s) for p, s in records if any(a.n_labelled for a in s.annotations)]
+    if not records:
+        raise UserError(f"no labelled {args.split} images of dataset {args.dataset!r} in {folder} (see "
+                        "datasets/README.md): give --data-root DIR (the folder that holds it, as `pifhands train "
+                        "--data-root` takes it) or --annotations FILE_OR_DIR, or use --dataset synthetic")
+    return records
+
+
+def _annotation_file(args: argparse.Namespace) -> str | None:
+    """The ground-truth file of an official results file: --annotations, else the one of --dataset's --split in
+    the data root (None where there is not exactly one)."""
+    if args.annotations:
+        return args.annotations
+    if not (getattr(args, "data_root", None) or not args.dataset.startswith("synthetic")):
+        return None
+    from pifhands.datasets.registry import split_annotations
+
+    try:
+        found = split_annotations(args.dataset, _data_root_folder(args), args.split)
+    except (FileNotFoundError, UserError):
+        return None
+    return str(found[0][0]) if len(found) == 1 else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -211,14 +222,12 @@ def run(args: argparse.Namespace) -> int:
     if args.checkpoint:
         return run_checkpoint(args)
     model = get_model(args.model).name if not args.model.endswith(".json") else args.model
-    if args.predictions and args.annotations and args.protocol in (None, "coco-wholebody", "coco"):
-        from pifhands.evaluation.protocols import format_protocol, score_results_file
+    if args.predictions and Path(args.predictions).is_file() and args.protocol in (None, "coco-wholebody", "coco"):
         from pifhands.evaluation.protocols.wholebody import is_official_results
-        if is_official_results(args.predictions, args.protocol):
-            stats = score_results_file(args.annotations, args.predictions, args.protocol)  # official format
-            print(format_protocol(stats))
-            _write(args, stats)
-            return 0
+
+        annotations = _annotation_file(args)
+        if annotations and is_official_results(args.predictions, args.protocol):
+            return run_official_results(args, annotations)
     if args.predictions:
         return run_predictions(args, model)
     samples = load_eval_samples(args)
@@ -226,15 +235,16 @@ def run(args: argparse.Namespace) -> int:
     # thresholds describe trained networks' fields, not the oracle's (whose confidences are 1)
     decoder_config = decoder_config_from_args(args)
     predictions: dict = {}
-    stats = run_oracle(samples, model, FieldConfig(stride=args.stride), decoder_config, noise=args.oracle_noise,
-                       progress=lambda it: tqdm(it, desc="oracle", unit="img", disable=args.no_progress), predictions_out=predictions)
-    stats.update({"dataset": args.dataset, "preset": args.preset, "split": args.split,
-                  "decoder_config": decoder_config.to_dict()})
-    print_table([(k, stats.get(k, "-")) for k in SUMMARY_KEYS + ("decoder_ms_median",)],
+    summary = run_oracle(samples, model, FieldConfig(stride=args.stride), decoder_config, noise=args.oracle_noise,
+                         progress=lambda it: tqdm(it, desc="oracle", unit="img", disable=args.no_progress),
+                         predictions_out=predictions)
+    print_table([(k, summary.get(k, "-")) for k in SUMMARY_KEYS + ("decoder_ms_median",)],
                 title=f"oracle {model} on {args.dataset}/{args.preset} ({len(samples)} images, noise {args.oracle_noise})")
-    stats["metrics"] = report_metrics(args, samples, predictions, model,
-                                      {"network_ms_per_image": 0.0, "decoder_ms_per_image": stats["decoder_ms_mean"],
-                                       "decoder_ms_median": stats["decoder_ms_median"]})
+    metrics = report_metrics(args, samples, predictions, model,
+                             {"network_ms_per_image": 0.0, "decoder_ms_per_image": summary["decoder_ms_mean"],
+                              "decoder_ms_median": summary["decoder_ms_median"]})
+    stats = eval_stats(summary, metrics, dataset=args.dataset, preset=args.preset, split=args.split,
+                       decoder_config=decoder_config.to_dict())
     add_3d_scores(args, stats, samples, predictions, model)
     _write(args, stats)
     return 0
@@ -265,7 +275,9 @@ def run_checkpoint(args: argparse.Namespace) -> int:
     samples, predictions = done.samples, done.predictions
     n = max(1, len(samples))
     stats = dict(evaluate_oks(samples, predictions, model))
-    stats.update({"checkpoint": str(args.checkpoint), "backend": args.backend, "model": model, "dataset": args.dataset, "images": len(samples),
+    context = {"checkpoint": str(args.checkpoint), "backend": args.backend, "model": model, "dataset": args.dataset,
+               "images": len(samples)}
+    stats.update({
                   "network_ms_per_image": 1e3 * done.network_seconds / n,
                   "decoder_ms_per_image": 1e3 * done.decoder_seconds / n,
                   "hand_zoom": predictor.hand_zoom is not None,
@@ -275,36 +287,56 @@ def run_checkpoint(args: argparse.Namespace) -> int:
         ("zoom_ms_per_image",) if predictor.hand_zoom is not None else ())
     print_table([(k, stats.get(k, "-")) for k in shown],
                 title=f"{args.checkpoint} on {args.dataset} ({len(samples)} images)")
-    stats["metrics"] = report_metrics(args, samples, predictions, model,
-                                      {"network_ms_per_image": stats["network_ms_per_image"],
-                                       "decoder_ms_per_image": stats["decoder_ms_per_image"]})
+    metrics = report_metrics(args, samples, predictions, model,
+                             {"network_ms_per_image": stats["network_ms_per_image"],
+                              "decoder_ms_per_image": stats["decoder_ms_per_image"]})
+    stats = eval_stats(stats, metrics, **context)
     add_3d_scores(args, stats, samples, predictions, model)
     _write(args, stats)
     return 0
 
 
 def run_predictions(args: argparse.Namespace, model: str) -> int:
-    """Re-score saved predictions against the ground truth."""
+    """Re-score saved predictions (a file or a folder of them, `annotations.prediction`) against the ground truth."""
+    from pifhands.annotations.prediction import read_annotations
     from pifhands.evaluation.coco import evaluate_oks
 
     samples = load_eval_samples(args)
-    names: dict[str, list[int]] = {}
-    for s in samples:
-        if s.file_name:
-            names.setdefault(Path(s.file_name).name, []).append(int(s.image_id))
-    predictions = read_predictions(args.predictions, model, {k: v[0] for k, v in names.items() if len(v) == 1})
+    predictions = read_annotations(args.predictions, model, samples)
     ids = {s.image_id for s in samples}
     unknown = sorted(set(predictions) - ids)
     if unknown:
         LOG.warning("%d predicted image ids are not in the ground truth (first: %s); they are ignored",
                     len(unknown), unknown[0])
     predictions = {k: v for k, v in predictions.items() if k in ids}
-    stats = dict(evaluate_oks(samples, predictions, model))
-    stats.update({"predictions": str(args.predictions), "model": model, "dataset": args.dataset,
-                  "images": len(samples), "images_with_predictions": len(predictions)})
-    print_table([(k, stats.get(k, "-")) for k in SUMMARY_KEYS], title=f"{args.predictions} against {args.dataset}")
-    stats["metrics"] = report_metrics(args, samples, predictions, model)
+    summary = evaluate_oks(samples, predictions, model)
+    print_table([(k, summary.get(k, "-")) for k in SUMMARY_KEYS], title=f"{args.predictions} against {args.dataset}")
+    stats = eval_stats(summary, report_metrics(args, samples, predictions, model),
+                       **_predictions_context(args, model, len(samples), len(predictions)))
     add_3d_scores(args, stats, samples, predictions, model)
+    _write(args, stats)
+    return 0
+
+
+def _predictions_context(args: argparse.Namespace, model: str | None, images: int | None,
+                         with_predictions: int | None) -> dict:
+    """What saved predictions were scored against (the same keys on both roads of `eval --predictions`)."""
+    return {"predictions": str(args.predictions), "annotations": _annotation_file(args), "model": model,
+            "dataset": args.dataset, "images": images, "images_with_predictions": with_predictions}
+
+
+def run_official_results(args: argparse.Namespace, annotations: str) -> int:
+    """An official results file (COCO-WholeBody's or COCO's format) scored by its protocol; the stats file in
+    the layout of every other road (`evaluation.report.eval_stats`)."""
+    from pifhands.evaluation.protocols import format_protocol, score_results_file
+
+    protocol = score_results_file(annotations, args.predictions, args.protocol)
+    print(format_protocol(protocol))
+    summary = official_summary(protocol)
+    print_table([(k, "-" if summary.get(k) is None else summary[k]) for k in SUMMARY_KEYS],
+                title=f"{args.predictions} against {args.dataset}")
+    # image counts: null, the official evaluation does not give them (reading the ground truth again would)
+    stats = eval_stats(summary, {"protocol": protocol}, **_predictions_context(args, None, None, None))
     _write(args, stats)
     return 0
 

@@ -14,6 +14,9 @@ Which metrics (`metric_plan`):
   (Panoptic, COCO-WholeBody, FreiHAND, OneHand10K, RHD, the synthetic world).
 
 Timings (network and decoder time per image) are passed through unchanged under `timing`.
+
+Every `eval` stats file has one layout (`eval_stats`): context and summary figures at the top
+level, the metric sets under `metrics`, the protocol's figures under `metrics.protocol`.
 """
 from __future__ import annotations
 
@@ -81,6 +84,51 @@ def score_predictions(samples: Iterable[Sample], predictions: Mapping[int, Seque
     out["timing"] = dict(timings or {})
     out["metrics_seconds"] = round(time.perf_counter() - t0, 4)
     return json_ready(out)
+
+
+#: the summary figures at the top level of every `eval` stats file (null where a road has none)
+SUMMARY_KEYS = ("AP", "AP50", "AP75", "AR", "AR50", "AR75", "AP_small", "AR_small", "AP_large", "AR_large", "n_gt",
+                "n_predictions")
+#: an official results file's part figures under the summary names (COCO's medium bin is no pifhands bin)
+_OFFICIAL_NAMES = {"AP": "AP", "AP50": "AP50", "AP75": "AP75", "AR": "AR", "AR50": "AR50", "AR75": "AR75",
+                   "AP_large": "APl", "AR_large": "ARl", "n_gt": "n_gt", "n_predictions": "n_detections"}
+
+
+def eval_stats(summary: Mapping[str, Any], metrics: Mapping[str, Any], **context: Any) -> dict[str, Any]:
+    """The one layout of an `eval` stats file, whatever was scored:
+
+    - at the top level, `context` (what was scored against what: dataset, model, predictions or
+      checkpoint, image counts, timings) and the summary figures (`SUMMARY_KEYS`, null where
+      the road has none; other figures of `summary` too);
+    - under `metrics`, every metric set, and always `metrics.protocol` (the protocol's figures,
+      `pifhands.evaluation.protocols.evaluate_protocol` or `score_results_file`);
+    - `metrics_3d` (3D scores) is added at the top level where there are any.
+    """
+    if not isinstance(metrics.get("protocol"), Mapping) or "protocol" not in metrics["protocol"]:
+        raise ValueError("a stats file's metrics hold its protocol's figures under 'protocol'")
+    out: dict[str, Any] = dict(context)
+    out.update({k: summary.get(k) for k in SUMMARY_KEYS})
+    out.update({k: v for k, v in summary.items() if k not in out})
+    out["metrics"] = dict(metrics)
+    return json_ready(out)
+
+
+def official_summary(protocol_stats: Mapping[str, Any]) -> dict[str, Any]:
+    """The summary figures of an official results file's scores (`score_results_file`): those of its whole
+    skeleton (`wholebody` for coco-wholebody, `body` for coco)."""
+    results = protocol_stats.get("results") or {}
+    part = results.get("wholebody") if protocol_stats.get("protocol") == "coco-wholebody" else results.get("body")
+    if not isinstance(part, Mapping) or part.get("predicted") is False:
+        part = next((v for v in results.values() if isinstance(v, Mapping) and "AP" in v), {})
+    return {k: part.get(v) for k, v in _OFFICIAL_NAMES.items()}
+
+
+def stats_protocol(stats: Mapping[str, Any]) -> dict[str, Any]:
+    """The protocol's figures of a stats file (`eval_stats`'s layout); a ValueError for another layout."""
+    protocol = (stats.get("metrics") or {}).get("protocol") if isinstance(stats, Mapping) else None
+    if not isinstance(protocol, Mapping):
+        raise ValueError("not a pifhands eval stats file: no metrics.protocol")
+    return dict(protocol)
 
 
 def write_stats(path: str | Path, stats: Mapping[str, Any]) -> Path:
