@@ -13,6 +13,7 @@ import torch
 
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.masking import strategies as st
+from pifhands.masking.inspection import ignored_pixels
 from pifhands.fields.encoder import encode_sample
 from pifhands.fields.meta import FieldConfig, field_shape
 from pifhands.network.heads import HeadConfig
@@ -94,7 +95,7 @@ def test_privileged_region_gives_exactly_zero_loss_and_gradient():
     sample, masked = _privileged_sample()
     assert len(masked.ignore_boxes) == 1  # the other person's left hand (their right wrist is not labelled)
     tg = _targets(masked)
-    ignored_px = st.ignored_pixels(masked)
+    ignored_px = ignored_pixels(masked)
     cells = _cell_pixels(ignored_px)
     assert cells.sum() > 20
     # the encoder turned the region into ignored cells for every type and bone

@@ -24,8 +24,7 @@ from pifhands.masking.privileged import (is_mpii_frame, masking_source, privileg
                                          privileged_sample)
 
 # kept importable from here for the callers of the one-module layout (pifhands.training.recipe,
-# pifhands.training.records, pifhands.cli.train, tests/test_masked_loss.py)
-from pifhands.masking.inspection import ignored_pixels  # noqa: F401
+# pifhands.training.records, pifhands.cli.train)
 from pifhands.masking.mpii_index import MpiiPerson  # noqa: F401
 
 LOG = logging.getLogger(__name__)
