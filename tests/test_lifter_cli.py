@@ -21,7 +21,7 @@ def test_train_lifter_then_predict_with_it(tmp_path, capsys):
                  "--batch-size", "16", "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "train-lifter" in out and "steps" in out and lifter.is_file()
-    saved = torch.load(lifter, weights_only=True)
+    saved = torch.load(lifter, weights_only=True)["meta"]
     assert saved["training"]["steps"] == 3
     assert saved["lifter"]["joint_weights"] and saved["lifter"]["learn_adjacency"]  # the default: per-joint weights
     with pytest.raises(UserError, match="exists"):
@@ -55,6 +55,6 @@ def test_train_lifter_graph_weights_and_refine_reach_the_file(tmp_path, capsys):
     assert main(["train-lifter", "-o", str(lifter), "--steps", "2", "--hidden", "4", "--blocks", "1",
                  "--batch-size", "8", "--weights", "shared", "--refine", "--no-progress"]) == 0
     assert "shared weights, refined" in capsys.readouterr().out
-    saved = torch.load(lifter, weights_only=True)["lifter"]
+    saved = torch.load(lifter, weights_only=True)["meta"]["lifter"]
     assert {k: saved[k] for k in ("joint_weights", "per_joint", "learn_adjacency", "refine")} == {
         "joint_weights": False, "per_joint": False, "learn_adjacency": False, "refine": True}
