@@ -64,12 +64,12 @@ def main(argv: list[str] | None = None) -> int:
     from pifhands.handzoom import crops
     from pifhands.handzoom.stage import HandZoom
     from pifhands.inference import Predictor
+    from pifhands.network.checkpoint import read_checkpoint
     from pifhands.synthetic.scene import iter_samples
 
     torch.set_num_threads(args.threads)
-    data = torch.load(args.checkpoint, map_location="cpu", weights_only=True)
-    zoom = HandZoom.from_state(torch.load(args.zoom, map_location="cpu", weights_only=True)) if args.zoom \
-        else HandZoom.from_checkpoint(data)
+    data = read_checkpoint(args.checkpoint)
+    zoom = HandZoom.from_file(args.zoom) if args.zoom else HandZoom.from_checkpoint(data)
     if zoom is None:
         p.error(f"{args.checkpoint} has no hand zoom network")
     model = "hand"

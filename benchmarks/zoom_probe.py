@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     from pifhands.handzoom.bank import build_bank
     from pifhands.handzoom.config import ZoomConfig
     from pifhands.handzoom.network import HandZoomNet
-    from pifhands.handzoom.stage import zoom_state
+    from pifhands.handzoom.stage import save_zoom
     from pifhands.handzoom.train import train_zoom
     from pifhands.training import recipe as cfg
     from pifhands.training.records import synthetic_records
@@ -173,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         net.config = replace(net.config, decode="soft")
         result["one_pass_soft"] = score(net, jobs, 1)
     if args.save:
-        torch.save(zoom_state(net), args.save)
+        save_zoom(args.save, net)
     print(json.dumps(result))
     return 0
 
