@@ -197,7 +197,7 @@ def _check_roads(roads: dict[str, Instances]) -> Instances:
 
 
 def test_every_road_decodes_the_same_instances(world, roads):
-    from pifhands.inference.export import read_metadata
+    from pifhands.inference.export import read_onnx_artefact
     from pifhands.network.checkpoint import read_checkpoint
 
     ck = world["checkpoints"]["low"]
@@ -207,9 +207,9 @@ def test_every_road_decodes_the_same_instances(world, roads):
     assert Predictor(str(ck)).decoder_config == wanted and Predictor(str(ck)).scale == BASE_SCALE
     found = _check_roads(roads["low"])
     # the export carries the settings the rule gives for the training dataset, and the rule's inputs
-    meta = read_metadata(world["root"] / "roads_low" / "model.onnx")
-    assert json.loads(meta["decoder"]) == wanted.to_dict()
-    assert meta["decoder_dataset"] == "synthetic" and json.loads(meta["recipe_decoder"]) == stored["decoder"]
+    meta = read_onnx_artefact(world["root"] / "roads_low" / "model.onnx").meta
+    assert meta["decoder"] == wanted.to_dict()
+    assert meta["decoder_dataset"] == "synthetic" and meta["recipe_decoder"] == stored["decoder"]
     # the decoder.default thresholds (what Predictor used to take) would not give these instances
     strict = Predictor(str(ck), decoder=stored_decoder_config(stored, "default")).predict_arrays(
         [im for im, _ in world["pairs"]])
