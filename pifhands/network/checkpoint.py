@@ -21,7 +21,7 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
-from pifhands._util.artefact import KINDS, read_artefact, write_artefact, write_artefact_dict
+from pifhands._util.artefact import KINDS, read_artefact, write_artefact
 
 from pifhands.errors import UserError
 from pifhands.skeletons import from_dict as model_from_dict
@@ -31,13 +31,6 @@ from pifhands.network.model import NetworkConfig, PoseNetwork
 KIND = "checkpoint"
 FORMAT = "pifhands-" + KIND
 FORMAT_VERSION = KINDS[KIND].version
-
-
-def atomic_torch_save(obj: Mapping[str, Any], path: str | Path) -> None:
-    """Write an artefact held as its dict (a checkpoint's contents, a zoom entry) atomically
-    (`pifhands._util.artefact.write_artefact_dict`: checked to be an artefact, then
-    `save_torch_atomic`, whose failures keep the previous file and name the free space)."""
-    write_artefact_dict(path, obj)
 
 
 def rng_state() -> dict[str, Any]:
