@@ -22,8 +22,12 @@ class HandIndex:
     middle1: int
 
     @classmethod
-    def of(cls, model: KeypointModel, prefix: str = "") -> "HandIndex":
-        return cls(model.index(f"{prefix}wrist"), model.index(f"{prefix}middle1"))
+    def of(cls, model: KeypointModel) -> "HandIndex":
+        """The palm joints (wrist, middle MCP) of the model's first hand, as its anatomy gives them."""
+        hands = model.hands()
+        if not hands:
+            raise ValueError(f"keypoint model {model.name!r} has no hand")
+        return cls(*hands[0].palm)
 
 
 def input_features(uv: np.ndarray, present: np.ndarray, side: np.ndarray, idx: HandIndex) -> np.ndarray:
