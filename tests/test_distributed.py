@@ -49,7 +49,8 @@ if BACKBONE not in list_backbones():  # the spawned processes import this module
 def _config(max_steps: int) -> dict:
     c = tiny_config(epochs=2, batch_size=4, val_images=0, max_steps=max_steps, log_every=1)
     c["network"]["backbone"] = BACKBONE
-    c["optim"].update(warmup_steps=1, amp=False, clip_grad_norm=1.0)
+    # a constant rate: the plan would decay it to its floor over a budget of 2 steps, and the weights barely move
+    c["optim"].update(warmup_steps=1, amp=False, clip_grad_norm=1.0, schedule="constant")
     c["augment"].update(crop_size=49)
     return c
 

@@ -61,7 +61,7 @@ def test_the_network_fits_one_crop_and_its_decoding_scores_high_ap():
     x = to_float(torch.from_numpy(crop).permute(2, 0, 1)[None])
     tg = {k: torch.from_numpy(v)[None] for k, v in targets.items()}
     net = PoseNetwork("hand", NetworkConfig.from_dict(c["network"]))
-    opt = build_optimizer(net, c["optim"])
+    opt = build_optimizer(net, cfg.Recipe.from_config(c).optim)
     for g in opt.param_groups:
         g["lr"] = float(c["optim"]["lr"])
     loss_cfg = cfg.loss_config(c)

@@ -11,13 +11,19 @@ from pifhands.datasets.mapping import select_keypoints
 from pifhands.errors import UserError
 from pifhands.skeletons import get_model
 from pifhands.synthetic.config import GENERATOR_VERSION
+from pifhands.training.recipe import merged_config
 
 LOG = logging.getLogger(__name__)
 Record = tuple[Any, Sample]
 
 
+def _data(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The recipe's `data` section over its defaults (`pifhands.training.recipe.default_config`)."""
+    return merged_config(config)["data"]
+
+
 def _synthetic_seed(data: Mapping[str, Any]) -> int | None:
-    seed = data.get("synthetic_seed")
+    seed = data["synthetic_seed"]
     return None if seed is None else int(seed)
 
 
@@ -27,10 +33,10 @@ def synthetic_cache(config: Mapping[str, Any], split: str, n: int) -> Path:
     Keyed by preset, split, count, seed and the generator's version, so that a changed
     generator never reuses the images of an older one.
     """
-    data = config["data"]
-    root = Path(data.get("cache_dir") or Path.home() / ".cache" / "pifhands" / "synthetic")
+    data = _data(config)
+    root = Path(data["cache_dir"] or Path.home() / ".cache" / "pifhands" / "synthetic")
     seed = _synthetic_seed(data)
-    return root / (f"{data.get('synthetic_preset', 'bench')}-{split}-{n}-seed{'preset' if seed is None else seed}"
+    return root / (f"{data['synthetic_preset']}-{split}-{n}-seed{'preset' if seed is None else seed}"
                    f"-v{GENERATOR_VERSION}")
 
 
@@ -38,9 +44,9 @@ def complete_synthetic_cache(config: Mapping[str, Any], split: str, n: int) -> P
     """The cache folder of n synthetic images of a split when its set is complete, else None."""
     from pifhands.synthetic import writer
 
-    data = config["data"]
+    data = _data(config)
     out = synthetic_cache(config, split, n)
-    complete = writer.is_complete(out, n, seed=_synthetic_seed(data), preset=data.get("synthetic_preset", "bench"),
+    complete = writer.is_complete(out, n, seed=_synthetic_seed(data), preset=data["synthetic_preset"],
                                   split=split)
     return out if complete else None
 
@@ -57,11 +63,11 @@ def synthetic_records(config: Mapping[str, Any], split: str, n: int, workers: in
         from pifhands.synthetic import writer
     except ImportError as exc:
         raise UserError(f"the synthetic world is not available: {exc}") from None
-    data = config["data"]
-    preset, seed, model = data.get("synthetic_preset", "bench"), _synthetic_seed(data), config["model"]
+    data = _data(config)
+    preset, seed, model = data["synthetic_preset"], _synthetic_seed(data), config["model"]
     out = synthetic_cache(config, split, n)
     if complete_synthetic_cache(config, split, n) is None:
-        workers = data.get("synthetic_workers") if workers is None else workers
+        workers = data["synthetic_workers"] if workers is None else workers
         LOG.info("rendering %d synthetic %s images (%s) to %s", n, split, preset, out)
         writer.write_synthetic(out, n_images=n, seed=seed, preset=preset, split=split, progress=progress,
                                workers=None if workers is None else int(workers))
@@ -90,17 +96,17 @@ def dataset_records(config: Mapping[str, Any], split: str, n: int | None = None,
                     progress: bool = True) -> list[Record]:
     dataset = config["dataset"]
     if dataset == "synthetic":
-        return synthetic_records(config, split, int(n or config["data"]["train_images"]), progress=progress)
-    data = config["data"]
-    strategy = data.get("strategy", "default")
+        return synthetic_records(config, split, int(n or _data(config)["train_images"]), progress=progress)
+    data = _data(config)
+    strategy = data["strategy"]
     if "+" in dataset or strategy != "default":
         from pifhands.masking import MaskConfig, load_training_records
 
-        return load_training_records(dataset, data.get("root", "datasets"), config["model"], split,
-                                     strategy=strategy, weights=data.get("dataset_weights"),
-                                     mask_config=MaskConfig.from_dict(config.get("masking")),
-                                     n=n, mpii_folder=data.get("mpii_folder"))
-    root = Path(config["data"].get("root", "datasets"))
+        return load_training_records(dataset, data["root"], config["model"], split,
+                                     strategy=strategy, weights=data["dataset_weights"],
+                                     mask_config=MaskConfig.from_dict(merged_config(config)["masking"]),
+                                     n=n, mpii_folder=data["mpii_folder"])
+    root = Path(data["root"])
     path = root / dataset
     if not path.exists():
         raise UserError(f"dataset {dataset!r} not found: {path} does not exist. Put the data there "
