@@ -244,7 +244,7 @@ def test_decoder_threshold_precedence(checkpoint, tmp_path):
     assert (from_args.seed_threshold, from_args.instance_threshold, from_args.nms) == (0.1, 0.07, False)
     assert decoder_config(recipe, "mpii", {"instance_threshold": 0.07, "nms": False}) == from_args
     assert Recipe.from_config(recipe).decoder.config("mpii", {"instance_threshold": 0.07, "nms": False}) == from_args
-    stored = Predictor(checkpoint).decoder_config   # the checkpoint's recipe: decoder.default only
+    stored = Predictor(checkpoint).decoder_config   # its recipe names no training dataset: decoder.default
     assert (stored.seed_threshold, stored.cif_threshold) == (0.005, 0.005)
     assert stored.caf_threshold == builtin.caf_threshold
     assert Predictor(checkpoint, seed_threshold=0.5).decoder_config.seed_threshold == 0.5

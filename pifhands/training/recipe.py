@@ -25,7 +25,7 @@ from pifhands.decoder import DecoderConfig
 from pifhands.errors import UserError
 from pifhands.fields.meta import FieldConfig
 from pifhands.handzoom.config import ZoomConfig
-from pifhands.inference.thresholds import recipe_decoder_settings, resolve_decoder_config
+from pifhands.inference.thresholds import recipe_decoder_settings, resolve_decoder_config, stored_decoder_config
 from pifhands.masking import MaskConfig
 from pifhands.network.heads import HeadConfig
 from pifhands.network.losses import LossConfig
@@ -383,8 +383,9 @@ def decoder_settings(config: Mapping[str, Any], dataset: str | None = None) -> d
 
 def decoder_config(config: Mapping[str, Any] | None, dataset: str | None = None,
                    overrides: Mapping[str, Any] | None = None) -> DecoderConfig:
-    """The decoder settings in force for a recipe and dataset, with overrides (None: not given) on top."""
-    return resolve_decoder_config(config, dataset, overrides)
+    """The decoder settings in force for a recipe and dataset (default: the config's own dataset, as a
+    checkpoint storing it is decoded: `stored_decoder_config`), with overrides (None: not given) on top."""
+    return stored_decoder_config(config, dataset, overrides)
 
 
 def decoder_config_for(model: str, dataset: str | None = None,
