@@ -142,6 +142,8 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
 
     Returns samples, or (image loader, sample) pairs with `with_images` (images are read lazily).
     """
+    if args.annotations and getattr(args, "data_root", None):
+        _data_root_folder(args)  # the one error for both given
     if getattr(args, "rgbd", False):
         if args.annotations or getattr(args, "data_root", None) or args.dataset != "synthetic":
             raise UserError("--rgbd is the synthetic RGB-D world; for a dataset's depth maps give --depth and --intrinsics")
@@ -182,15 +184,16 @@ def _data_root_records(args: argparse.Namespace) -> list:
     from pifhands.datasets.registry import load_records
 
     folder = _data_root_folder(args)
+    hint = ("give --data-root DIR (the folder that holds it, as `pifhands train --data-root` takes it) or "
+            "--annotations FILE_OR_DIR, or use --dataset synthetic")
     try:
         records = load_records(args.dataset, folder, args.model, args.split)
-    except FileNotFoundError:
-        records = []
+    except (FileNotFoundError, UserError) as exc:
+        raise UserError(f"{str(exc).rstrip('.')}; {hint}") from None
     records = [(p, s) for p, s in records if any(a.n_labelled for a in s.annotations)]
     if not records:
         raise UserError(f"no labelled {args.split} images of dataset {args.dataset!r} in {folder} (see "
-                        "datasets/README.md): give --data-root DIR (the folder that holds it, as `pifhands train "
-                        "--data-root` takes it) or --annotations FILE_OR_DIR, or use --dataset synthetic")
+                        f"datasets/README.md): {hint}")
     return records
 
 
