@@ -316,7 +316,7 @@ def load_torch(source: str | Path | bytes, what: str = "file") -> Any:
         else:
             lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
             reason = f"{type(exc).__name__}: {lines[0][:200] if lines else 'unreadable'}"
-        raise UserError(f"cannot read {what} {name}: {reason}") from None
+        raise UserError(f"cannot read {what} {name}: {reason}; give a file pifhands wrote") from None
 
 
 def is_onnx(source: str | Path | bytes) -> bool:
