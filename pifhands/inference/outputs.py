@@ -11,7 +11,7 @@ import errno
 import logging
 import re
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import cv2
 import numpy as np
@@ -20,7 +20,9 @@ from pifhands._util.atomic import write_bytes_atomic, write_text_atomic
 from pifhands.annotations.prediction import ImageRecord, PredictionFile, image_id_of
 from pifhands.errors import UserError
 from pifhands.inference.inputs import OVERLAY_SUFFIX
-from pifhands.inference.predictor import Prediction
+
+if TYPE_CHECKING:  # the predictor loads torch; writing a record does not need it
+    from pifhands.inference.predictor import Prediction
 
 LOG = logging.getLogger(__name__)
 
@@ -31,14 +33,14 @@ __all__ = ["image_id_of", "image_record", "prediction_record", "output_names", "
 FATAL_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS}
 
 
-def image_record(pred: Prediction, model_name: str, keypoint_names: Sequence[str]) -> ImageRecord:
+def image_record(pred: "Prediction", model_name: str, keypoint_names: Sequence[str]) -> ImageRecord:
     """One image's prediction record: its detections (COCO results, the decoder's and the zoom stage's
     extras kept), the image's name, size and id, the keypoint names and the model name."""
     return ImageRecord.from_annotations(pred.annotations, pred.source, pred.width, pred.height, model_name,
                                         keypoint_names)
 
 
-def prediction_record(pred: Prediction, model_name: str, keypoint_names: Sequence[str]) -> dict:
+def prediction_record(pred: "Prediction", model_name: str, keypoint_names: Sequence[str]) -> dict:
     """`image_record` as the JSON object `pifhands predict` writes."""
     return image_record(pred, model_name, keypoint_names).to_json()
 
