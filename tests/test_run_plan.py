@@ -108,6 +108,8 @@ def test_resuming_a_finished_run_writes_nothing_and_more_epochs_continue(tmp_pat
     out = tmp_path / "run"
     assert _train(tmp_path, out, "--epochs", "1") == 0
     assert {"last.pt", "model.pt", "log.jsonl", "hand_zoom.json"} <= {p.name for p in out.iterdir()}
+    from pifhands.inference.predictor import Predictor
+    assert Predictor(str(out / "model.pt")).hand_zoom is not None  # the weights file carries the zoom network
     before = _hashes(out)
     capsys.readouterr()
     assert _train(tmp_path, out, "--resume") == 0

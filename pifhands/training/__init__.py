@@ -6,5 +6,7 @@ dataset and sampler, the training loop, its log and its figures.
     'hand'
 
 `pifhands train` is the usual way in; from code: `training.records.dataset_records(config, split)`
-→ `training.trainer.prepare_process(config)` → `Trainer(config, out_dir, train, val).run()`.
+→ `training.trainer.prepare_process(config)` → `training.run.train_networks(Trainer(config, out_dir,
+train, val), train)` (the scene network, then the hand zoom network, within the run's plan,
+`training.plan.RunPlan`). A run folder holds `last.pt` (to resume) and `model.pt` (to predict).
 """
