@@ -262,7 +262,8 @@ def test_both_eval_roads_write_one_stats_layout(tmp_path):
     samples = to_samples(read_wholebody(wb), "hand-body-nzl", "coco-wholebody")
     ours = tmp_path / "ours.json"
     ours.write_text(json.dumps([{"image_id": s.image_id, "category_id": 1, "score": 0.9,
-                                 "keypoints": a.keypoints.reshape(-1).tolist()} for s in samples for a in s.annotations]))
+                                 "keypoints": a.keypoints.reshape(-1).tolist()}
+                                for s in samples for a in s.annotations]))
     stats = {}
     for name, path in (("official", official), ("ours", ours)):
         out = tmp_path / f"stats_{name}.json"

@@ -222,7 +222,7 @@ class DetectionRecord:
             raise UserError(f"{where}a detection's keypoints must be x, y, score triples, got {len(raw)} values")
         kps = _numbers(raw, where, "keypoints").reshape(-1, 3)
         try:
-            score = float(data["score"]) if data.get("score") is not None else (1.0 if "score" not in data else math.nan)
+            score = 1.0 if "score" not in data else (math.nan if data["score"] is None else float(data["score"]))
         except (TypeError, ValueError):
             raise UserError(f"{where}a detection's score is not a number: {data.get('score')!r}") from None
         pts, frame, guessed, status = None, None, False, data.get("keypoints_3d_status")

@@ -38,9 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     from pifhands.cli.lift import add_lift_arguments
     add_lift_arguments(p, required=False)  # --depth DIR --intrinsics cam.json: 3D joints too (docs/3d.md)
     p.add_argument("--lifter", default=None, metavar="L",
-                   help="a lifter file (pifhands train-lifter): each hand gains keypoints_3d, palm-centred mm (keypoints_3d_frame "
-                        "root_relative_mm, not camera coordinates) at the "
-                        "lifter's assumed hand length; with --depth, depth lifting writes keypoints_3d and the "
+                   help="a lifter file (pifhands train-lifter): each hand gains keypoints_3d, palm-centred mm "
+                        "(keypoints_3d_frame root_relative_mm, not camera coordinates) at the lifter's assumed hand "
+                        "length; with --depth, depth lifting writes keypoints_3d and the "
                         "lifter's shapes judge its readings (joints read in front of them: occluded; docs/3d.md)")
     p.add_argument("--lifter-side", choices=("right", "left"), default="right",
                    help="with --lifter: the side of hands whose model does not name it (the `hand` model); default right")

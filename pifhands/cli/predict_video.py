@@ -26,7 +26,8 @@ def _unhonoured_flags(args: argparse.Namespace) -> list[str]:
                 ("depth_statistic", "--depth-statistic", LiftConfig.statistic),
                 ("depth_window", "--depth-window", LiftConfig.window),
                 ("no_surface_correction", "--no-surface-correction", False),
-                ("surface_fit", "--surface-fit", "sphere"), ("prior_front_mm", "--prior-front-mm", LiftConfig.prior_front_mm),
+                ("surface_fit", "--surface-fit", "sphere"),
+                ("prior_front_mm", "--prior-front-mm", LiftConfig.prior_front_mm),
                 ("lifter", "--lifter", None), ("lifter_side", "--lifter-side", "right"),
                 ("hand_length_mm", "--hand-length-mm", None), ("image_output", "--image-output", None),
                 ("batch_size", "--batch-size", 1))

@@ -117,8 +117,8 @@ def lift_annotations(annotations: Sequence[Annotation], depth_mm: np.ndarray, in
                      config: LiftConfig = LiftConfig(), prior: PriorFn | None = None,
                      visibility: bool = False) -> list[Annotation]:
     """Copies of one image's annotations with `extra['keypoints_3d']` ((K, 3) mm lists, None unknown) and
-    `extra['keypoints_3d_status']` (camera frame: `extra['keypoints_3d_frame']`); instances of several models are lifted model by model (`prior` and
-    `visibility` as in `lift_entries`)."""
+    `extra['keypoints_3d_status']` (camera frame: `extra['keypoints_3d_frame']`); instances of several models are
+    lifted model by model (`prior` and `visibility` as in `lift_detections`)."""
     out = list(annotations)
     pixels = ValidPixels(depth_mm)
     by_model: dict[str, list[int]] = {}
