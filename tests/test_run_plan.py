@@ -86,11 +86,13 @@ def test_model_pt_holds_weights_only_and_predicts_as_last_pt(tmp_path):
     for k, v in last["ema_state_dict"].items():  # the EMA weights, which prediction uses
         assert torch.equal(data["state_dict"][k], v)
     image = records[0][0]
-    a = Predictor(str(tmp_path / "model.pt")).predict_image(image)
-    b = Predictor(str(tmp_path / "last.pt")).predict_image(image)
-    assert len(a) == len(b)
-    for x, y in zip(a, b):
-        np.testing.assert_allclose(x.keypoints, y.keypoints)
+    weights, resumable = Predictor(str(tmp_path / "model.pt")), Predictor(str(tmp_path / "last.pt"))
+    fields_a, _ = weights.forward(weights.preprocess([image]))
+    fields_b, _ = resumable.forward(resumable.preprocess([image]))
+    np.testing.assert_array_equal(fields_a[0].cif, fields_b[0].cif)  # the same network, to the bit
+    np.testing.assert_array_equal(fields_a[0].caf, fields_b[0].caf)
+    a, b = weights.predict_image(image), resumable.predict_image(image)
+    assert [x.keypoints.tolist() for x in a] == [y.keypoints.tolist() for y in b]
 
 
 def _hashes(folder):
