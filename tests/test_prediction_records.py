@@ -71,6 +71,14 @@ def test_predict_lift_ring_size_chain_on_folders(world, tmp_path, capsys):
         assert main(["lift", str(P), *cam, "-o", str(out)]) == 2
         assert why in capsys.readouterr().err
     assert _texts(P) == written and sorted(p.name for p in (w / "depth").iterdir()) == ["000000.png", "000001.png"]
+    # one image without its depth map: nothing is written, the error names what was looked for
+    partial = tmp_path / "partial_depth"
+    partial.mkdir()
+    (partial / "000000.png").write_bytes((w / "depth" / "000000.png").read_bytes())
+    bad = tmp_path / "L_bad"
+    assert main(["lift", str(P), "--depth", str(partial), "--intrinsics", str(w / "intrinsics.json"),
+                 "-o", str(bad)]) == 2
+    assert "no depth map for 000001.jpg" in capsys.readouterr().err and not bad.exists()
     # ring-size on the frames with the predictions folder (and with the lifted one): each frame its own map
     for preds in (P, L):
         out = tmp_path / f"ring_{preds.name}.json"

@@ -88,3 +88,14 @@ def test_video_refuses_the_flags_it_cannot_honour(inputs, tmp_path, capsys, flag
     err = capsys.readouterr().err
     assert rc == 2 and "cannot honour" in err and flags[0] in err
     assert not out.exists()  # refused before anything was written
+
+
+def test_images_refuse_the_video_flags(inputs, tmp_path, capsys):
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((16, 16, 3), np.uint8))
+    out = tmp_path / "out"
+    rc = main(["predict", str(tmp_path / "a.png"), "--checkpoint", str(inputs / "model.pt"), "-o", str(out),
+               "--video-output", str(tmp_path / "v.avi"), "--max-frames", "3"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--video-output, --max-frames are for a video" in err and not out.exists()

@@ -13,7 +13,7 @@ from pifhands.inference.outputs import (WriteStopped as _WriteStopped, image_rec
                                         write_outputs)
 from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, positive_float, positive_int,
                                  predictor_from_args, print_table)
-from pifhands.cli.predict_video import add_video_arguments, is_video_request, run_video
+from pifhands.cli.predict_video import add_video_arguments, is_video_request, refuse_video_flags, run_video
 
 LOG = logging.getLogger(__name__)
 
@@ -112,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
 
     if is_video_request(args):
         return run_video(args)
+    refuse_video_flags(args)
     if not args.paths:
         raise UserError("name images, folders or a video to predict (or --camera N)")
     # everything the user can get wrong is checked before the network is loaded

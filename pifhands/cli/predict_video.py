@@ -43,6 +43,15 @@ def refuse_unhonoured_flags(args: argparse.Namespace) -> None:
                         "the frames as image files")
 
 
+def refuse_video_flags(args: argparse.Namespace) -> None:
+    """A UserError naming the video flags given to a run on image files (they would be ignored)."""
+    flags = [flag for dest, flag in (("video_output", "--video-output"), ("jsonl", "--jsonl"),
+                                     ("max_frames", "--max-frames")) if getattr(args, dest, None) is not None]
+    if flags:
+        raise UserError(f"{', '.join(flags)} {'is' if len(flags) == 1 else 'are'} for a video or --camera; the "
+                        "paths name images: leave them out, or name one video")
+
+
 def is_video_request(args: argparse.Namespace) -> bool:
     """Whether the command names a camera or a video file."""
     from pifhands.video.frames import VIDEO_SUFFIXES
