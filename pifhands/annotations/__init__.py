@@ -1,6 +1,7 @@
 """Ground truth and predictions in a keypoint model's space: `Annotation` (one instance),
 `Sample` (one image with its instances, ignore and unlabelled regions, per-type coverage), their
-COCO-style JSON round trip, the horizontal flip of both, and the hand-box rule of the forearm.
+COCO-style JSON round trip, the horizontal flip of both, the hand-box rule of the forearm, and the
+prediction record every command writes and reads (`prediction`: `DetectionRecord`, `ImageRecord`).
 
     >>> from pifhands.annotations import Annotation
     >>> import numpy as np

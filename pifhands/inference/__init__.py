@@ -7,7 +7,8 @@ back to original pixels) that prediction, evaluation and the grid's field cache 
 
 Modules: `predictor` (the steps), `backends` (what runs the network: PyTorch or ONNX Runtime),
 `export` (the ONNX export and its metadata), `thresholds` (which decoder settings are in force),
-`outputs` (the per-image JSON record and atomic writes of `pifhands predict`).
+`inputs` (the image files that paths, folders and globs name), `outputs` (the per-image prediction
+record written atomically, with overlays, under safe unique names).
 """
 from __future__ import annotations
 
