@@ -67,7 +67,8 @@ def test_predict_lift_ring_size_chain_on_folders(world, tmp_path, capsys):
     assert n > 0
     # no output replaces an input: the predictions folder itself, or the depth maps' folder
     capsys.readouterr()
-    for out, why in ((P, "the predictions folder itself"), (w / "depth", "an input of the lift")):
+    for out, why in ((P, "the predictions folder itself"), (w / "depth", "an input of the lift"),
+                     (P / "lifted", "inside the predictions folder"), (tmp_path / "L.json", "not a file")):
         assert main(["lift", str(P), *cam, "-o", str(out)]) == 2
         assert why in capsys.readouterr().err
     assert _texts(P) == written and sorted(p.name for p in (w / "depth").iterdir()) == ["000000.png", "000001.png"]

@@ -208,7 +208,14 @@ def lift_targets(predictions: str | Path, out: str | Path,
         if out.resolve() == predictions.resolve():
             raise UserError(f"the output folder {out} is the predictions folder itself; write the lifted results "
                             "to another folder")
-        inputs = prediction_paths(predictions, exclude=[out])
+        if out.resolve().is_relative_to(predictions.resolve()):
+            raise UserError(f"the output folder {out} lies inside the predictions folder {predictions}, which is read "
+                            "recursively: the lifted files would be read as predictions again; choose a folder "
+                            "outside it")
+        if out.suffix.lower() in (".json", ".jsonl") and not out.exists():
+            raise UserError(f"the predictions {predictions} are a folder, so -o names the folder for the lifted "
+                            f"files, not a file like {out}")
+        inputs = prediction_paths(predictions)
         pairs = [(p, out / p.relative_to(predictions)) for p in inputs]
     else:
         inputs = prediction_paths(predictions)
