@@ -56,7 +56,8 @@ def expected_weight(data: np.ndarray, extent: tuple[float, float],
     """Per instance: score weight of the joints that should be in the image, and the small-instance factor.
 
     Expected are the joints found inside the image, and the missing ones whose nearest found joint
-    along the skeleton is inside it; the factor is min(1, reliable joints / FIT_MIN_JOINTS).
+    along the skeleton is inside it; joints found outside it with a reliable confidence count too
+    (a score is a mean confidence, at most the best joint's); the factor is min(1, reliable joints / FIT_MIN_JOINTS).
     """
     # every joint reached has a position, also off-frame ones whose confidence is ~0 (there is
     # no CIF evidence outside the image)
@@ -71,7 +72,12 @@ def expected_weight(data: np.ndarray, extent: tuple[float, float],
     nearest = np.argmin(hops, axis=2)  # (N, K)
     expected = np.take_along_axis(inside, nearest, axis=1)
     expected |= inside
-    weight = np.maximum((expected * skeleton.weights).sum(axis=1), 1e-9)
+    # joints found outside the image with a reliable confidence count as well, so that a score is
+    # a mean and never exceeds the best confidence (an instance found only off-frame included)
+    counted = expected | reliable
+    weight = (counted * skeleton.weights).sum(axis=1)
+    weight = np.where(weight > 0, weight, (found * skeleton.weights).sum(axis=1))
+    weight = np.maximum(weight, 1e-9)
     factor = np.minimum(1.0, reliable.sum(axis=1) / FIT_MIN_JOINTS)
     return weight, factor
 
