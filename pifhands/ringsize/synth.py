@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from pifhands.annotations.prediction import CAMERA_MM
 from pifhands.depth.camera import Intrinsics, project
 from pifhands.skeletons.anatomy import LEFT_MIRROR, VIEWER_Z_TO_CAMERA, hand_order, handedness
 from pifhands.skeletons import get_model
@@ -174,12 +175,14 @@ def hand_side_ok(frame: RingHandFrame, side: str) -> bool:
 
 def frame_entry(frame: RingHandFrame, file_name: str, with_3d: bool = True) -> dict[str, Any]:
     """The frame's ground truth as a predictions entry of the `hand` model (2D keypoints, score 1,
-    and the true 3D joints as `keypoints_3d` unless `with_3d` is off)."""
+    and the true 3D joints as `keypoints_3d` in the camera frame, mm, unless `with_3d` is off)."""
     kps = np.c_[frame.joints_2d, np.ones(len(frame.joints_2d))]
     entry: dict[str, Any] = {"file_name": file_name, "model": "hand", "score": 1.0,
                              "keypoints": np.round(kps, 3).reshape(-1).tolist()}
     if with_3d:
         entry["keypoints_3d"] = np.round(frame.joints_3d, 3).reshape(-1).tolist()
+        entry["keypoints_3d_frame"] = CAMERA_MM
+        entry["keypoints_3d_source"] = "ground truth"
     return entry
 
 
