@@ -119,7 +119,8 @@ def test_resuming_a_finished_run_writes_nothing_and_more_epochs_continue(tmp_pat
     assert "finished" in said and "--epochs" in said and "--max-minutes" in said
     assert _hashes(out) == before  # no log line, plot or checkpoint rewritten; the lock is gone
     # more epochs: the scene network trains on, then the zoom network again for its new budget
-    assert _train(tmp_path, out, "--resume", "--epochs", "2") == 0
+    assert _train(tmp_path, out, "--resume", "--epochs", "2", "--keep-epochs", "1") == 0
+    assert sorted(p.name for p in out.glob("*.pt")) == ["epoch002.pt", "last.pt", "model.pt"]
     data = torch.load(out / "last.pt", weights_only=True)
     assert data["train_state"]["step"] == 8 and data["train_state"]["finished"]
     assert data["hand_zoom"]["meta"]["plan"] == RunPlan.from_recipe(data["meta"]["config"]).zoom_key(8)

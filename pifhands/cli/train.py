@@ -8,6 +8,11 @@ Under `torchrun` each process runs this command: it joins the run's process grou
 (`pifhands.training.distributed.init_from_env`), rank 0 holds the run folder, logs, checkpoints,
 plots and trains the hand zoom network after the scene network; the others log warnings only.
 
+A run folder holds `last.pt` (to resume: both networks, optimiser, RNG, EMA), `model.pt` (to
+predict: the weights alone), `log.jsonl`, `loss.png`, `ap.png`, `hand_zoom.json`, and `epoch<N>.pt`
+only with `--keep-epochs N`. `--resume` of a finished run (its budget spent, its zoom network
+trained) trains nothing, writes nothing and says what to pass to train on.
+
     torchrun --nproc-per-node 8 -m pifhands train --model hand-body-nzl --dataset mpii-nzl --out runs/nzl8
 """
 from __future__ import annotations
