@@ -6,8 +6,9 @@ The budget counts every network trained, split by the run's plan (`pifhands.trai
 RunPlan`, as in `pifhands train --max-minutes`): with the recipe's hand zoom stage on
 (`hand_zoom.enabled`, or `--zoom-share S`), the scene network trains for (1 - S) of the minutes
 and the zoom network (crop cutting included) for the rest; `--no-hand-zoom` gives all of them to
-the scene network. A time budget runs both learning-rate schedules on the training clock. Fixed seeds; the training images are rendered once into a cache (rendering time
-is reported, not counted); evaluation runs outside the budget.
+the scene network. A time budget runs both learning-rate schedules on the training clock. Fixed
+seeds; the training images are rendered once into a cache (rendering time is reported, not
+counted); evaluation runs outside the budget.
 
 The JSON holds, for the final networks (with the zoom stage and, when one was trained, the same
 scene network without it): AP, AR, AP_by_part, AP_visible (visible joints only), AP_by_hand_size,
@@ -70,7 +71,8 @@ def plot_curve(curve: list[dict[str, Any]], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = [("AP", "OKS AP"), ("PCK0.2", "hand PCK@0.2"), ("AUC_0_30px", "hand AUC 0-30 px"), ("EPE_px", "hand EPE (px)")]
+    panels = [("AP", "OKS AP"), ("PCK0.2", "hand PCK@0.2"), ("AUC_0_30px", "hand AUC 0-30 px"),
+              ("EPE_px", "hand EPE (px)")]
     panels = [(k, t) for k, t in panels if k == "AP" or any(p.get(k) is not None for p in curve)]  # no hands: AP only
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2), squeeze=False)
     axes = axes[0]
@@ -209,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
         with_zoom = score(Predictor(net, decoder=decoder, scale=scale, hand_zoom=hz, device=args.device), val)
         result.update(with_zoom)
         result["hand_zoom"] = {k: v for k, v in zoom_summary.items() if k != "history"}
-        result["hand_zoom"]["train_minutes"] = round((zoom_summary["train_seconds"] + zoom_summary["bank_seconds"]) / 60, 2)
+        zoom_seconds = zoom_summary["train_seconds"] + zoom_summary["bank_seconds"]
+        result["hand_zoom"]["train_minutes"] = round(zoom_seconds / 60, 2)
         result["scene_only"] = scene_only
         final_minutes = scene_train_minutes + result["hand_zoom"]["train_minutes"]
         curve.append(curve_point(final_minutes, "final", with_zoom))

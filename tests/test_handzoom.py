@@ -288,7 +288,8 @@ def test_a_damaged_zoom_entry_is_a_clear_error(tmp_path):
     from pifhands.errors import UserError
     from pifhands.inference.predictor import Predictor
 
-    path = _checkpoint_with_zoom(tmp_path, {"format": "pifhands-hand-zoom", "format_version": 1, "meta": {"config": {}}})
+    damaged = {"format": "pifhands-hand-zoom", "format_version": 1, "meta": {"config": {}}}
+    path = _checkpoint_with_zoom(tmp_path, damaged)
     with pytest.raises(UserError, match="hand zoom"):
         Predictor(str(path))
     assert Predictor(str(path), hand_zoom=False).hand_zoom is None

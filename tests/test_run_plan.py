@@ -69,7 +69,8 @@ def test_no_epoch_files_by_default_and_keep_epochs_keeps_the_newest(tmp_path):
     Trainer(tiny_config(epochs=3, val_images=0), tmp_path / "a", toy_records(4), progress=False).run()
     assert sorted(p.name for p in (tmp_path / "a").glob("*.pt")) == ["last.pt", "model.pt"]
     Trainer(tiny_config(epochs=3, val_images=0, keep_epochs=2), tmp_path / "b", toy_records(4), progress=False).run()
-    assert sorted(p.name for p in (tmp_path / "b").glob("*.pt")) == ["epoch002.pt", "epoch003.pt", "last.pt", "model.pt"]
+    kept = sorted(p.name for p in (tmp_path / "b").glob("*.pt"))
+    assert kept == ["epoch002.pt", "epoch003.pt", "last.pt", "model.pt"]
 
 
 def test_model_pt_holds_weights_only_and_predicts_as_last_pt(tmp_path):
@@ -139,7 +140,8 @@ def test_a_finished_scene_network_without_its_zoom_network_trains_only_the_zoom(
     for k, v in scene["state_dict"].items():
         assert torch.equal(data["state_dict"][k], v)
     assert "hand_zoom" in data and "hand_zoom" in torch.load(out / "model.pt", weights_only=True)
-    assert not any(r["step"] > scene["train_state"]["step"] for r in read_log(out / "log.jsonl") if r["type"] == "train")
+    train = [r for r in read_log(out / "log.jsonl") if r["type"] == "train"]
+    assert not any(r["step"] > scene["train_state"]["step"] for r in train)
 
 
 def test_a_retired_setting_of_an_older_recipe_is_read_and_dropped():

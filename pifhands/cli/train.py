@@ -38,7 +38,8 @@ FLAG_KEYS = {
     "dataset": "dataset", "data_root": "data.root", "preset": "data.synthetic_preset",
     "train_images": "data.train_images", "val_images": "train.val_images",
     "backbone": "network.backbone", "pretrained": "network.pretrained",
-    "epochs": "train.epochs", "max_minutes": "train.max_minutes", "max_steps": "train.max_steps", "batch_size": "train.batch_size",
+    "epochs": "train.epochs", "max_minutes": "train.max_minutes", "max_steps": "train.max_steps",
+    "batch_size": "train.batch_size",
     "workers": "train.workers", "seed": "train.seed", "device": "train.device", "threads": "train.threads",
     "checkpoint_every": "train.checkpoint_every", "keep_epochs": "train.keep_epochs",
     "lr": "optim.lr", "optimizer": "optim.optimizer", "schedule": "optim.schedule",
@@ -58,7 +59,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Train a composite-field network. The recipe configs/<model>.json gives "
                                    "every default; flags and --set KEY=VALUE override it.")
     p.add_argument("--model", default=None,
-                   help=f"keypoint model (hand, hand-body-nzl, body-mpii, wholebody, or a JSON file; default {DEFAULT_MODEL}, "
+                   help="keypoint model (hand, hand-body-nzl, body-mpii, wholebody, or a JSON file; "
+                        f"default {DEFAULT_MODEL}, "
                         "or the resumed run's)")
     p.add_argument("--recipe", help="recipe name in configs/ or JSON path (default: the model's)")
     p.add_argument("--out", required=True,
@@ -82,7 +84,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pretrained", nargs="?", const=True, default=None, metavar="WEIGHTS",
                    help="ImageNet weights from torchvision (needs internet), or a local weights file")
     p.add_argument("--epochs", type=positive_int)
-    p.add_argument("--max-minutes", type=positive_float, help="stop cleanly (with a checkpoint) after this much training")
+    p.add_argument("--max-minutes", type=positive_float,
+                   help="stop cleanly (with a checkpoint) after this much training")
     p.add_argument("--max-steps", type=positive_int, help="stop cleanly (with a checkpoint) after this many steps")
     p.add_argument("--batch-size", type=positive_int,
                    help="images per step over all processes (under torchrun each loads its share)")

@@ -26,7 +26,7 @@ class ZoomConfig:
     """
 
     crop_size: int = 32
-    unshuffle: int = 1               # 2: the crop's 2x2 pixel blocks become channels (a 64-px crop at a 32-px crop's cost)
+    unshuffle: int = 1               # 2: the crop's 2x2 pixel blocks become channels (64-px crop, 32-px cost)
     box_fraction: float = 0.7
     min_box_side: float = 8.0
     heatmap_stride: int = 2

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 import torch
@@ -138,9 +138,10 @@ def train_zoom(bank: CropBank, config: ZoomConfig, minutes: float | None = None,
     `min_lr_ratio` at its end: its progress is the larger spent fraction of the minutes and the steps
     given, so a time budget runs it on the training clock and a step budget on the step count; each
     step takes the rate where it ends (one step, of the mean duration so far, on), so that the last
-    step of the budget runs at the floor. `clock` gives the seconds the time budget counts. `progress(step, fraction, losses)` is called every `log_every`
-    steps; `on_evaluate(net, run)` every `evaluate_every` training minutes (in eval mode, with the
-    clock stopped: evaluation is not training time).
+    step of the budget runs at the floor. `clock` gives the seconds the time budget counts.
+    `progress(step, fraction, losses)` is called every `log_every` steps; `on_evaluate(net, run)`
+    every `evaluate_every` training minutes (in eval mode, with the clock stopped: evaluation is
+    not training time).
     """
     if minutes is None and steps is None:
         raise ValueError("train_zoom needs minutes or steps")

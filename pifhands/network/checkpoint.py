@@ -79,7 +79,8 @@ def save_weights(path: str | Path, net: PoseNetwork, config: Mapping[str, Any] |
     """The weights prediction needs (a run's `model.pt`): float32 tensors, the EMA weights when given,
     the zoom network's entry; no optimiser, RNG or training state. Read like any checkpoint."""
     state = net.state_dict() if ema_state is None else ema_state
-    write_artefact(path, KIND, network_meta(net, config, weights="ema" if ema_state is not None else "trained", **meta), {
+    weights = "ema" if ema_state is not None else "trained"
+    write_artefact(path, KIND, network_meta(net, config, weights=weights, **meta), {
         "state_dict": {k: v.detach().cpu().float() if v.is_floating_point() else v.detach().cpu()
                        for k, v in state.items()},
         "ema_state_dict": None, "train_state": None,

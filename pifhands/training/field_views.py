@@ -39,5 +39,6 @@ def training_view(net, image: np.ndarray, sample: Sample, augment_config: Augmen
     cif, caf = predicted_fields(net, aug_image)
     if cif.shape[2:] != targets.cif_conf.shape[1:]:
         raise ValueError(f"network field grid {cif.shape[2:]} differs from the target grid "
-                         f"{targets.cif_conf.shape[1:]}: network stride {net.stride}, field stride {field_config.stride}")
+                         f"{targets.cif_conf.shape[1:]}: network stride {net.stride}, "
+                         f"field stride {field_config.stride}")
     return FieldsView(aug_image, aug, targets, cif, caf, int(field_config.stride), get_model(aug.model), description)

@@ -1,6 +1,6 @@
 """The plan of a training run: its budget, the scene and zoom networks' shares of it, the schedule's clock.
 
-    >>> plan = RunPlan.from_recipe(Recipe.from_config(load_recipe("hand-body-nzl")), steps_per_epoch=6)  # doctest: +SKIP
+    >>> plan = RunPlan.from_recipe(load_recipe("hand-body-nzl"), steps_per_epoch=6)       # doctest: +SKIP
     >>> plan.scene_minutes, plan.total_steps                                            # doctest: +SKIP
     (None, 180)
 

@@ -78,7 +78,8 @@ def _section(cls, name: str, data: Mapping[str, Any] | None):
     known = {f.name for f in dataclass_fields(cls)}
     unknown = sorted(set(data) - known)
     if unknown:
-        raise UserError(f"recipe section {name!r} has unknown keys {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        raise UserError(f"recipe section {name!r} has unknown keys {', '.join(unknown)}; "
+                        f"known: {', '.join(sorted(known))}")
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 

@@ -228,7 +228,8 @@ class Trainer:
         self.amp_dtype = autocast_dtype(self.optim_cfg.amp, self.device)
         self.use_amp = self.amp_dtype is not None
         # fp16 needs its gradients scaled (bf16 has float32's range)
-        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16 and self.device.type == "cuda")
+        fp16_cuda = self.amp_dtype == torch.float16 and self.device.type == "cuda"
+        self.scaler = torch.amp.GradScaler("cuda", enabled=fp16_cuda)
 
     # ---- state -----------------------------------------------------------
     def train_state(self) -> dict[str, Any]:
@@ -267,7 +268,8 @@ class Trainer:
     def _diverged(self, what: str) -> TrainingDiverged:
         last = self.out / "last.pt"
         if self.saved_step is not None and last.is_file():
-            kept = f"the last good checkpoint {last} (step {self.saved_step}) is untouched; resume from it with a lower optim.lr (--lr) or check the data"
+            kept = (f"the last good checkpoint {last} (step {self.saved_step}) is untouched; resume from it with "
+                    f"a lower optim.lr (--lr) or check the data")
         else:
             kept = "no checkpoint was written; lower optim.lr (--lr) or check the data"
         return TrainingDiverged(f"{what} at epoch {self.epoch + 1} step {self.step}; stopping. {kept}")
@@ -470,7 +472,8 @@ class Trainer:
         """Rows of the end-of-run table: length, stop reason, best and last validation."""
         reason = self.ended_by or "stopped"
         rows: list[tuple[str, Any]] = [
-            ("epochs", f"{self.epoch_number}/{self.plan.epochs}"), ("steps", self.step), ("images seen", self.images_seen),
+            ("epochs", f"{self.epoch_number}/{self.plan.epochs}"), ("steps", self.step),
+            ("images seen", self.images_seen),
             ("training minutes", f"{self.train_seconds / 60.0:.2f}"), ("ended by", reason)]
         scored = [h for h in self.history if isinstance(h.get("AP"), (int, float))]
         if scored:

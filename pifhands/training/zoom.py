@@ -72,13 +72,15 @@ def train_run_zoom(recipe: Recipe | Mapping[str, Any], plan: RunPlan, records: S
         pbar.close()
     summary = {"hand_crops": len(bank), "images": len(records), "bank_seconds": round(bank_seconds, 1),
                "steps": run.steps, "crops_seen": run.crops_seen, "train_seconds": round(run.seconds, 1),
-               "model": r.model, "sizes": bank.sizes or {}, "budget": {"minutes": budget.minutes, "steps": budget.steps},
+               "model": r.model, "sizes": bank.sizes or {},
+               "budget": {"minutes": budget.minutes, "steps": budget.steps},
                "lr": zoom_config.lr, "min_lr_ratio": zoom_config.min_lr_ratio, "history": run.history}
     entry = zoom_state(net, **{k: v for k, v in summary.items() if k != "history"}, plan=plan.zoom_key(scene_steps))
     write_atomic(out / "hand_zoom.json", lambda fh: json.dump(summary, fh, indent=1))
     log_path = out / "log.jsonl"
     drop_records_of_type(log_path, "zoom")
     for h in run.history:
+        terms = {k: v for k, v in h.items() if k not in ("step", "seconds", "lr")}
         append_record(log_path, {"type": "zoom", "step": h["step"], "train_seconds": round(h["seconds"], 2),
-                                 "lr": h["lr"], "loss": {k: v for k, v in h.items() if k not in ("step", "seconds", "lr")}})
+                                 "lr": h["lr"], "loss": terms})
     return entry, summary
