@@ -12,6 +12,10 @@ merged dict is what the JSON-lines log and every checkpoint store. `Recipe.from_
 frozen, typed view of each section; the decoder thresholds are resolved by one function
 (`pifhands.inference.thresholds.resolve_decoder_config`: overrides > `decoder.<dataset>` >
 `decoder.default` > `DecoderConfig()`), which `decoder_config` applies to a recipe.
+
+Every default lives here once: in the settings dataclasses, which `default_config()` serialises.
+`merged_config` gives the dict a run stores (retired settings of older recipes dropped), and
+`resumed_config` a resumed run's recipe with the values given again and what they changed.
 """
 from __future__ import annotations
 
