@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from pifhands.annotations.sample import Annotation, Sample
+from pifhands.annotations.sample import Sample
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
 from pifhands.fields.encoder import encode_sample
 from pifhands.fields.oracle import targets_to_fields

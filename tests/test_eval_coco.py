@@ -268,7 +268,7 @@ def test_parts_wrapper_and_area_rule():
 
 def test_ignore_regions_and_dropped_joints():
     """A detection inside an ignore box counts neither way; a dropped joint adds nothing to OKS."""
-    from pifhands.annotations.sample import Annotation, Sample
+    from pifhands.annotations.sample import Sample
     from pifhands.evaluation.coco import evaluate_oks
     from tests.helpers import posed_instance
 

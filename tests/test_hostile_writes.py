@@ -6,12 +6,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
-from pifhands._util.atomic import remove_stale_temps, write_atomic, write_bytes_atomic, write_json_atomic, write_text_atomic
+from pifhands._util.atomic import remove_stale_temps, write_atomic, write_json_atomic, write_text_atomic
 
 
 @pytest.mark.parametrize("umask,expected", [(0o022, 0o644), (0o027, 0o640), (0o077, 0o600), (0o002, 0o664)])

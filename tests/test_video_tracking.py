@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pifhands.skeletons import get_model
-from pifhands.synthetic.clip import ClipMotion, crossing_of, generate_clip
+from pifhands.synthetic.clip import crossing_of, generate_clip
 from pifhands.synthetic.config import BENCH
 from pifhands.synthetic.scene import scene_to_sample
 from pifhands.video.tracking import OksTracker, VideoTracker, greedy_pairs, oks_matrix
