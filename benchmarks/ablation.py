@@ -98,7 +98,6 @@ def run_config(args, row: str, seed: int, steps: int) -> dict:
     c["data"].update(root=str(args.data_root), strategy=strategy,
                      dataset_weights=args.dataset_weights if "+" in dataset else None)
     c["train"].update(epochs=10_000, max_minutes=None, max_steps=int(steps), seed=int(seed), val_images=0)
-    c["optim"]["schedule_clock"] = "steps"
     c["masking"]["random_seed"] = int(seed)
     # the hand zoom network: trained on the same strategy's records for --zoom-steps (0: none)
     c["hand_zoom"].update(enabled=args.zoom_steps > 0, steps=max(1, int(args.zoom_steps)))
@@ -111,17 +110,14 @@ def train_once(config: dict, out: Path, progress: bool):
     (trained on the same records after the same strategy, stored in last.pt); returns the trainer
     and the zoom summary (None without a zoom network)."""
     from pifhands.training.records import dataset_records
+    from pifhands.training.run import train_networks
     from pifhands.training.trainer import Trainer, prepare_process
-    from pifhands.training.zoom import train_run_zoom, zoom_plan
 
     train = dataset_records(config, "train")
     prepare_process(config)  # threads and global seeds, as pifhands train sets them
     trainer = Trainer(config, out, train, [], progress=progress)
-    trainer.run()
-    zoom = None
-    if zoom_plan(config).enabled:
-        zoom = train_run_zoom(config, train, out, None, progress=progress, seed=int(config["train"]["seed"]),
-                              scene_steps=trainer.step)
+    train_networks(trainer, train, progress)  # the scene network, then the zoom network, one last.pt
+    zoom = json.loads((out / "hand_zoom.json").read_text()) if trainer.zoom_entry else None
     return trainer, zoom
 
 
@@ -320,8 +316,7 @@ def main(argv: list[str] | None = None) -> int:
             hand_zoom = True
             if zoom is not None:
                 from pifhands.handzoom.stage import HandZoom
-                import torch
-                hand_zoom = HandZoom.from_state(torch.load(run_dir / "hand_zoom.pt", weights_only=True))
+                hand_zoom = HandZoom.from_state(trainer.zoom_entry)
             metrics = score(trainer.eval_network().eval(), config, val, hand_zoom=hand_zoom)
             zoom_seconds = 0.0 if zoom is None else zoom["train_seconds"] + zoom["bank_seconds"]
             run = {"key": key, "seed": seed, "steps": trainer.step, "train_seconds": trainer.train_seconds + zoom_seconds,
