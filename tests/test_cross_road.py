@@ -190,7 +190,8 @@ def roads(world) -> dict[str, dict[str, Instances]]:
 
 def _check_roads(roads: dict[str, Instances]) -> Instances:
     expected = roads["Predictor"]
-    assert sum(len(v) for v in expected.values()) > 0, "the checkpoint must find instances for the test to mean anything"
+    assert sum(len(v) for v in expected.values()) > 0, \
+        "the checkpoint must find instances for the test to mean anything"
     for road, got in roads.items():
         assert_same_instances(expected, got, road)
     return expected
@@ -220,3 +221,66 @@ def test_a_threshold_changed_in_the_stored_recipe_changes_every_road_alike(roads
     low, high = _check_roads(roads["low"]), _check_roads(roads["high"])
     n_low, n_high = sum(len(v) for v in low.values()), sum(len(v) for v in high.values())
     assert 0 < n_high < n_low
+
+
+@pytest.fixture(scope="module")
+def zoom_checkpoint(world) -> Path:
+    """The `low` network with a hand zoom network (random weights, a mean-pose prior) in its checkpoint."""
+    from pifhands.handzoom.config import ZoomConfig
+    from pifhands.handzoom.network import HandZoomNet
+    from pifhands.handzoom.stage import zoom_state
+    from pifhands.skeletons.builtin import HAND_POSE
+
+    config = ZoomConfig()
+    pose = np.asarray(HAND_POSE, np.float64)
+    mean_pose = 0.2 * config.crop_size + 0.6 * config.crop_size * (pose - pose.min(0)) / np.ptp(pose, axis=0).max()
+    torch.manual_seed(3)
+    net = HandZoomNet(config, mean_pose).eval()
+    with torch.no_grad():
+        net.head.bias.normal_()
+    trainer = Trainer(_config(SYNTHETIC["seed_threshold"]), world["root"] / "zoom", world["pairs"], world["pairs"],
+                      progress=False)
+    trainer.net.load_state_dict(world["trainers"]["low"].net.state_dict())
+    trainer.zoom_entry = zoom_state(net)
+    trainer.save(world["root"] / "zoom" / "last.pt")
+    return world["root"] / "zoom" / "last.pt"
+
+
+def test_the_zoom_network_in_a_checkpoint_is_applied_alike_by_every_road_that_predicts(world, zoom_checkpoint,
+                                                                                   tmp_path, monkeypatch):
+    """`Predictor`, `predict` (PyTorch and ONNX Runtime), `eval` and `scan-scale` re-estimate the same
+    hands with the checkpoint's zoom network; `--no-hand-zoom` gives the scene network's instances."""
+    from pifhands.evaluation import networks, scale_scan
+
+    ck, pairs = str(zoom_checkpoint), world["pairs"]
+    data = ["--dataset", "synthetic", "--preset", "bench", "--split", "val", "--images", str(IMAGES)]
+    images = [im for im, _ in pairs]
+    zoomed = Predictor(ck).predict_arrays(images)
+    assert Predictor(ck).hand_zoom is not None
+    expected = _as_instances({int(s.image_id): p.annotations for (_, s), p in zip(pairs, zoomed)})
+    scene = _as_instances({int(s.image_id): p.annotations
+                           for (_, s), p in zip(pairs, Predictor(ck, hand_zoom=False).predict_arrays(images))})
+    moved = [not np.allclose(a[0], b[0]) for i in expected for a, b in zip(expected[i], scene[i])]
+    assert any(moved), "the zoom network must move some joints for the test to mean anything"
+
+    roads: dict[str, Instances] = {}
+    assert main(["predict", str(world["folder"]), "--checkpoint", ck, "-o", str(tmp_path / "torch"),
+                 "--no-progress"]) == 0
+    roads["predict"] = _written_instances(tmp_path / "torch")
+    onnx = tmp_path / "model.onnx"
+    assert main(["export", "--checkpoint", ck, "--onnx", str(onnx)]) == 0
+    assert main(["predict", str(world["folder"]), "--checkpoint", ck, "-o", str(tmp_path / "ort"), "--no-progress",
+                 "--backend", "onnxruntime", "--onnx", str(onnx)]) == 0
+    roads["predict --backend onnxruntime"] = _written_instances(tmp_path / "ort")
+    scored = _Spy(monkeypatch, networks, "predict_pairs", lambda a, k, done: dict(done.predictions))
+    assert main(["eval", "--checkpoint", ck, *data, "--output", str(tmp_path / "eval.json"), "--no-progress"]) == 0
+    roads["eval --checkpoint"] = _as_instances(scored.seen.pop())
+    scan = _Spy(monkeypatch, scale_scan, "predict_pairs", lambda a, k, done: dict(done.predictions))
+    assert main(["scan-scale", "--checkpoint", ck, *data, "--out", str(tmp_path / "scan"), "--no-progress"]) == 0
+    roads["scan-scale"] = _as_instances(scan.seen.pop())
+    assert json.loads((tmp_path / "scan" / "scale.json").read_text())["hand_zoom"] is True
+    for road, got in roads.items():
+        assert_same_instances(expected, got, road)
+    assert main(["scan-scale", "--checkpoint", ck, *data, "--out", str(tmp_path / "scan0"), "--no-progress",
+                 "--no-hand-zoom"]) == 0
+    assert_same_instances(scene, _as_instances(scan.seen.pop()), "scan-scale --no-hand-zoom")

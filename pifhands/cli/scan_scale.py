@@ -5,8 +5,9 @@ import argparse
 from pathlib import Path
 
 from pifhands.errors import UserError
-from pifhands.cli.common import (add_data_arguments, add_decoder_arguments, checkpoint_meta, decoder_config_from_args,
-                                 add_progress_argument, device_name, pair_source, positive_float, positive_int, set_threads)
+from pifhands.cli.common import (add_data_arguments, add_decoder_arguments, add_hand_zoom_argument,
+                                 add_progress_argument, checkpoint_meta, decoder_config_from_args, device_name,
+                                 hand_zoom_setting, pair_source, positive_float, positive_int, set_threads)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=positive_int, help="torch CPU threads")
     add_data_arguments(p, images=50)
     add_decoder_arguments(p)
+    add_hand_zoom_argument(p)
     p.add_argument("--out", default=None, help="output folder for scale.json and scale.png (default: scale-<model>)")
     add_progress_argument(p)
     p.set_defaults(func=run)
@@ -63,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         result = scan_scale(args.checkpoint, pairs, long_edges, decoder=decoder, device=args.device, edges=edges,
-                            progress=progress)
+                            progress=progress, hand_zoom=hand_zoom_setting(args))
     except ValueError as exc:
         raise UserError(str(exc)) from None
     first = result["results"][0]
@@ -73,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     result.update({"checkpoint": args.checkpoint, "dataset": args.dataset, "data": pairs.description,
                    "train_long_edge": train_long_edge})
     print(f"{model} on {pairs.description}, {first['n_images']} images; decoder seed {decoder.seed_threshold:g} "
-          f"instance {decoder.instance_threshold:g} keypoint {decoder.keypoint_threshold:g}")
+          f"instance {decoder.instance_threshold:g} keypoint {decoder.keypoint_threshold:g}; hand zoom "
+          f"{'on' if result.get('hand_zoom') else 'off'}")
     print(format_scan(result))
     if train_long_edge:
         print(f"training resolution: long edge about {train_long_edge:.0f} px (recipe base_scale {result['train_scale']:g})")

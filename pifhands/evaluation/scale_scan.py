@@ -196,17 +196,26 @@ def hand_selections(model: KeypointModel | str) -> dict[str, Sequence[int] | Non
     return {"all": None}  # a model without hands: bin whole instances by size
 
 
-def _train_scale_and_network(checkpoint: Any, decoder: Any, dataset: str | None = None
-                             ) -> tuple[Any, float | None, Any]:
+def _train_scale_and_network(checkpoint: Any, decoder: Any, dataset: str | None = None, hand_zoom: Any = True,
+                             device: str = "cpu") -> tuple[Any, float | None, Any, Any]:
     """A checkpoint path loaded once (network, training scale, the stored recipe's decoder settings
-    for `dataset` when `decoder` is None); a network passes through."""
+    for `dataset` when `decoder` is None, the zoom stage as `Predictor(hand_zoom=...)` takes it:
+    the checkpoint's zoom network unless `hand_zoom` is False); a network passes through."""
     if not isinstance(checkpoint, (str, Path)):
-        return checkpoint, None, decoder
+        return checkpoint, None, decoder, hand_zoom
+    from pifhands.handzoom.stage import HandZoom
     from pifhands.network.checkpoint import load_network, read_checkpoint
 
     data = read_checkpoint(checkpoint)
     recipe = checkpoint_recipe(data)
-    return load_network(data), training_scale(recipe), stored_decoder_config(recipe, dataset) if decoder is None else decoder
+    if hand_zoom is True:
+        zoom = HandZoom.from_checkpoint(data, device) or False
+    elif isinstance(hand_zoom, Mapping):
+        zoom = HandZoom.from_checkpoint(data, device, **hand_zoom) or False
+    else:
+        zoom = hand_zoom
+    return (load_network(data), training_scale(recipe),
+            stored_decoder_config(recipe, dataset) if decoder is None else decoder, zoom)
 
 
 def _scan_row(long_edge: int | None, done: PredictedSet, model: KeypointModel, edges: Sequence[float],
@@ -236,25 +245,27 @@ def _scan_row(long_edge: int | None, done: PredictedSet, model: KeypointModel, e
 def scan_scale(checkpoint: Any, pairs: Iterable[tuple[np.ndarray, Sample]],
                long_edges: Sequence[int | None] | None = None, decoder: Any = None, device: str = "cpu",
                edges: Sequence[float] = HAND_SIZE_EDGES, progress=None, dataset: str | None = None,
-               scale: float | None = None) -> dict[str, Any]:
+               scale: float | None = None, hand_zoom: Any = True) -> dict[str, Any]:
     """Evaluate `checkpoint` (path or network) at each long edge; `pairs` may be iterated once per size.
 
     `long_edges`: input long edges; None in it (or `long_edges` None or empty): the training
     resolution, every image resized by `scale` (None: the checkpoint's `augment.base_scale`).
     `decoder`: a `DecoderConfig` or a dict of its fields; None: the checkpoint's stored recipe
     for `dataset` (None: the dataset it was trained on), as every road decodes it.
+    `hand_zoom`: as `Predictor` takes it; a checkpoint path's zoom network re-estimates the hands
+    it finds, as `predict` and `eval` do (False: the scene network alone).
     Returns {"long_edges": [...], "results": [{"long_edge", "scale", "AP", "AR", "AP_by_part", "by_size":
     {hand part: {bin: {...}}}, "network_seconds_per_image", "decoder_seconds_per_image", "n_images"}, ...],
     "bins": labels, "edges": edges}.
     """
-    network, train_scale, decoder = _train_scale_and_network(checkpoint, decoder, dataset)
+    network, train_scale, decoder, zoom = _train_scale_and_network(checkpoint, decoder, dataset, hand_zoom, device)
     sizes = list(long_edges or [None])
     at_scale = scale if scale is not None else (train_scale if train_scale is not None else 1.0)
     results = []
     predictor = None
     for L in sizes:
         predictor = Predictor(network, decoder=decoder, long_edge=None if L is None else int(L),
-                              scale=at_scale, device=device)
+                              scale=at_scale, device=device, hand_zoom=zoom)
         label = f"scale {at_scale:g}" if L is None else f"long edge {L}"
         done = predict_pairs(predictor, pairs, progress=None if progress is None else
                              (lambda it, label=label: progress(it, label)))
@@ -263,7 +274,8 @@ def scan_scale(checkpoint: Any, pairs: Iterable[tuple[np.ndarray, Sample]],
     return {"long_edges": [r["long_edge"] for r in results], "results": results, "bins": bin_labels(edges),
             "pck_threshold": PCK_THRESHOLD,
             "edges": [float(e) for e in edges], "model": None if predictor is None else predictor.model.name,
-            "train_scale": train_scale, "decoder": None if predictor is None else predictor.decoder_config.to_dict()}
+            "train_scale": train_scale, "decoder": None if predictor is None else predictor.decoder_config.to_dict(),
+            "hand_zoom": predictor is not None and predictor.hand_zoom is not None}
 
 
 def format_scan(result: Mapping[str, Any]) -> str:
