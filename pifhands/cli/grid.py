@@ -21,7 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("grid", help="grid search of the decoder thresholds (the network runs once per image)",
                        description="Decode cached network fields with every combination of seed, instance and "
                                    "keypoint thresholds; write a CSV/JSON table (AP, AR, duplicate and miss "
-                                   "rates), heatmaps, and the recommended combination.")
+                                   "rates), heatmaps, and the recommended combination. The grid scores the "
+                                   "scene network's decoding, which these thresholds steer: a checkpoint's hand "
+                                   "zoom network is not applied (pifhands eval scores the whole pipeline).")
     add_checkpoint_arguments(p, required=False)
     p.add_argument("--oracle", type=nonnegative_float, nargs="?", const=1.0, default=None, metavar="NOISE",
                    help="tune on the oracle's fields (ground truth encoded, with noise NOISE, default 1.0) "
@@ -251,6 +253,9 @@ def run(args: argparse.Namespace) -> int:
     _describe(result, args, model_name, pairs, spec, predictor, tolerance)
     _add_timing(result, t_fields, t_grid, pairs, baseline)
     _print_summary(result, baseline)
+    if predictor is not None and predictor.hand_zoom is not None:
+        print("the checkpoint's hand zoom network was not applied: the grid scores the scene network's decoding "
+              "(pifhands eval scores the whole pipeline)")
     for path in write_outputs(result, args.out or f"grid-{model_name}-{args.dataset}"):
         print(f"wrote {path}")
     if args.write_config:
@@ -279,8 +284,9 @@ def _plain_network_evaluation(args, pairs: PairSource, base) -> tuple[dict[str, 
     from pifhands.evaluation.networks import evaluate_predictor
     from pifhands.inference.predictor import Predictor
 
+    # the grid decodes the scene network's fields: its plain evaluation scores the same decoding, zoom off
     predictor = Predictor(args.checkpoint, decoder=base, long_edge=args.long_edge, scale=args.scale,
-                          device=args.device)
+                          device=args.device, hand_zoom=False)
     stats = evaluate_predictor(predictor, pairs)
     return stats, {"network_seconds_per_image": stats["network_seconds_per_image"],
                    "decoder_seconds_per_image": stats["decoder_seconds_per_image"]}
