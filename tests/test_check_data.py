@@ -135,7 +135,8 @@ def test_fixture_root(tmp_path, capsys):
     reports = {(r.dataset, Path(r.path).name): r for r in check_data_root(root, hash_files=False)}
     val = reports[("mpii", "detections.mat")]
     assert (val.images, val.persons) == (2729, 2958) and val.count("joint-order") == 1
-    assert (reports[("mpii-nzl", "test_panoptic.json")].images, reports[("mpii-nzl", "test_panoptic.json")].hands) == (2, 4)
+    assert (reports[("mpii-nzl", "test_panoptic.json")].images,
+            reports[("mpii-nzl", "test_panoptic.json")].hands) == (2, 4)
     assert reports[("coco-wholebody", "test_coco_wholebody.json")].hands == 10
     assert all(r.errors == 0 for r in reports.values())
     assert "2958" in out

@@ -66,7 +66,10 @@ def test_instance_and_seed_thresholds():
     cif, caf = oracle_fields(Sample(1, "x", 241, 241, "hand", gts))
     cif[:, 0] *= 0.4
     caf[:, 0] *= 0.4
-    dec = lambda **kw: CompositeFieldDecoder("hand", config=DecoderConfig(**kw)).decode(cif, caf)
+
+    def dec(**kw):
+        return CompositeFieldDecoder("hand", config=DecoderConfig(**kw)).decode(cif, caf)
+
     assert len(dec(instance_threshold=0.1, keypoint_threshold=0.01)) == 1
     assert len(dec(instance_threshold=0.9, keypoint_threshold=0.01)) == 0
     assert len(dec(seed_threshold=0.99)) == 0
@@ -150,7 +153,8 @@ def test_fragments_split_by_unlabelled_joints_join_again():
     gt = _unlabel(posed_instance("hand", (120, 120), 90), ["wrist", "middle1", "middle2", "middle3"])
     sample = Sample(1, "x", 241, 241, "hand", [gt])
     cif, caf = oracle_fields(sample)
-    split = CompositeFieldDecoder("hand", 8, DecoderConfig(merge_fragments=False, instance_threshold=0.0)).decode(cif, caf)
+    split = CompositeFieldDecoder("hand", 8,
+                                  DecoderConfig(merge_fragments=False, instance_threshold=0.0)).decode(cif, caf)
     assert len(split) == 5  # four fingers and the lone middle fingertip
     preds = CompositeFieldDecoder("hand").decode(cif, caf)
     assert len(preds) == 1

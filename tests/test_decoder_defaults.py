@@ -71,7 +71,8 @@ def test_library_roads_resolve_a_checkpoint_as_the_command_line_does(tmp_path):
     wanted = decoder_config_from_args(_args(), recipe, None)
     assert wanted == stored_decoder_config(recipe) and wanted.seed_threshold == 0.1
     assert Predictor(str(ck)).decoder_config == wanted and Predictor(str(ck)).scale == 0.25
-    assert Predictor(str(ck), dataset="mpii-nzl").decoder_config == decoder_config_from_args(_args(), recipe, "mpii-nzl")
+    assert Predictor(str(ck), dataset="mpii-nzl").decoder_config == decoder_config_from_args(_args(), recipe,
+                                                                                             "mpii-nzl")
     assert Predictor(net, recipe=recipe).decoder_config == wanted and Predictor(net, recipe=recipe).scale == 0.25
     meta = onnx_metadata(net, recipe)
     assert meta["decoder"] == wanted.to_dict() and meta["decoder_dataset"] == "synthetic"

@@ -172,7 +172,8 @@ def test_predict_with_depth_and_lifter_lifts_by_depth_with_the_lifter_as_prior(t
         config, normalised_adjacency(adjacency(get_model("hand")))).state_dict()), tmp_path / "l.pt")
     args = argparse.Namespace(depth=str(tmp_path / "depth"), intrinsics=str(cam), depth_window=0.5,
                               depth_statistic="median", no_surface_correction=False, prior_front_mm=1e6,
-                              surface_fit="sphere", lifter=str(tmp_path / "l.pt"), hand_length_mm=None, lifter_side="right")
+                              surface_fit="sphere", lifter=str(tmp_path / "l.pt"),
+                              hand_length_mm=None, lifter_side="right")
     image = tmp_path / "img1.jpg"
     lift = _learned_lifting(args, _depth_lifting(args, [image]))
     entry = json.loads(pred.read_text())[0]

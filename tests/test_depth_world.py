@@ -5,13 +5,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from pifhands.depth.camera import Intrinsics, project
+from pifhands.depth.camera import project
 from pifhands.synthetic.config import PRESETS
 from pifhands.synthetic.depth import DepthWorldConfig, capsule_depth, generate_rgbd_scene, rgbd_to_sample
 
 
 def test_capsule_depth_is_the_exact_surface():
-    intr = Intrinsics(300.0, 300.0, 50.0, 50.0)
     a, b, r = np.array([-40.0, 10.0, 600.0]), np.array([30.0, -20.0, 650.0]), 12.0
     ys, xs = np.mgrid[0:100, 0:100]
     rays = np.stack([(xs.ravel() - 50) / 300.0, (ys.ravel() - 50) / 300.0, np.ones(xs.size)], axis=1)

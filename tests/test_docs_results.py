@@ -45,7 +45,8 @@ def test_relative_links_resolve():
 
 def test_no_history_by_numbers():
     pattern = re.compile(r"\b(issues?|items?|sessions?)\s+\d+\b|\bthis session\b", re.IGNORECASE)
-    files = [*PAGES, *(ROOT / "pifhands").rglob("*.py"), *(ROOT / "tests").glob("*.py"), *(ROOT / "benchmarks").glob("*.py")]
+    files = [*PAGES, *(ROOT / "pifhands").rglob("*.py"),
+             *(ROOT / "tests").glob("*.py"), *(ROOT / "benchmarks").glob("*.py")]
     hits = [f"{f.relative_to(ROOT)}:{n}: {line.strip()[:100]}" for f in files
             for n, line in enumerate(f.read_text().splitlines(), 1) if pattern.search(line)]
     assert not hits, hits

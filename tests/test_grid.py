@@ -16,7 +16,8 @@ from pifhands.synthetic import scene as synthetic
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
 from pifhands.evaluation import grid as G
-from pifhands.evaluation.fieldcache import (FieldCache, decode_entry, fill_from_oracle, fill_from_predictor, pack_fields, unpack_fields)
+from pifhands.evaluation.fieldcache import (FieldCache, decode_entry, fill_from_oracle,
+                                            fill_from_predictor, pack_fields, unpack_fields)
 from pifhands.network.checkpoint import save_checkpoint
 from pifhands.network.model import create_network
 from pifhands.inference.predictor import Predictor
@@ -102,7 +103,8 @@ def test_cache_spills_to_disk_and_reuses_a_folder(tmp_path, pairs):
     fill_from_oracle(kept, samples)
     kept.close()
     again = FieldCache("hand", 8, directory=tmp_path / "fields", fingerprint=fp)
-    assert again.reused == len(samples) and np.array_equal(again.get(samples[1].image_id)[0], mem.get(samples[1].image_id)[0])
+    assert again.reused == len(samples) and np.array_equal(again.get(samples[1].image_id)[0],
+                                                           mem.get(samples[1].image_id)[0])
     other = FieldCache("hand", 8, directory=tmp_path / "fields", fingerprint={**fp, "size": 2})
     assert len(other) == 0 and not list((tmp_path / "fields").glob("*.npy"))
 
@@ -151,7 +153,8 @@ def test_grid_shares_decodings_and_matches_the_exact_grid(net, pairs):
     cache = FieldCache("hand", 8, dtype=np.float32)
     fill_from_predictor(cache, Predictor(net, decoder=LOW, scale=0.5), pairs[:2])
     base = DecoderConfig(cif_threshold=0.005)
-    for c, samples in ((cache, [s for _, s in pairs[:2]]), (degraded_cache([s for _, s in pairs]), [s for _, s in pairs])):
+    for c, samples in ((cache, [s for _, s in pairs[:2]]),
+                       (degraded_cache([s for _, s in pairs]), [s for _, s in pairs])):
         shared, exact = G.run_grid(c, samples, spec, base), G.run_grid(c, samples, spec, base, exact=True)
         assert exact["decodings"] == len(spec) * len(samples) > shared["decodings"]
         keys = ("AP", "AR", "duplicate_rate", "miss_rate", "n_predictions", "n_duplicates", "n_missed")
@@ -240,7 +243,8 @@ def test_write_config_changes_only_the_dataset_entry(tmp_path):
     old_lines = after_text.splitlines()
     old_lines[new_line[0] - 1] += ","  # the entry before it gains a comma
     assert lines[:new_line[0]] + lines[new_line[0] + 1:] == old_lines
-    assert lines[new_line[0]].startswith(" " * (len(old_lines[new_line[0] - 1]) - len(old_lines[new_line[0] - 1].lstrip())))
+    assert lines[new_line[0]].startswith(" " * (len(old_lines[new_line[0] - 1]) -
+                                                len(old_lines[new_line[0] - 1].lstrip())))
     assert json.loads(path.read_text())["decoder"]["default"] == before["decoder"]["default"]
     # no decoder section at all; an empty one
     for text in ('{"model": "hand"}\n', '{"model": "hand", "decoder": {}}'):

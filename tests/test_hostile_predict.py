@@ -25,7 +25,8 @@ def _setup(tmp_path: Path) -> Path:
 
     torch.manual_seed(0)
     ck = tmp_path / "ck.pt"
-    save_checkpoint(ck, create_network("hand", backbone="compact-tiny"), {"model": "hand", "augment": {"base_scale": 1.0}})
+    save_checkpoint(ck, create_network("hand", backbone="compact-tiny"),
+                    {"model": "hand", "augment": {"base_scale": 1.0}})
     rng = np.random.default_rng(0)
     (tmp_path / "in").mkdir()
     for i in range(N_IMAGES):
@@ -35,7 +36,8 @@ def _setup(tmp_path: Path) -> Path:
 
 def _predict(tmp_path: Path, ck: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "OMP_NUM_THREADS": "1"}
-    return subprocess.Popen([sys.executable, "-m", "pifhands", "predict", str(tmp_path / "in"), "-o", str(tmp_path / "out"),
+    return subprocess.Popen([sys.executable, "-m", "pifhands", "predict", str(tmp_path / "in"),
+                             "-o", str(tmp_path / "out"),
                              "--checkpoint", str(ck), "--no-progress", "--image-output"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
@@ -73,7 +75,8 @@ def test_kill_9_during_prediction_beside_a_second_writer(tmp_path):
             killed.kill()
     out = tmp_path / "out"
     visible = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
-    assert visible == sorted([f"{i:03d}.json" for i in range(N_IMAGES)] + [f"{i:03d}.overlay.jpg" for i in range(N_IMAGES)])
+    assert visible == sorted([f"{i:03d}.json" for i in range(N_IMAGES)] +
+                             [f"{i:03d}.overlay.jpg" for i in range(N_IMAGES)])
     for p in _outputs(out):
         rec = json.loads(p.read_text())  # whole JSON, from one writer or the other
         assert rec["model"] == "hand" and rec["file_name"] == p.stem + ".png"

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import scipy.io as sio
 
-from pifhands.datasets.layouts import (LayoutImage, write_cmu_hands, write_mpii_json, write_mpii_release, write_panoptic_hands)
+from pifhands.datasets.layouts import (LayoutImage, write_cmu_hands, write_mpii_json,
+                                       write_mpii_release, write_panoptic_hands)
 from pifhands.datasets.registry import detect_format, image_path, load_raw, load_source
 from pifhands.skeletons import get_model
 

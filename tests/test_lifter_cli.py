@@ -34,7 +34,8 @@ def test_train_lifter_then_predict_with_it(tmp_path, capsys):
 
     torch.manual_seed(0)
     ck = tmp_path / "model.pt"
-    save_checkpoint(ck, create_network("hand", backbone="compact-tiny"), {"model": "hand", "augment": {"base_scale": 1.0}})
+    save_checkpoint(ck, create_network("hand", backbone="compact-tiny"),
+                    {"model": "hand", "augment": {"base_scale": 1.0}})
     image = tmp_path / "im" / "a.png"
     image.parent.mkdir()
     Image.fromarray(np.full((24, 32, 3), 90, np.uint8)).save(image)

@@ -149,7 +149,8 @@ def test_regression_at_selected_cells_equals_the_full_decoding(n_points):
     torch.manual_seed(0)
     raw = torch.randn(2, 3, 1 + 4 * n_points, 5, 7)
     xy, b, s = regression_parts(raw, n_points, head)
-    n, f, i, j = torch.tensor([0, 1, 1, 0]), torch.tensor([2, 0, 1, 1]), torch.tensor([4, 0, 2, 3]), torch.tensor([6, 0, 3, 1])
+    n, f, i, j = (torch.tensor([0, 1, 1, 0]), torch.tensor([2, 0, 1, 1]),
+                  torch.tensor([4, 0, 2, 3]), torch.tensor([6, 0, 3, 1]))
     rows = raw.permute(0, 1, 3, 4, 2)[n, f, i, j]
     xy_at, b_at, s_at = regression_at(rows, j, i, n_points, head)
     # equal up to the last bit of float32 (softplus may vectorise differently on a gathered layout)

@@ -17,7 +17,8 @@ from pifhands.annotations.sample import Annotation, Sample
 from tests.helpers import FIXTURES
 
 VAL = FIXTURES / "mpii_val_mat"
-needs_mpii = pytest.mark.skipif(not ((VAL / "detections.mat").is_file() and (VAL / "detections_our_format.mat").is_file()),
+needs_mpii = pytest.mark.skipif(not ((VAL / "detections.mat").is_file() and
+                                     (VAL / "detections_our_format.mat").is_file()),
                                 reason="shared fixtures not present")
 TOL = 1e-9
 
@@ -309,4 +310,5 @@ def test_collect_errors_reports_a_subset_paired_among_all_instances():
     alone = [replace(s, annotations=[a for a in s.annotations if is_right(a)]) for s in samples]
     assert hand_summary(collect_errors(alone, perfect, "hand", normaliser="box"), "box")["PCK@0.2"] < 1.0
     lefts = {k: [a for a in v if not is_right(a)] for k, v in perfect.items()}
-    assert hand_summary(collect_errors(samples, lefts, "hand", normaliser="box", report=is_right), "box")["PCK@0.2"] < 0.1
+    assert hand_summary(collect_errors(samples, lefts, "hand", normaliser="box", report=is_right),
+                        "box")["PCK@0.2"] < 0.1

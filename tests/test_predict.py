@@ -194,7 +194,8 @@ def test_public_steps_compose_to_predict_arrays(checkpoint):
     single = Predictor(checkpoint, scale=0.75)
     for image, pred in zip(images, preds):
         f, _ = network_fields(single, image)
-        _same_annotations(single.to_original(single.decode(f), f.fx, f.fy), single.predict_arrays([image])[0].annotations)
+        _same_annotations(single.to_original(single.decode(f), f.fx, f.fy),
+                          single.predict_arrays([image])[0].annotations)
     samples = [Sample(i + 1, f"{i}.png", im.shape[1], im.shape[0], "hand", []) for i, im in enumerate(images)]
     with FieldCache("hand", single.net.stride, dtype=np.float32) as cache:
         fill_from_predictor(cache, single, zip(images, samples))

@@ -62,7 +62,8 @@ def test_output_names_never_leave_the_folder_and_never_collide():
 def test_colliding_stems_write_one_file_each_inside_the_output(tmp_path, checkpoint, monkeypatch):
     """Point 11: equal stems in deep folders get one JSON each, all inside -o (none at / or beside it)."""
     monkeypatch.chdir(tmp_path)
-    inputs = [_image(tmp_path / "coll" / side / "p/q/r/000000.jpg") for side in "AB"] + [_image(tmp_path / "000000.jpg")]
+    inputs = ([_image(tmp_path / "coll" / side / "p/q/r/000000.jpg") for side in "AB"]
+              + [_image(tmp_path / "000000.jpg")])
     out = tmp_path / "out"
     rc = _run(*map(str, inputs), "coll/A/p/q/r/000000.jpg", "--checkpoint", str(checkpoint), "-o", str(out),
               "--image-output", "--no-progress")  # A named twice: predicted once

@@ -69,7 +69,8 @@ def test_named_protocols_dispatch_to_their_definitions():
     pred.score = 0.8
     samples = [Sample(1, "a.png", 400, 300, "hand-body-nzl", annotations=[gt])]
     got = evaluate_protocol("oks-handbox", samples, {1: [pred]}, "hand-body-nzl")
-    assert got["protocol"] == "oks-handbox" and got["results"] == evaluate_oks_parts(samples, {1: [pred]}, "hand-body-nzl")
+    assert got["protocol"] == "oks-handbox" and got["results"] == evaluate_oks_parts(samples, {1: [pred]},
+                                                                                     "hand-body-nzl")
 
     body = posed_instance("body-mpii", (200.0, 150.0), 200.0)
     body.extra["head_size"] = 30.0

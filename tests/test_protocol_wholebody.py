@@ -35,7 +35,8 @@ def face_sigmas():
     return list(WHOLEBODY_FACE_SIGMAS)
 
 
-def reference(gt_data: dict, results: list[dict], fields: tuple[str, ...], sigmas, official: bool = True) -> list[float]:
+def reference(gt_data: dict, results: list[dict], fields: tuple[str, ...], sigmas,
+              official: bool = True) -> list[float]:
     """pycocotools' 10 keypoint figures of the fields `fields` (concatenated), written from the definition."""
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
@@ -95,7 +96,8 @@ def perturbed_results(data: dict, seed: int) -> list[dict]:
     dup = dict(out[0])
     dup["score"] = 0.05
     out.append(dup)
-    false = {f: (np.array([[50.0 + i, 60.0 + i, 0.5] for i in range(n)]).reshape(-1).tolist()) for f, n in zip(FIELDS, SIZES)}
+    false = {f: (np.array([[50.0 + i, 60.0 + i, 0.5] for i in range(n)]).reshape(-1).tolist())
+             for f, n in zip(FIELDS, SIZES)}
     out.append({"image_id": data["images"][0]["id"], "category_id": 1, "score": 0.95, **false})
     return out
 
@@ -116,7 +118,8 @@ def test_results_file_per_part_equals_pycocotools(tmp_path, seed):
         have = [got[part][k] for k in ("AP", "AP50", "AP75", "APm", "APl", "AR", "AR50", "AR75", "ARm", "ARl")]
         assert have == pytest.approx(want, abs=1e-4), part
     whole = reference(data, results, FIELDS, BODY + FOOT + face_sigmas() + HAND + HAND)
-    assert got["wholebody"]["AP"] == pytest.approx(whole[0], abs=1e-4) and got["wholebody"]["AR"] == pytest.approx(whole[5], abs=1e-4)
+    assert got["wholebody"]["AP"] == pytest.approx(whole[0], abs=1e-4) \
+        and got["wholebody"]["AR"] == pytest.approx(whole[5], abs=1e-4)
     assert 0.05 < got["body"]["AP"] < 0.99  # the case is not trivial
 
 
@@ -190,7 +193,8 @@ def test_hand_body_nzl_predictions_equal_the_hands_scored_with_the_persons_area(
             for coco_i, nzl_i in ((5, 44), (6, 45), (7, 42), (8, 43), (9, 0), (10, 21)):
                 body[coco_i] = k[nzl_i]
             results.append({"image_id": s.image_id, "score": score, "keypoints": body.reshape(-1).tolist(),
-                            "lefthand_kpts": k[:21].reshape(-1).tolist(), "righthand_kpts": k[21:42].reshape(-1).tolist()})
+                            "lefthand_kpts": k[:21].reshape(-1).tolist(),
+                            "righthand_kpts": k[21:42].reshape(-1).tolist()})
     got = evaluate_protocol("coco-wholebody", samples, predictions, "hand-body-nzl", "coco-wholebody")["results"]
     for part, field in (("left_hand", "lefthand_kpts"), ("right_hand", "righthand_kpts")):
         want = reference(data, results, (field,), HAND)
@@ -215,5 +219,6 @@ def test_one_command_scores_an_official_results_file(tmp_path):
     stats = json.loads(out.read_text())
     protocol = stats["metrics"]["protocol"]  # the layout of every stats file
     assert protocol["protocol"] == "coco-wholebody" and "left_hand" in proc.stdout
-    assert protocol["results"]["foot"]["AP"] == pytest.approx(reference(data, results, ("foot_kpts",), FOOT)[0], abs=1e-4)
+    assert protocol["results"]["foot"]["AP"] == pytest.approx(reference(data, results, ("foot_kpts",), FOOT)[0],
+                                                              abs=1e-4)
     assert stats["AP"] == protocol["results"]["wholebody"]["AP"]

@@ -13,13 +13,13 @@ from pifhands.synthetic.depth import DepthWorldConfig, render_capsules, sensor
 STEP = 0.8  # mm per pixel
 
 
-def sampled_side(c: float, slope: float, l: np.ndarray, phase: float, rng, lose: float = 0.0):
+def sampled_side(c: float, slope: float, l_side: np.ndarray, phase: float, rng, lose: float = 0.0):
     """One side's scanlines along w (outwards) through pixel centres w = phase + j STEP: the last centre
     inside the edge w = c + slope l and the first outside, each lost (moved one pixel) with chance `lose`."""
-    edge = c + slope * l
+    edge = c + slope * l_side
     j = np.floor((edge - phase) / STEP)
-    w_in = phase + j * STEP - STEP * (rng.random(len(l)) < lose)
-    w_out = phase + (j + 1) * STEP + STEP * (rng.random(len(l)) < lose)
+    w_in = phase + j * STEP - STEP * (rng.random(len(l_side)) < lose)
+    w_out = phase + (j + 1) * STEP + STEP * (rng.random(len(l_side)) < lose)
     return w_in, w_out
 
 

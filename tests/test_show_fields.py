@@ -18,7 +18,8 @@ from pifhands.fields.meta import FieldConfig
 from pifhands.network.checkpoint import save_checkpoint
 from pifhands.network.model import create_network
 from pifhands.training.field_views import training_view
-from pifhands.viz.fields import (IGNORED, NEGATIVE, POSITIVE, render_caf_panel, render_cif_panel, render_overview, state_counts, state_image)
+from pifhands.viz.fields import (IGNORED, NEGATIVE, POSITIVE, render_caf_panel, render_cif_panel,
+                                 render_overview, state_counts, state_image)
 
 SMALL = replace(synthetic.PRESETS["bench"], width=161, height=129, people=(1, 2))
 AUG = AugmentConfig(crop_size=97, base_scale=0.75)

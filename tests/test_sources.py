@@ -11,7 +11,8 @@ import pytest
 import scipy.io as sio
 
 from pifhands.datasets.checks import proximal_distal_ratio, render_overlay
-from pifhands.datasets.registry import (DATASET_NAMES, FORMATS, detect_format, hip_ankle_swapped, image_path, load_raw, load_source)
+from pifhands.datasets.registry import (DATASET_NAMES, FORMATS, detect_format, hip_ankle_swapped,
+                                        image_path, load_raw, load_source)
 from pifhands.errors import UserError
 from pifhands.skeletons import get_model
 from tests.helpers import FIXTURES
@@ -208,7 +209,8 @@ def test_cmu_per_hand_tree(tmp_path):
     raw = load_raw("mpii-nzl", hand_labels)
     assert [im.extra["image_key"] for im in raw] == ["000123456", "story.flv_000040"]
     mpii_frame, nzsl = raw
-    assert mpii_frame.file_name == "manual_train/000123456_01_l.jpg" and (mpii_frame.width, mpii_frame.height) == (320, 240)
+    assert mpii_frame.file_name == "manual_train/000123456_01_l.jpg" \
+        and (mpii_frame.width, mpii_frame.height) == (320, 240)
     assert len(mpii_frame.extra["hand_files"]) == 3 and mpii_frame.extra["mpii_image"] == "000123456.jpg"
     assert [p.extra["mpii_annorect_idx"] for p in mpii_frame.persons] == [0, 2]
     first = mpii_frame.persons[0]
@@ -394,7 +396,8 @@ def test_overlays(tmp_path, name, path, model, file_names, crop):
     if os.environ.get("PIFHANDS_DOC_IMAGES"):
         DOC_IMAGES.mkdir(parents=True, exist_ok=True)
         out = DOC_IMAGES / f"source_{name}.png"
-        cv2.imwrite(str(out), panels[0] if len(panels) == 1 else _side_by_side(panels), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        cv2.imwrite(str(out), panels[0] if len(panels) == 1 else _side_by_side(panels),
+                    [cv2.IMWRITE_PNG_COMPRESSION, 9])
         assert out.stat().st_size < 300_000
 
 
@@ -568,7 +571,8 @@ def test_samples_of_a_larger_model_serve_a_smaller_one_by_names():
     from pifhands.datasets.mapping import select_keypoints
     from pifhands.synthetic import scene as synthetic
 
-    names = [f"{s}_{j}" for s in ("left", "right") for j in ("wrist", "thumb4", "index4", "middle4", "ring4", "little4")]
+    names = [f"{s}_{j}" for s in ("left", "right")
+             for j in ("wrist", "thumb4", "index4", "middle4", "ring4", "little4")]
     tips = _user_model("tips-select", names, [(f"{s}_wrist", f"{s}_thumb4") for s in ("left", "right")])
     full = [s for _, s in synthetic.iter_samples("bench", "val", 3, "hand-body-nzl")]
     direct = [s for _, s in synthetic.iter_samples("bench", "val", 3, tips)]

@@ -241,7 +241,7 @@ def test_privileged_on_synthetic_layouts_masks_the_left_out_people(synthetic_roo
 
 def test_fusion_records_from_a_data_root(synthetic_root):
     fused = load_training_records("synthetic-mpii-nzl+synthetic-panoptic", synthetic_root, "hand-body-nzl",
-                                         "train", strategy="fusion", weights="synthetic-mpii-nzl=3,synthetic-panoptic=1")
+                                  "train", strategy="fusion", weights="synthetic-mpii-nzl=3,synthetic-panoptic=1")
     assert fused.names == ["synthetic-mpii-nzl", "synthetic-panoptic"] and len(fused) == sum(fused.sizes)
     assert list(fused) == fused.records and fused[0] is fused.records[0]
     assert len(list(fused.sampler(seed=0, epoch=0))) == len(fused)

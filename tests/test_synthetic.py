@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from pifhands.annotations.sample import samples_from_coco
-from pifhands.synthetic.scene import (BENCH, GENERATOR_VERSION, MODELS, PRESETS, SceneConfig, generate_scene, iter_samples, overlap_stats, scene_to_sample)
+from pifhands.synthetic.scene import (BENCH, GENERATOR_VERSION, MODELS, PRESETS, SceneConfig,
+                                      generate_scene, iter_samples, overlap_stats, scene_to_sample)
 from pifhands.synthetic.writer import is_complete, write_synthetic
 from pifhands.synthetic import hand as sh
 from pifhands.synthetic.render import owner_id

@@ -30,7 +30,8 @@ def test_the_clip_crosses_two_hands(clip):
     wb = np.array([f.people[b].hand(SIDES[sb])[0, :2] for f in clip])
     gap = np.linalg.norm(wa - wb, axis=1)
     # they start apart, pass close to each other, and end where the other started
-    assert gap[FRAMES // 2] < 0.5 * gap[0] and np.allclose(wa[-1], wb[0], atol=1.0) and np.allclose(wb[-1], wa[0], atol=1.0)
+    assert gap[FRAMES // 2] < 0.5 * gap[0] and np.allclose(wa[-1], wb[0], atol=1.0) \
+        and np.allclose(wb[-1], wa[0], atol=1.0)
     assert (clip[0].image != clip[-1].image).any()
 
 

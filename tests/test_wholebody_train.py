@@ -79,10 +79,11 @@ def test_reader_gives_all_133_keypoints_in_the_official_order_and_invalid_parts_
     full, part = sample.annotations
     want = _official(data["annotations"][0])
     np.testing.assert_array_equal(full.keypoints[:, :2], want[:, :2])
-    assert full.keypoints[5, 2] == 1 and full.keypoints[100, 2] == 1 and (np.delete(full.keypoints[:, 2], [5, 100]) == 2).all()
+    assert full.keypoints[5, 2] == 1 and full.keypoints[100, 2] == 1 \
+        and (np.delete(full.keypoints[:, 2], [5, 100]) == 2).all()
     # the body's wrists are the body's, the hand roots the hands' first joints
-    assert full.keypoints[[km.index("left_wrist"), km.index("left_hand_root"), km.index("right_hand_root")], 1].tolist() \
-        == [61, 63, 64]
+    assert full.keypoints[[km.index("left_wrist"), km.index("left_hand_root"),
+                           km.index("right_hand_root")], 1].tolist() == [61, 63, 64]
     assert full.bbox.tolist() == data["annotations"][0]["bbox"] and full.area == data["annotations"][0]["area"]
     # person 2: face, feet and left hand not labelled; body, head and right hand as stated
     lab = part.keypoints[:, 2] > 0
@@ -137,7 +138,8 @@ def test_fixture_people_keep_every_official_keypoint_their_box_and_area():
     regions = sum(len(s.unlabelled_boxes) for s in image_names.values())
     n_hands = sum(1 for g in data["annotations"] for side in ("left", "right") if not g[f"{side}hand_valid"]
                   and (any(g[f"{side}hand_box"]) or g["keypoints"][3 * (9 if side == "left" else 10) + 2] > 0))
-    n_feet = sum(1 for g in data["annotations"] if not g["foot_valid"] for j in (15, 16) if g["keypoints"][3 * j + 2] > 0)
+    n_feet = sum(1 for g in data["annotations"] if not g["foot_valid"]
+                 for j in (15, 16) if g["keypoints"][3 * j + 2] > 0)
     assert regions == n_faces + n_hands + n_feet
 
 
@@ -172,7 +174,8 @@ def test_one_training_step_then_predict_and_eval_with_the_checkpoint(tmp_path, c
     out = tmp_path / "run"
     threads = torch.get_num_threads()
     try:
-        rc = main(["train", "--model", "wholebody", "--dataset", "coco-wholebody", "--data-root", str(tmp_path / "data"),
+        rc = main(["train", "--model", "wholebody", "--dataset", "coco-wholebody",
+                   "--data-root", str(tmp_path / "data"),
                    "--out", str(out), "--epochs", "1", "--batch-size", "1", "--crop-size", "65",
                    "--backbone", "compact-tiny", "--val-images", "1", "--workers", "0", "--threads", "1",
                    "--no-progress"])
@@ -199,7 +202,8 @@ def test_one_training_step_then_predict_and_eval_with_the_checkpoint(tmp_path, c
     stats = json.loads(stats_path.read_text())
     protocol = stats["metrics"]["protocol"]
     assert stats["model"] == "wholebody" and protocol["protocol"] == "coco-wholebody"
-    assert all(protocol["results"][p]["predicted"] for p in ("body", "foot", "face", "left_hand", "right_hand", "wholebody"))
+    assert all(protocol["results"][p]["predicted"] for p in ("body", "foot", "face",
+                                                             "left_hand", "right_hand", "wholebody"))
     assert protocol["results"]["face"]["n_gt"] == 1
 
 
