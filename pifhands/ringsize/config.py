@@ -109,7 +109,8 @@ class RingSizeConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"RingSizeConfig.{name} must be > 0, got {v}")
-        for name in ("points_per_side", "min_clean_points", "min_inner_points", "min_region_points", "min_scanlines", "bootstrap",
+        for name in ("points_per_side", "min_clean_points", "min_inner_points",
+                     "min_region_points", "min_scanlines", "bootstrap",
                      "edge_reach_px", "fit_scanlines"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RingSizeConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -122,7 +123,8 @@ class RingSizeConfig:
         if not 0.0 < self.interval < 1.0:
             raise ValueError(f"RingSizeConfig.interval must lie in (0, 1), got {self.interval}")
         if self.edge_method not in EDGE_METHODS:
-            raise ValueError(f"RingSizeConfig.edge_method must be one of {', '.join(EDGE_METHODS)}, got {self.edge_method!r}")
+            raise ValueError(f"RingSizeConfig.edge_method must be one of {', '.join(EDGE_METHODS)}, "
+                             f"got {self.edge_method!r}")
         if self.edge_fit not in EDGE_FITS:
             raise ValueError(f"RingSizeConfig.edge_fit must be one of {', '.join(EDGE_FITS)}, got {self.edge_fit!r}")
         if self.combine not in COMBINERS:

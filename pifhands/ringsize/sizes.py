@@ -35,7 +35,8 @@ def _label(value: float) -> str:
 
 ISO_8653: tuple[tuple[str, float], ...] = tuple((str(c), float(c)) for c in range(41, 77))
 US: tuple[tuple[str, float], ...] = tuple(
-    (_label(float(s)), float(math.pi * (US_SIZE0_DIAMETER_MM + US_STEP_DIAMETER_MM * s))) for s in np.arange(0.0, 16.01, 0.5))
+    (_label(float(s)), float(math.pi * (US_SIZE0_DIAMETER_MM + US_STEP_DIAMETER_MM * s)))
+    for s in np.arange(0.0, 16.01, 0.5))
 UK: tuple[tuple[str, float], ...] = tuple(
     (f"{chr(ord('A') + k // 2)}{' 1/2' if k % 2 else ''}",
      math.pi * (US_SIZE0_DIAMETER_MM + US_STEP_DIAMETER_MM * (0.5 + 0.25 * k))) for k in range(51))

@@ -7,9 +7,9 @@ The truth is exact: the ring finger's proximal phalanx (`ring1` to `ring2`) is a
 diameter `ring_width_mm` (both joint spheres and the capsule between them have that radius x 2).
 The other fingers' widths are fixed ratios of it, the hand's length about `length_per_width` times
 it. The hand's pose: fingers nearly straight, spread apart (abduction drawn near the joint limits),
-the thumb anywhere in its range, the knuckles `knuckle_gap` finger widths apart (`widen_palm`); the view: palm or back towards the camera, turned about the hand's
-long axis by up to `max_roll_deg`, tilted by up to `max_pitch_deg`, any in-plane angle, the ring's
-place at a depth in `distance_mm` near the image centre, a tilted wall behind.
+the thumb anywhere in its range, the knuckles `knuckle_gap` finger widths apart (`widen_palm`); the view: palm or back
+towards the camera, turned about the hand's long axis by up to `max_roll_deg`, tilted by up to `max_pitch_deg`, any
+in-plane angle, the ring's place at a depth in `distance_mm` near the image centre, a tilted wall behind.
 """
 from __future__ import annotations
 

@@ -28,19 +28,19 @@ Steps (`measure_width`):
    'parallel' (default) both sides at once, two parallel lines passing between every scanline's last
    finger pixel and first background pixel (`edges.parallel_edges`, over the `fit_scanlines` located
    scanlines per side nearest the centre), the width between them; with 'midpoint' each side's L
-   located scanlines nearest the centre, a line through their midpoints. With 'clean' (`side_edge`): each side takes its L clean silhouette edge points nearest the centre (the next
-   pixel outwards is a background surface that continues beyond, `clean_edges`: not a mixed or
-   flying pixel or a hole, which hide where the edge lies; with fewer than `min_clean_points` of them,
-   all its edge points, those more than a pixel step inside the outermost left out), the edge points
-   are slid along their rays to the plane of
+   located scanlines nearest the centre, a line through their midpoints. With 'clean' (`side_edge`): each side takes its
+   L clean silhouette edge points nearest the centre (the next pixel outwards is a background surface that continues
+   beyond, `clean_edges`: not a mixed or flying pixel or a hole, which hide where the edge lies; with fewer than
+   `min_clean_points` of them, all its edge points, those more than a pixel step inside the outermost left out), the
+   edge points are slid along their rays to the plane of
    the finger's axis (half the width behind the centre: the silhouette is where pixel rays stop
    meeting the finger, and rays fan out with depth), and half a pixel step is added per side (the
    last ray that meets the finger passes on average half a step inside its edge).
 
 Failures (`FrameWidth.reason`): too few points (inner sphere, region or scanlines), leaks into a
-neighbouring finger or the palm (the region's long axis off the bone, a scanline near the centre crossing an empty stretch wider than the growth
-step, a width beyond `max_width_ratio` x the bone, a region wider than long, an empty band across it,
-edge points bulging outwards), an edge occluded by something nearer (the pixels just beyond it read
+neighbouring finger or the palm (the region's long axis off the bone, a scanline near the centre crossing an empty
+stretch wider than the growth step, a width beyond `max_width_ratio` x the bone, a region wider than long, an empty band
+across it, edge points bulging outwards), an edge occluded by something nearer (the pixels just beyond it read
 nearer), edge-on views, no depth at the ring's place, depth noise that leaves the region's width
 direction undetermined (its spread across the finger within `min_axis_ratio` of its spread in depth).
 """
@@ -134,7 +134,8 @@ def silhouette_points(pixels: np.ndarray, z: np.ndarray, region: np.ndarray, max
     grid = np.zeros(tuple(pixels.max(axis=0) - lo + 2)[::-1], bool)
     q = pixels - lo
     grid[q[region, 1], q[region, 0]] = True
-    near = grid[q[:, 1] - 1, q[:, 0]] | grid[q[:, 1] + 1, q[:, 0]] | grid[q[:, 1], q[:, 0] - 1] | grid[q[:, 1], q[:, 0] + 1]
+    near = (grid[q[:, 1] - 1, q[:, 0]] | grid[q[:, 1] + 1, q[:, 0]]
+            | grid[q[:, 1], q[:, 0] - 1] | grid[q[:, 1], q[:, 0] + 1])
     return near & ~region & (z <= max_z)
 
 
@@ -153,7 +154,7 @@ def principal_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return mean, vectors[:, order].T, np.sqrt(np.maximum(values[order], 0.0))
 
 
-def scanline_edges(scan: np.ndarray, w: np.ndarray, l: np.ndarray, min_count: int = 3
+def scanline_edges(scan: np.ndarray, w: np.ndarray, l_coord: np.ndarray, min_count: int = 3
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per scanline id (vectorised): its mean l, the index of its lowest and highest w, and the widest
     empty stretch between its points along w; scanlines with fewer than `min_count` points are left out.
@@ -161,7 +162,7 @@ def scanline_edges(scan: np.ndarray, w: np.ndarray, l: np.ndarray, min_count: in
     order = np.lexsort((w, scan))
     ids, starts, counts = np.unique(scan[order], return_index=True, return_counts=True)
     inverse = np.repeat(np.arange(len(ids)), counts)
-    l_mean = np.bincount(inverse, weights=l[order], minlength=len(ids)) / counts
+    l_mean = np.bincount(inverse, weights=l_coord[order], minlength=len(ids)) / counts
     i_min, i_max = order[starts], order[starts + counts - 1]
     steps = np.diff(w[order], prepend=w[order][0])
     steps[starts] = 0.0  # no step across two scanlines
@@ -199,7 +200,7 @@ def scanline_step(scan: np.ndarray, w: np.ndarray, chosen: np.ndarray) -> float:
     return float(np.median(steps)) if len(steps) else float("nan")
 
 
-def side_edge(values: np.ndarray, l: np.ndarray, spacing: float, step: float, mode: str = "raw"
+def side_edge(values: np.ndarray, l_coord: np.ndarray, spacing: float, step: float, mode: str = "raw"
               ) -> tuple[float, np.ndarray, float]:
     """One side's edge at l = 0 from its edge points (outwards positive, one per scanline).
 
@@ -213,15 +214,15 @@ def side_edge(values: np.ndarray, l: np.ndarray, spacing: float, step: float, mo
     Returns (edge, kept mask, bulge: how far the outermost point lies beyond the kept ones)."""
     keep = np.ones(len(values), bool)
     for _ in range(2):
-        slope, intercept = np.polyfit(l[keep], values[keep], 1)
-        resid = values - (intercept + slope * l)
+        slope, intercept = np.polyfit(l_coord[keep], values[keep], 1)
+        resid = values - (intercept + slope * l_coord)
         centre = np.median(resid[keep])
         new = np.abs(resid - centre) <= 2.0 * spacing
         if new.sum() < 3:
             break
         keep = new
-    slope, intercept = np.polyfit(l[keep], values[keep], 1)
-    resid = values - (intercept + slope * l)
+    slope, intercept = np.polyfit(l_coord[keep], values[keep], 1)
+    resid = values - (intercept + slope * l_coord)
     top = float(resid[keep].max())
     bulge = float(resid.max()) - top
     if mode == "raw" or not np.isfinite(step):
@@ -239,7 +240,7 @@ def facing_camera(normal: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 
 def interval_width(depth_mm: np.ndarray, intr: Intrinsics, pix: np.ndarray, pts: np.ndarray, scan: np.ndarray,
-                   l: np.ndarray, i_max: np.ndarray, i_min: np.ndarray, along: int, centre: np.ndarray,
+                   l_coord: np.ndarray, i_max: np.ndarray, i_min: np.ndarray, along: int, centre: np.ndarray,
                    axes: np.ndarray, half_width: float, spacing: float, config: RingSizeConfig
                    ) -> tuple[tuple[float, np.ndarray, float, np.ndarray], ...] | None:
     """Both sides' edges at the centre's cross-section by the 'interval' edge (`edges.interval_edges`):
@@ -265,10 +266,11 @@ def interval_width(depth_mm: np.ndarray, intr: Intrinsics, pix: np.ndarray, pts:
     for ends, sign in ((i_max, 1), (i_min, -1)):
         outward = np.zeros((len(ends), 2), np.int64)
         outward[:, along] = sign * np.sign(pix[i_max, along] - pix[i_min, along])
-        offset, ok, beyond, _ = interval_edges(depth_mm, pix[ends], outward, pts[ends, 2], *tol, config.clean_continuity_mm,
+        offset, ok, beyond, _ = interval_edges(depth_mm, pix[ends], outward, pts[ends, 2], *tol,
+                                               config.clean_continuity_mm,
                                                config.occlusion_margin_mm, config.edge_reach_px)
         ok &= beyond == 0
-        good = np.flatnonzero(ok)[np.argsort(np.abs(l[ends[ok]]))][:n_fit]
+        good = np.flatnonzero(ok)[np.argsort(np.abs(l_coord[ends[ok]]))][:n_fit]
         if len(good) < config.min_scanlines:
             return None
         sides.append((ends[good], outward[good], offset[good], sign))
@@ -317,7 +319,8 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
     ray = middle / max(float(np.linalg.norm(middle)), 1e-9)
     view = float(np.degrees(np.arccos(min(abs(float(axis @ ray)), 1.0))))
     if view < config.min_view_angle_deg:
-        return _fail("edge-on", f"the finger lies {view:.0f} deg from the viewing ray (< {config.min_view_angle_deg:g})",
+        return _fail("edge-on", f"the finger lies {view:.0f} deg from the viewing ray "
+                                f"(< {config.min_view_angle_deg:g})",
                      bone_mm=bone, view_angle_deg=view)
     centre_uv = base_uv + config.centre_fraction * (next_uv - base_uv)
     bone_px = float(np.linalg.norm(next_uv - base_uv))
@@ -361,13 +364,13 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
     mean, axes, spread = principal_axes(pts)
     e_l, e_w = axes[0], axes[1]
     rel = pts - centre
-    l, w = rel @ e_l, rel @ e_w
+    l_coord, w = rel @ e_l, rel @ e_w
     steps.update(mean=mean, axes=axes, spread=spread)
     off = float(np.degrees(np.arccos(min(abs(float(e_l @ axis)), 1.0))))
     if off > config.max_axis_angle_deg:
         return _fail("leak", f"the region's long axis lies {off:.0f} deg off the finger's bone (grown into the palm "
                      "or a neighbouring finger)", steps=steps, **values)
-    extent_l, extent_w = float(np.ptp(l)), float(np.ptp(w))
+    extent_l, extent_w = float(np.ptp(l_coord)), float(np.ptp(w))
     if extent_w > config.max_aspect * extent_l:
         return _fail("leak", f"the region is {extent_w:.0f} mm wide for {extent_l:.0f} mm of length "
                      "(grown into a neighbouring finger?)", steps=steps, **values)
@@ -383,13 +386,13 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
     du, dv = np.abs(next_uv - base_uv)
     pix = outer.pixels[region]
     scan = pix[:, 1] if dv >= du else pix[:, 0]  # rows cross a finger that runs up or down the image
-    l_mean, i_min, i_max, scan_gap, _ = scanline_edges(scan, w, l)
+    l_mean, i_min, i_max, scan_gap, _ = scanline_edges(scan, w, l_coord)
     # each side's L edge points: the scanlines whose edge point on that side lies nearest the centre's
     # cross-section, inside the outer sphere (an oblique scanline's edges lie far along the finger)
     dist_region = np.linalg.norm(rel, axis=1)
     inside = lambda i: dist_region[i] <= r_out - 2.0 * spacing  # noqa: E731
-    pick_hi = np.flatnonzero(inside(i_max))[np.argsort(np.abs(l[i_max][inside(i_max)]))][:config.points_per_side]
-    pick_lo = np.flatnonzero(inside(i_min))[np.argsort(np.abs(l[i_min][inside(i_min)]))][:config.points_per_side]
+    pick_hi = np.flatnonzero(inside(i_max))[np.argsort(np.abs(l_coord[i_max][inside(i_max)]))][:config.points_per_side]
+    pick_lo = np.flatnonzero(inside(i_min))[np.argsort(np.abs(l_coord[i_min][inside(i_min)]))][:config.points_per_side]
     values["scanlines"] = int(min(len(pick_hi), len(pick_lo)))
     if min(len(pick_hi), len(pick_lo)) < config.min_scanlines and len(l_mean) >= config.min_scanlines:
         return _fail("leak", f"only {values['scanlines']} of {len(l_mean)} scanlines end inside the outer sphere: "
@@ -412,10 +415,10 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
             return _fail("occluded", f"the finger's edge on the {name} side is where something nearer begins "
                          f"({int(hidden.sum())} of {len(pick)} edge points)", steps=steps, **values)
     i_hi, i_lo = i_max[pick_hi], i_min[pick_lo]
-    raw_hi = side_edge(w[i_hi], l[i_hi], spacing, np.nan)[0]
-    raw_lo = side_edge(-w[i_lo], l[i_lo], spacing, np.nan)[0]
+    raw_hi = side_edge(w[i_hi], l_coord[i_hi], spacing, np.nan)[0]
+    raw_lo = side_edge(-w[i_lo], l_coord[i_lo], spacing, np.nan)[0]
     modes = {"hi": "raw", "lo": "raw"}
-    wp, lp = w, l
+    wp, lp = w, l_coord
     if config.edge_correction and config.edge_method == "clean":
         # the silhouette is where pixel rays stop meeting the finger: measure rays where they pass the
         # finger's axis (a plane half the width behind the centre, facing the camera), not where they hit
@@ -430,7 +433,7 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
             outward[:, along] = sign * np.sign(pix[i_max[cand], along] - pix[i_min[cand], along])
             clean = clean_edges(depth_mm, pix[ends[cand]], outward, pts[ends[cand], 2], config.clean_jump_mm,
                                 config.clean_continuity_mm)
-            good = cand[clean][np.argsort(np.abs(l[ends[cand[clean]]]))][:config.points_per_side]
+            good = cand[clean][np.argsort(np.abs(l_coord[ends[cand[clean]]]))][:config.points_per_side]
             if len(good) >= config.min_clean_points:
                 modes[side] = "clean"
                 if side == "hi":
@@ -442,7 +445,7 @@ def measure_width(depth_mm: np.ndarray, intr: Intrinsics, base_uv: np.ndarray, n
     pixel_step = scanline_step(scan, wp, scan[np.union1d(i_hi, i_lo)])
     values["pixel_step_mm"] = pixel_step
     if config.edge_correction and config.edge_method == "interval":
-        located = interval_width(depth_mm, intr, pix, pts, scan, l, i_max, i_min, along, centre, axes,
+        located = interval_width(depth_mm, intr, pix, pts, scan, l_coord, i_max, i_min, along, centre, axes,
                                  0.5 * (raw_hi + raw_lo), spacing, config)
         if located is None:
             return _fail("too-few-points", f"fewer than {config.min_scanlines} scanlines per side with a located "

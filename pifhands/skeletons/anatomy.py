@@ -215,8 +215,8 @@ def chirality(joints: np.ndarray, hand: Hand) -> np.ndarray:
     """Sign of det[index MCP - wrist, little MCP - wrist, thumb tip - wrist] per hand, (N, K, 3) -> (N,):
     +1 right, -1 left in the camera frame (0 degenerate, NaN where a joint is not finite)."""
     joints = np.asarray(joints, dtype=np.float64)
-    w, i, l, t = hand.wrist, hand.joint("index1"), hand.joint("little1"), hand.joint("thumb4")
-    m = np.stack([joints[:, i] - joints[:, w], joints[:, l] - joints[:, w], joints[:, t] - joints[:, w]], axis=1)
+    w, i, little, t = hand.wrist, hand.joint("index1"), hand.joint("little1"), hand.joint("thumb4")
+    m = np.stack([joints[:, i] - joints[:, w], joints[:, little] - joints[:, w], joints[:, t] - joints[:, w]], axis=1)
     with np.errstate(invalid="ignore"):
         return np.sign(np.linalg.det(m))
 

@@ -167,7 +167,7 @@ def hand_body_nzl_model() -> dict[str, Any]:
         "keypoints": names,
         "bones": [[names[a], names[b]] for a, b in bones],
         "sigmas": list(HAND_SIGMAS) * 2 + list(NZL_ARM_SIGMAS),
-        "flip": {**{l: r for l, r in zip(left, right)}, **{r: l for l, r in zip(left, right)},
+        "flip": {**{left_kp: r for left_kp, r in zip(left, right)}, **{r: left_kp for left_kp, r in zip(left, right)},
                  "left_elbow": "right_elbow", "right_elbow": "left_elbow",
                  "left_shoulder": "right_shoulder", "right_shoulder": "left_shoulder"},
         "pose": [list(p) for p in left_pose + right_pose + arm_pose],
