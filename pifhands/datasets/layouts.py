@@ -163,7 +163,8 @@ def write_cmu_hands(images: Sequence[LayoutImage], out_dir: str | Path, split: s
                     "is_mpii": int(is_mpii),
                 }
                 if head is not None:
-                    record["head_box"] = [[round(head[0], 4), round(head[1], 4)], [round(head[2], 4), round(head[3], 4)]]
+                    record["head_box"] = [[round(head[0], 4), round(head[1], 4)],
+                                          [round(head[2], 4), round(head[3], 4)]]
                     record["head_size"] = round(float(0.6 * np.hypot(head[2] - head[0], head[3] - head[1])), 4)
                 (folder / f"{name}.json").write_text(json.dumps(record))
                 written = _place_image(image, folder / f"{name}.jpg", link if first is None else "hardlink", first)

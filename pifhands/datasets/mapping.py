@@ -171,7 +171,8 @@ def _known_rows(coverage: Coverage, per_hand: bool) -> np.ndarray:
     if per_hand:
         return np.full(N_HAND, coverage.left_hand or coverage.right_hand or coverage.unsided_hands)
     parts = {"left_hand": np.full(N_HAND, coverage.left_hand), "right_hand": np.full(N_HAND, coverage.right_hand),
-             "body": coverage.body_array(), **{name: np.full(n, name in coverage.parts) for name, n in PART_SIZES.items()}}
+             "body": coverage.body_array(),
+             **{name: np.full(n, name in coverage.parts) for name, n in PART_SIZES.items()}}
     return np.concatenate([parts[name] for name in PERSON_PARTS])
 
 

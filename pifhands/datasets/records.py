@@ -69,7 +69,8 @@ class RawPerson:
         unknown = [name for name in self.parts if name not in PART_SIZES]
         if unknown:
             raise ValueError(f"unknown person parts {unknown}; parts are {', '.join(PART_SIZES)}")
-        self.parts = {name: np.asarray(v, dtype=np.float64).reshape(PART_SIZES[name], 3) for name, v in self.parts.items()}
+        self.parts = {name: np.asarray(v, dtype=np.float64).reshape(PART_SIZES[name], 3)
+                      for name, v in self.parts.items()}
 
     def part(self, name: str) -> np.ndarray:
         """(n, 3) keypoints of a further part (`PART_SIZES`), zeros if this person has none."""

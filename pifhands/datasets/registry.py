@@ -35,7 +35,8 @@ from pifhands.datasets.records import (Coverage, RawHand, RawImage, RawPerson, h
 LOG = logging.getLogger(__name__)
 
 __all__ = ["DATASET_NAMES", "SYNTHETIC_NAMES", "FORMATS", "DATA_ROOT_DIRS", "FormatSpec", "detect_format",
-           "load_raw", "load_source", "load_records", "split_annotations", "image_path", "find_annotations", "register_format", "base_dataset",
+           "load_raw", "load_source", "load_records", "split_annotations",
+           "image_path", "find_annotations", "register_format", "base_dataset",
            "RawImage", "RawPerson", "RawHand", "Coverage", "to_samples", "hip_ankle_swapped"]
 
 DATASET_NAMES = ("mpii", "mpii-nzl", "panoptic", "coco-wholebody", "freihand", "onehand10k", "rhd")

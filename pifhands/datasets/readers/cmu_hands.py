@@ -26,7 +26,9 @@ from typing import Any
 import numpy as np
 
 from pifhands.errors import UserError
-from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, check_body_order, check_unique_ids, fill_sizes, head_box_flat, read_json_file, resolve_image_root)
+from pifhands.datasets.records import (N_BODY, N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points,
+                                       check_body_order, check_unique_ids, fill_sizes, head_box_flat,
+                                       read_json_file, resolve_image_root)
 from pifhands.datasets.formats import register_format
 
 _MPII_NAME = re.compile(r"^(?P<image>.+)_(?P<person>\d{2})_(?P<side>[lr])$")
@@ -147,7 +149,8 @@ def _tree_person(person_key: str, entries: list[tuple[Path, dict[str, Any], str 
 
 
 @register_format("cmu-hands-coco", ("mpii-nzl",), "COCO-style conversion of CMU hand_labels (mmpose 'panoptic')")
-def read_hand_coco(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
+def read_hand_coco(path: Path, image_root: Path | str | None = None,
+                   data: dict[str, Any] | None = None) -> list[RawImage]:
     """The COCO-style conversion of hand_labels (mmpose 'panoptic'): hands regrouped per image."""
     path = Path(path)
     if data is None:

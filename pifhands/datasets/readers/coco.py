@@ -13,8 +13,8 @@ labelled, and its region becomes an unlabelled box for the models that read it
 (`RawImage.part_regions`): the file's face box, else a square around the labelled nose, eyes
 and ears (`FACE_RULE`); for feet a square around each labelled ankle (`FOOT_RULE`). COCO's
 nose, eyes and ears are the person's `head` part, so that with the body, feet, face and hands a
-person holds all 133 keypoints of the `wholebody` model. Body joints go to MPII's order where MPII has them (ankles, knees, hips,
-wrists, elbows, shoulders); pelvis and thorax are the midpoints of the hips and of the
+person holds all 133 keypoints of the `wholebody` model. Body joints go to MPII's order where MPII has them (ankles,
+knees, hips, wrists, elbows, shoulders); pelvis and thorax are the midpoints of the hips and of the
 shoulders where both are labelled (so that legs and arms stay connected through MPII's
 skeleton); upper neck and head top are not annotated.
 Crowd annotations become ignore boxes. Each person keeps its box and area (`person_bbox`,
@@ -189,7 +189,8 @@ def _further_parts(a: dict[str, Any], coco_body: np.ndarray) -> tuple[dict[str, 
 
 
 @register_format("coco-wholebody", ("coco-wholebody",), "COCO-WholeBody v1.0 JSON")
-def read_wholebody(path: Path, image_root: Path | str | None = None, data: dict[str, Any] | None = None) -> list[RawImage]:
+def read_wholebody(path: Path, image_root: Path | str | None = None,
+                   data: dict[str, Any] | None = None) -> list[RawImage]:
     """COCO-WholeBody keypoint file (v1.0)."""
     data, root = _open(path, data, image_root)
     by_image: dict[int, list[dict[str, Any]]] = {}

@@ -21,7 +21,8 @@ from scipy.io.matlab import MatReadError
 from scipy.spatial import cKDTree
 
 from pifhands.errors import UserError
-from pifhands.datasets.records import (N_BODY, Coverage, RawImage, RawPerson, check_body_order, fill_sizes, pckh_head_size, read_json_file, resolve_image_root)
+from pifhands.datasets.records import (N_BODY, Coverage, RawImage, RawPerson, check_body_order,
+                                       fill_sizes, pckh_head_size, read_json_file, resolve_image_root)
 from pifhands.datasets.formats import register_format
 
 FULL_BODY = Coverage(body=Coverage.full_body())

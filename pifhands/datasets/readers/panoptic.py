@@ -14,7 +14,8 @@ from typing import Any
 
 
 from pifhands.errors import UserError
-from pifhands.datasets.records import (N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points, fill_sizes, read_json_file, resolve_image_root)
+from pifhands.datasets.records import (N_HAND, Coverage, RawHand, RawImage, RawPerson, as_points,
+                                       fill_sizes, read_json_file, resolve_image_root)
 from pifhands.datasets.formats import register_format
 
 RIGHT_ONLY = Coverage(right_hand=True)
