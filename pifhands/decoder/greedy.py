@@ -10,9 +10,9 @@ Steps (each in the module named in brackets; `CompositeFieldDecoder` composes th
 2. [growth] Seeds are those votes whose map value at their own position exceeds
    `seed_threshold`; one seed per type and map cell is kept, and seeds are visited from the
    strongest down.
-3. [growth: onebyone, or waves in crowds, same result] A seed that falls on a keypoint already claimed by an earlier instance (same type,
-   within its occupancy radius) is skipped; otherwise it starts a new instance that grows along the bones:
-   the strongest frontier joint connects first. A connection picks the CAF vectors whose source
+3. [growth: onebyone, or waves in crowds, same result] A seed that falls on a keypoint already claimed by an earlier
+   instance (same type, within its occupancy radius) is skipped; otherwise it starts a new instance that grows along the
+   bones: the strongest frontier joint connects first. A connection picks the CAF vectors whose source
    end lies near the joint (weighted by confidence and a Gaussian of the distance), takes their
    destination end, optionally refines it with nearby CIF votes, and — with reverse matching —
    accepts it only if the reverse association from there leads back to the joint.

@@ -15,7 +15,8 @@ def hop_distances(n: int, bones) -> np.ndarray:
     from scipy.sparse.csgraph import shortest_path
 
     b = np.asarray(bones, dtype=np.int64).reshape(-1, 2)
-    graph = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n, n)).tocsr()  # dense graphs (cycles) take Floyd-Warshall, which needs CSR
+    # dense graphs (cycles) take Floyd-Warshall, which needs CSR
+    graph = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n, n)).tocsr()
     return shortest_path(graph, directed=False, unweighted=True)
 
 
@@ -45,7 +46,8 @@ def rooted_trees(n: int, adjacency) -> RootedTrees:
                 if other not in depth:
                     depth[other] = depth[j] + 1
                     queue.append(other)
-                    rows.append((j, other, 2 * bi + (0 if forward else 1), 2 * bi + (1 if forward else 0), depth[other]))
+                    rows.append((j, other, 2 * bi + (0 if forward else 1),
+                                 2 * bi + (1 if forward else 0), depth[other]))
         count.append(len(rows) - start[-1])
     cols = np.array(rows, dtype=np.int64).reshape(-1, 5).T
     return RootedTrees(np.array(start, dtype=np.int64), np.array(count, dtype=np.int64), *cols)

@@ -59,7 +59,8 @@ def wave_index(hr: np.ndarray, cell: float, votes: Votes, caf: np.ndarray, strid
     return WaveIndex(hr, cell, CellTable.build(rows, keys, gw), vote_group, (gh, gw), stride)
 
 
-def _weights(rows: np.ndarray, q: np.ndarray, x: np.ndarray, y: np.ndarray, floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _weights(rows: np.ndarray, q: np.ndarray, x: np.ndarray, y: np.ndarray,
+             floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per candidate: confidence x Gaussian of the distance of its source end (sigma: its spread, at
     least the query's `floor`), and that squared distance."""
     dx = rows[:, 1] - x[q]
@@ -121,7 +122,8 @@ def _cells(x: np.ndarray, y: np.ndarray, stride: int, gh: int, gw: int) -> np.nd
 
 
 def check_and_refine(index: WaveIndex, back: np.ndarray, vote: np.ndarray, x: np.ndarray, y: np.ndarray,
-                     floor: np.ndarray, refine: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                     floor: np.ndarray, refine: bool
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Reverse association and CIF refinement of new joints, in one lookup.
 
     `back`: key bases of the reverse groups (None: no reverse matching); `vote`: those of the

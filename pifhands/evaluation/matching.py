@@ -107,7 +107,8 @@ def pair_instances(gt: Sequence[Annotation], predictions: Sequence[Annotation], 
     gt_xy = np.array([a.keypoints[sel, :2] for a in gt]).reshape(len(gt), k, 2)
     gt_lab = np.array([a.visible[sel] for a in gt], dtype=bool).reshape(len(gt), k)
     pred_xy = np.array([a.keypoints[sel, :2] for a in predictions]).reshape(len(predictions), k, 2)
-    pred_used = np.array([predicted_used(a.keypoints)[sel] for a in predictions], dtype=bool).reshape(len(predictions), k)
+    pred_used = np.array([predicted_used(a.keypoints)[sel] for a in predictions],
+                         dtype=bool).reshape(len(predictions), k)
     oks = oks_matrix(gt_xy, gt_lab, np.asarray(gt_area, dtype=np.float64), pred_xy, pred_used, sig)
     crowd = np.array([bool(a.iscrowd) for a in gt], dtype=bool)
     return greedy_pairs(oks, [a.score for a in predictions], min_oks=min_oks, gt_excluded=crowd)

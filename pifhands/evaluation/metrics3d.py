@@ -10,8 +10,8 @@ Definitions (written from the protocols, not from any evaluation code):
 - Absolute: `pred` against `gt` as given (camera frame).
 - Root-relative (RHD/STB protocol): each skeleton minus its own root, the root given by `root_fn`
   ((N, K, 3) -> (N, 3)); `palm_centre_fn` gives the palm centre 0.5 (wrist + middle MCP) of one of
-  the model's hands (`KeypointModel.hand(side)`, `skeletons.anatomy.palm_centre`). An instance whose ground-truth root cannot be formed (a root joint not
-  valid) is left out of this variant.
+  the model's hands (`KeypointModel.hand(side)`, `skeletons.anatomy.palm_centre`). An instance whose ground-truth root
+  cannot be formed (a root joint not valid) is left out of this variant.
 - Procrustes-aligned (FreiHAND): per instance, the similarity transform (scale s, rotation R,
   translation t, no reflection) minimising sum |s R p + t - g|^2 over the instance's counted
   joints (Umeyama's closed form) is applied to the prediction; fewer than 3 counted joints -> the

@@ -89,7 +89,8 @@ def _instance_arrays(annotations: Sequence[Annotation], model: KeypointModel, mi
     labelled = np.stack([a.visible for a in annotations]) & usable
     ends = np.stack([a.bone_ends for a in annotations]) & usable
     sized = [a if usable[i].all() or a.area or a.bbox is not None
-             else replace(a, keypoints=np.where(usable[i][:, None], a.keypoints, 0.0)) for i, a in enumerate(annotations)]
+             else replace(a, keypoints=np.where(usable[i][:, None], a.keypoints, 0.0))
+             for i, a in enumerate(annotations)]
     scales = np.stack([keypoint_scales(model, a.scale(), min_scale) for a in sized])
     return kps, labelled, ends, scales
 

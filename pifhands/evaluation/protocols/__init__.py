@@ -124,7 +124,8 @@ def evaluate_protocol(name: str | None, samples: Sequence[Sample], predictions: 
 def score_results_file(annotations: str | Path, results: str | Path, name: str | None = None) -> dict[str, Any]:
     """An official results file (COCO-WholeBody's or COCO's format) scored per part against a
     COCO-WholeBody (or COCO keypoints) file: protocol coco-wholebody (default) or coco."""
-    from pifhands.evaluation.protocols.wholebody import evaluate_part, evaluate_wholebody, read_ground_truth, read_results
+    from pifhands.evaluation.protocols.wholebody import (evaluate_part, evaluate_wholebody, read_ground_truth,
+                                                         read_results)
 
     chosen = name or "coco-wholebody"
     spec = _check(chosen)
@@ -139,7 +140,8 @@ def score_results_file(annotations: str | Path, results: str | Path, name: str |
     known = {int(im["id"]) for im in images}
     return {"protocol": chosen, "reproduces": spec.reproduces, "defaults": spec.defaults, "chosen": "asked for"
             if name else "default for a results file", "annotations": str(annotations), "predictions": str(results),
-            "n_results": len(entries), "n_results_unknown_image": sum(1 for e in entries if int(e["image_id"]) not in known),
+            "n_results": len(entries),
+            "n_results_unknown_image": sum(1 for e in entries if int(e["image_id"]) not in known),
             "results": scored}
 
 

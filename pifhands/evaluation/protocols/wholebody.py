@@ -174,7 +174,8 @@ def evaluate_part(images: Sequence[dict], gt_anns: Sequence[dict], results: Sequ
         n = int((kps[:, 2] > 0).sum()) if official else int(g.get("num_keypoints", (kps[:, 2] > 0).sum()))
         gts.append({"id": len(gts) + 1, "image_id": int(g["image_id"]),  # ids renumbered: unique, non-zero
                     "category_id": 1, "keypoints": kps.reshape(-1).tolist(), "num_keypoints": n,
-                    "area": float(g["area"]), "bbox": [float(v) for v in g["bbox"]], "iscrowd": int(g.get("iscrowd", 0))})
+                    "area": float(g["area"]), "bbox": [float(v) for v in g["bbox"]],
+                    "iscrowd": int(g.get("iscrowd", 0))})
     image_ids = {int(im["id"]) for im in images}
     dts, boxes = [], []
     for r in results:
