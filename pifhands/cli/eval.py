@@ -146,7 +146,8 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
         _data_root_folder(args)  # the one error for both given
     if getattr(args, "rgbd", False):
         if args.annotations or getattr(args, "data_root", None) or args.dataset != "synthetic":
-            raise UserError("--rgbd is the synthetic RGB-D world; for a dataset's depth maps give --depth and --intrinsics")
+            raise UserError("--rgbd is the synthetic RGB-D world; "
+                            "for a dataset's depth maps give --depth and --intrinsics")
         pairs = _rgbd_pairs(args)
         return pairs if with_images else [s for _, s in pairs]
     if args.annotations:
@@ -163,7 +164,8 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
         records = _data_root_records(args)
         return [((lambda p=p: read_image(p)), s) for p, s in records] if with_images else [s for _, s in records]
     synthetic = synthetic_world(args)
-    pairs = [((lambda im=im: im), s) for im, s in synthetic.iter_samples(args.preset, args.split, args.images, args.model)]
+    pairs = [((lambda im=im: im), s)
+             for im, s in synthetic.iter_samples(args.preset, args.split, args.images, args.model)]
     return pairs if with_images else [s for _, s in pairs]
 
 
@@ -242,7 +244,8 @@ def run(args: argparse.Namespace) -> int:
                          progress=lambda it: tqdm(it, desc="oracle", unit="img", disable=args.no_progress),
                          predictions_out=predictions)
     print_table([(k, summary.get(k, "-")) for k in SUMMARY_KEYS + ("decoder_ms_median",)],
-                title=f"oracle {model} on {args.dataset}/{args.preset} ({len(samples)} images, noise {args.oracle_noise})")
+                title=f"oracle {model} on {args.dataset}/{args.preset} "
+                      f"({len(samples)} images, noise {args.oracle_noise})")
     metrics = report_metrics(args, samples, predictions, model,
                              {"network_ms_per_image": 0.0, "decoder_ms_per_image": summary["decoder_ms_mean"],
                               "decoder_ms_median": summary["decoder_ms_median"]})
@@ -274,7 +277,8 @@ def run_checkpoint(args: argparse.Namespace) -> int:
                           hand_zoom=hand_zoom_setting(args), backend=args.backend, onnx_model=args.onnx)
     model = predictor.model.name
     pairs = load_eval_samples(args, with_images=True)
-    done = predict_pairs(predictor, ((load(), sample) for load, sample in tqdm(pairs, desc="eval", unit="img", disable=args.no_progress)))
+    done = predict_pairs(predictor, ((load(), sample) for load, sample in tqdm(pairs, desc="eval", unit="img",
+                                                                               disable=args.no_progress)))
     samples, predictions = done.samples, done.predictions
     n = max(1, len(samples))
     stats = dict(evaluate_oks(samples, predictions, model))

@@ -18,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "(N, K, 5, h, w) and CAF (N, B, 9, h, w) fields out, batch, height and width "
                                    "dynamic; the keypoint model, network and decoder settings in its metadata. "
                                    "Then runs it in ONNX Runtime beside PyTorch on random images and fails if the "
-                                   f"fields differ by more than {TOLERANCE:g} (relative to max(1, |value|)). The hand zoom stage is not exported "
+                                   f"fields differ by more than {TOLERANCE:g} (relative to max(1, |value|)). "
+                                   "The hand zoom stage is not exported "
                                    "(predict --backend onnxruntime runs it in PyTorch).")
     p.add_argument("--checkpoint", required=True, help="a pifhands checkpoint")
     p.add_argument("--onnx", required=True, metavar="FILE", help="the ONNX file to write")

@@ -22,7 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Writes one JSON per image (COCO results style plus keypoint names and "
                                    "the model name). Unreadable files are reported and skipped; the exit "
                                    "status is 1 when anything was skipped.")
-    p.add_argument("paths", nargs="*", help="image files, folders (searched recursively) or glob patterns; or one video")
+    p.add_argument("paths", nargs="*", help="image files, folders (searched recursively) "
+                                            "or glob patterns; or one video")
     p.add_argument("--checkpoint", required=True, help="a pifhands checkpoint")
     p.add_argument("--json-output", "-o", default="predictions",
                    help="folder for the JSON files (default: ./predictions); its files are never read as input")
@@ -33,7 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=positive_int, default=1)
     p.add_argument("--device", default="cpu")
     p.add_argument("--dataset", default=None,
-                   help="use the recipe's decoder thresholds for this dataset (default: the dataset the checkpoint was trained on)")
+                   help="use the recipe's decoder thresholds for this dataset "
+                        "(default: the dataset the checkpoint was trained on)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     from pifhands.cli.lift import add_lift_arguments
     add_lift_arguments(p, required=False)  # --depth DIR --intrinsics cam.json: 3D joints too (docs/3d.md)
@@ -43,9 +45,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "length; with --depth, depth lifting writes keypoints_3d and the "
                         "lifter's shapes judge its readings (joints read in front of them: occluded; docs/3d.md)")
     p.add_argument("--lifter-side", choices=("right", "left"), default="right",
-                   help="with --lifter: the side of hands whose model does not name it (the `hand` model); default right")
+                   help="with --lifter: the side of hands whose model does not name it "
+                        "(the `hand` model); default right")
     p.add_argument("--hand-length-mm", type=positive_float, default=None,
-                   help="with --lifter: the assumed hand length, wrist to middle fingertip (default: the lifter's, 185)")
+                   help="with --lifter: the assumed hand length, wrist to middle fingertip "
+                        "(default: the lifter's, 185)")
     p.add_argument("--backend", default="torch", choices=("torch", "onnxruntime"),
                    help="what runs the network: PyTorch (default) or ONNX Runtime (the hand zoom stays in PyTorch)")
     p.add_argument("--onnx", metavar="FILE", help="with --backend onnxruntime: the model pifhands export wrote "

@@ -12,7 +12,8 @@ from pifhands.errors import UserError
 def add_video_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("video", "a video file as the path (.mp4, .avi, ...) or --camera: one JSON line per "
                                       "frame with track ids")
-    g.add_argument("--camera", type=int, default=None, metavar="INDEX", help="read frames from this camera (0: the first)")
+    g.add_argument("--camera", type=int, default=None, metavar="INDEX",
+                   help="read frames from this camera (0: the first)")
     g.add_argument("--video-output", metavar="FILE", help="also write the annotated video (.mp4 or .avi)")
     g.add_argument("--jsonl", metavar="FILE", help="the JSON-lines file (default: <json folder>/<video name>.jsonl)")
     g.add_argument("--max-frames", type=positive_int, default=None, help="stop after this many frames")

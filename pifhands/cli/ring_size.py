@@ -31,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--intrinsics", required=True, metavar="JSON",
                    help="camera intrinsics: fx, fy, cx, cy, optional distortion and depth_scale_mm")
     p.add_argument("--hand", choices=("left", "right"), default=None,
-                   help="which hand (needed with a two-hand model; with the `hand` model, from the lifted joints' handedness)")
+                   help="which hand (needed with a two-hand model; "
+                        "with the `hand` model, from the lifted joints' handedness)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--predictions", metavar="P", help="keypoints: a predictions file or folder (`pifhands predict "
                                                         "-o P`, `pifhands lift`, or COCO results style), matched to "
@@ -53,7 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--points-per-side", type=positive_int, default=d.points_per_side,
                    help=f"L, edge points per side (default {d.points_per_side})")
     g.add_argument("--min-view-angle", type=float, default=d.min_view_angle_deg,
-                   help=f"degrees between finger and viewing ray below which a frame is edge-on (default {d.min_view_angle_deg:g})")
+                   help="degrees between finger and viewing ray "
+                        f"below which a frame is edge-on (default {d.min_view_angle_deg:g})")
     g.add_argument("--no-edge-correction", action="store_true",
                    help="the thesis's raw mean of the edge points (no pixel-edge correction)")
     g.add_argument("--edge", choices=EDGE_METHODS, default=d.edge_method,
@@ -65,9 +67,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "interval (default); midpoint: a line through each side's interval midpoints, the rule before")
     g.add_argument("--fit-scanlines", type=positive_int, default=d.fit_scanlines,
                    help=f"scanlines per side the parallel edges pass through (default {d.fit_scanlines})")
-    g.add_argument("--no-silhouette", action="store_true", help="do not add the grazing silhouette pixels to the region")
+    g.add_argument("--no-silhouette", action="store_true",
+                   help="do not add the grazing silhouette pixels to the region")
     g.add_argument("--combine", choices=COMBINERS, default=d.combine,
-                   help="thesis: mode of the averaged KDE and skew-normal densities (default); median: with a bootstrap interval")
+                   help="thesis: mode of the averaged KDE and skew-normal densities (default); "
+                        "median: with a bootstrap interval")
     g.add_argument("--size-rule", choices=SIZE_RULES, default=d.size_rule,
                    help="size table lookup: nearest size (default) or the next size up")
     n = p.add_argument_group("with --checkpoint")
@@ -165,7 +169,8 @@ def run(args: argparse.Namespace) -> int:
                  ("spread of frames", f"std {spread['std_mm']:.2f} mm, MAD {spread['mad_mm']:.2f} mm"),
                  ("median", f"{data['median']['width_mm']:.2f} mm ({100 * config.interval:.0f} % bootstrap "
                             f"{lo:.2f} to {hi:.2f})"),
-                 ("inner diameter / circumference", f"{data['inner_diameter_mm']:.2f} / {data['inner_circumference_mm']:.1f} mm"),
+                 ("inner diameter / circumference",
+                  f"{data['inner_diameter_mm']:.2f} / {data['inner_circumference_mm']:.1f} mm"),
                  ("ISO 8653 / US / UK", f"{data['iso_8653']} / {data['us']} / {data['uk']} ({config.size_rule})"),
                  ("thesis rule", f"{data['thesis_diameter_mm']} mm diameter (ISO {data['thesis_iso_8653']})")]
     print_table(rows, title="ring size")

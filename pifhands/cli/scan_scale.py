@@ -79,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
           f"{'on' if result.get('hand_zoom') else 'off'}")
     print(format_scan(result))
     if train_long_edge:
-        print(f"training resolution: long edge about {train_long_edge:.0f} px (recipe base_scale {result['train_scale']:g})")
+        print(f"training resolution: long edge about {train_long_edge:.0f} px "
+              f"(recipe base_scale {result['train_scale']:g})")
     out = Path(args.out or f"scale-{model}")
     print(f"wrote {write_stats(out / 'scale.json', result)}")
     title = f"{model}: {Path(args.checkpoint).name} on {pairs.description}"

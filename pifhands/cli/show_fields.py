@@ -101,7 +101,8 @@ def load_training_sample(config: dict[str, Any], args: argparse.Namespace, model
         samples = samples_from_coco(json.loads((folder / "annotations" / f"{model}.json").read_text()), model=model)
         if index < len(samples):
             s = samples[index]
-            return read_image(folder / "images" / s.file_name), s, f"synthetic/{preset}/{args.split} #{index} (training JPEG)"
+            return (read_image(folder / "images" / s.file_name), s,
+                    f"synthetic/{preset}/{args.split} #{index} (training JPEG)")
     if config["data"].get("synthetic_seed") is not None:
         LOG.warning("the checkpoint was trained on synthetic seed %s; showing the preset's own images",
                     config["data"]["synthetic_seed"])
