@@ -1,8 +1,8 @@
 """Robust image reading: any mode or bit depth to 8-bit RGB, EXIF orientation applied.
 
 `read_image(path)` returns an (H, W, 3) uint8 array or raises `ImageReadError` with a reason
-(missing, not a regular file, not an image, truncated, empty, above `MAX_PIXELS`). Grayscale is replicated to three channels, alpha is
-composited over mid-grey, 16-bit and float images are rescaled to 0..255.
+(missing, not a regular file, not an image, truncated, empty, above `MAX_PIXELS`). Grayscale is replicated to three
+channels, alpha is composited over mid-grey, 16-bit and float images are rescaled to 0..255.
 """
 from __future__ import annotations
 

@@ -223,7 +223,8 @@ def samples_from_coco(data: Mapping[str, Any], model: str | None = None) -> list
         raise ValueError("cannot tell the keypoint model of this COCO file; name it")
     by_image: dict[int, list[Annotation]] = {}
     for a in data.get("annotations", []):
-        by_image.setdefault(int(a["image_id"]), []).append(Annotation.from_coco(a, model=a.get("pifhands_model", model)))
+        by_image.setdefault(int(a["image_id"]), []).append(Annotation.from_coco(a,
+                                                                                model=a.get("pifhands_model", model)))
     samples = []
     for img in data.get("images", []):
         known = img.get("pifhands_known_types")

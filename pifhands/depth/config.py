@@ -91,7 +91,8 @@ class LiftConfig:
         if self.fit_max_px < 1:
             raise ValueError(f"LiftConfig.fit_max_px must be >= 1, got {self.fit_max_px}")
         for name in ("fit_window", "fit_band", "fit_prior", "fit_min_pixels", "fit_noise_gate", "radius_cap",
-                     "min_scale_mm", "near_band_mm", "max_fill_px", "bone_tolerance", "bone_margin_mm", "prior_front_mm"):
+                     "min_scale_mm", "near_band_mm", "max_fill_px",
+                     "bone_tolerance", "bone_margin_mm", "prior_front_mm"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"LiftConfig.{name} must be >= 0, got {v}")

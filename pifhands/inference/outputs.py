@@ -118,7 +118,8 @@ def output_folders(json_output: str | Path, image_output: str | Path | bool | No
         try:
             d.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise UserError(f"cannot create the output folder {d}: {exc.strerror or exc}; name another with {flag}") from None
+            raise UserError(f"cannot create the output folder {d}: {exc.strerror or exc}; "
+                            f"name another with {flag}") from None
     return json_dir, image_dir
 
 

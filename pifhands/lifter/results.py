@@ -1,9 +1,9 @@
 """Lifted 3D hands in prediction records: `keypoints_3d` from a learned lifter, for every hand of a model.
 
 A model's hands and their sides are its anatomy's (`KeypointModel.hands()`, `skeletons.anatomy`); a
-hand without a side takes `default_side` (the `hand` model does not say which hand it is). Each hand is palm-centred on its own: `keypoints_3d` holds x, y, z in mm per keypoint,
-relative to that hand's palm centre (the record's frame `root_relative_mm`, never camera coordinates),
-at the lifter's assumed hand length (`keypoints_3d_hand_length_mm`);
+hand without a side takes `default_side` (the `hand` model does not say which hand it is). Each hand is palm-centred on
+its own: `keypoints_3d` holds x, y, z in mm per keypoint, relative to that hand's palm centre (the record's frame
+`root_relative_mm`, never camera coordinates), at the lifter's assumed hand length (`keypoints_3d_hand_length_mm`);
 keypoints outside any hand, and hands without a wrist or middle MCP, are null.
 """
 from __future__ import annotations

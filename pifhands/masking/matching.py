@@ -112,7 +112,8 @@ def _by_annorect(annotated: Sequence[AnnotatedPerson], people: Sequence[MpiiPers
         if j is None or j in taken:
             continue
         other = people[j]
-        if a.head_box is not None and other.head_box is not None and box_iou(a.head_box, other.head_box) < config.head_iou:
+        if (a.head_box is not None and other.head_box is not None
+                and box_iou(a.head_box, other.head_box) < config.head_iou):
             continue
         match[i], how[i] = j, "annorect_idx"
         taken.add(j)

@@ -31,7 +31,8 @@ exactly `hole_share` of the pixels), 0 in the written 16-bit PNG (mm).
 
 Ground truth per annotation: `extra['keypoints_3d']` (K x [x, y, z] mm, camera frame) and
 `extra['keypoints_3d_occluded']` (K x 0/1: the clean depth map does not show the joint's own
-surface: a later layer covers its pixel, or something lies in front of its surface), written as `pifhands_extra` in the COCO JSON.
+surface: a later layer covers its pixel, or something lies in front of its surface), written as `pifhands_extra` in the
+COCO JSON.
 """
 from __future__ import annotations
 
@@ -188,7 +189,8 @@ def person_depths(fig: sb.Figure, z_person: float, rng: np.random.Generator, con
         zw = float(np.clip(zw, shoulder[2] - room, shoulder[2] + room))
         wrist = _ray_point(w_xy, zw, f, centre)
         elbows = _ray_point(e_xy, np.maximum(shoulder[2] + candidates, 1.0), f, centre)
-        cost = (np.linalg.norm(elbows - shoulder, axis=1) - l1) ** 2 + (np.linalg.norm(elbows - wrist, axis=1) - l2) ** 2
+        cost = ((np.linalg.norm(elbows - shoulder, axis=1) - l1) ** 2
+                + (np.linalg.norm(elbows - wrist, axis=1) - l2) ** 2)
         z[n[f"{side}_elbow"]] = elbows[int(cost.argmin()), 2]
         z[n[f"{side}_wrist"]] = zw
     hands = np.zeros((2, sh.N_KEYPOINTS + sh.N_AUX))
@@ -222,7 +224,8 @@ def _capsules(points: np.ndarray, aux: np.ndarray, radii: np.ndarray, factors: n
     a_list, b_list, r_list, o_list = [], [], [], []
 
     def add(a: np.ndarray, b: np.ndarray, r: np.ndarray, oid: int) -> None:
-        a_list.append(a), b_list.append(b), r_list.append(np.broadcast_to(r, len(a))), o_list.append(np.full(len(a), oid))
+        a_list.append(a), b_list.append(b)
+        r_list.append(np.broadcast_to(r, len(a))), o_list.append(np.full(len(a), oid))
 
     bb = np.asarray(body.bones)
     body_oid = owner_id(person, PART_BODY)

@@ -32,7 +32,8 @@ from pifhands.skeletons import KeypointModel, get_model
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.synthetic.body import Figure, plan_scene
 from pifhands.synthetic.config import BENCH, GENERATOR_VERSION, PRESETS, SceneConfig, get_preset
-from pifhands.synthetic.render import (PART_BODY, PART_LEFT, PART_RIGHT, draw_body, draw_hand, finish, head_box, owner_id, render_background)
+from pifhands.synthetic.render import (PART_BODY, PART_LEFT, PART_RIGHT, draw_body, draw_hand,
+                                       finish, head_box, owner_id, render_background)
 
 __all__ = ["SceneConfig", "PRESETS", "BENCH", "GENERATOR_VERSION", "Person", "Scene", "generate_scene",
            "scene_to_sample", "iter_samples", "overlap_stats", "get_preset",

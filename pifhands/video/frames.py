@@ -81,7 +81,8 @@ class VideoSink:
             raise UserError(f"--video-output {self.path}: use one of {', '.join(sorted(_CODECS))}")
         if not self.path.parent.exists():
             raise UserError(f"the folder of --video-output {self.path} does not exist")
-        self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*_CODECS[suffix]), float(fps or 15.0), size)
+        self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*_CODECS[suffix]),
+                                      float(fps or 15.0), size)
         if not self.writer.isOpened():
             raise UserError(f"OpenCV cannot write {self.path} with codec {_CODECS[suffix]}; try an .avi file")
         self.size = size

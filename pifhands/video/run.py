@@ -76,7 +76,8 @@ def predict_video(predictor: Any, frames: Iterable[Frame], jsonl: str | Path, vi
                 annotations, error = [], f"prediction failed: {type(exc).__name__}: {exc}"
                 summary.failed_frames += 1
             ids, hand_ids = tracker.update(annotations)
-            out.write(PredictionFile([frame_record(frame, annotations, ids, hand_ids, model, error)], "lines").to_text())
+            out.write(PredictionFile([frame_record(frame, annotations, ids, hand_ids, model, error)],
+                                     "lines").to_text())
             summary.frames += 1
             summary.instances += len(annotations)
             summary.seconds = time.perf_counter() - start

@@ -103,7 +103,8 @@ class OksTracker:
 
     def _areas(self, joints: np.ndarray) -> np.ndarray:
         seen = joints[:, :, 2] > 0
-        big, small = np.where(seen[..., None], joints[:, :, :2], -np.inf), np.where(seen[..., None], joints[:, :, :2], np.inf)
+        big, small = (np.where(seen[..., None], joints[:, :, :2], -np.inf),
+                      np.where(seen[..., None], joints[:, :, :2], np.inf))
         side = (big.max(axis=1) - small.min(axis=1)).max(axis=1)
         side = np.where(np.isfinite(side), side, 0.0)
         return np.maximum(side, self.config.min_side) ** 2
@@ -165,7 +166,8 @@ class VideoTracker:
 
     def update(self, annotations: Sequence[Annotation]) -> tuple[list[int], list[dict[str, int]]]:
         """Per annotation: its track id, and {hand part: hand track id} for its tracked hands."""
-        joints = np.stack([a.keypoints for a in annotations]) if annotations else np.zeros((0, self.model.n_keypoints, 3))
+        joints = (np.stack([a.keypoints for a in annotations]) if annotations
+                  else np.zeros((0, self.model.n_keypoints, 3)))
         ids = self.instances.update(joints).tolist()
         hand_ids: list[dict[str, int]] = [{} for _ in annotations]
         if self.hands is not None:

@@ -75,7 +75,8 @@ def _against_hand_size(ax, rows: Sequence[Mapping[str, Any]], labels: Sequence[s
     ax.set_title("AP against hand size (n = hands in the bin at the largest input)", fontsize=9)
 
 
-def plot_scan(result: Mapping[str, Any], path: str | Path, title: str = "", train_long_edge: float | None = None) -> Path:
+def plot_scan(result: Mapping[str, Any], path: str | Path, title: str = "",
+              train_long_edge: float | None = None) -> Path:
     """Two panels: AP against the input long edge, and AP against hand size (one line per long edge)."""
     rows = result["results"]
     pck_threshold = result.get("pck_threshold", 0.2)  # results written before the key existed used 0.2
