@@ -32,7 +32,7 @@ kept in OUT/runs/ and reused on the next call with the same settings, so an inte
 continues where it stopped; `--rescore` recomputes the metrics from the runs' checkpoints.
 `--zoom-steps N` also trains each run's hand zoom network (`pifhands.handzoom`) for N steps on
 the crops of the hands that run's strategy labels, and scores the run with the zoom stage on.
-"""
+"""  # noqa: E501
 from __future__ import annotations
 
 import argparse
@@ -319,7 +319,8 @@ def main(argv: list[str] | None = None) -> int:
                 hand_zoom = HandZoom.from_state(trainer.zoom_entry)
             metrics = score(trainer.eval_network().eval(), config, val, hand_zoom=hand_zoom)
             zoom_seconds = 0.0 if zoom is None else zoom["train_seconds"] + zoom["bank_seconds"]
-            run = {"key": key, "seed": seed, "steps": trainer.step, "train_seconds": trainer.train_seconds + zoom_seconds,
+            run = {"key": key, "seed": seed, "steps": trainer.step,
+                   "train_seconds": trainer.train_seconds + zoom_seconds,
                    "zoom": None if zoom is None else {k: v for k, v in zoom.items() if k != "history"},
                    "wall_seconds": round(time.perf_counter() - t0, 1), "metrics": metrics}
             cached.write_text(json.dumps(run, indent=1))

@@ -8,8 +8,8 @@ added to every confidence channel, and both decoders decode those fields with th
 thresholds (the recipe's, see configs/). The peer runs in its own virtual environment
 (`shared/peers/install_openpifpaf.sh`), fed through `benchmarks/peer_pifpaf_decode.py`;
 The peer's python comes from `--peer-python`, else the environment
-variable `PIFHANDS_PEER_PYTHON`; `peer_median_ms` is null when neither names one that runs. Both decoders' OKS AP on the same fields is
-reported too, so that speed is never bought with accuracy.
+variable `PIFHANDS_PEER_PYTHON`; `peer_median_ms` is null when neither names one that runs. Both decoders' OKS AP on the
+same fields is reported too, so that speed is never bought with accuracy.
 """
 from __future__ import annotations
 

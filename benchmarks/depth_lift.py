@@ -36,7 +36,8 @@ MODELS = ("hand", "body-mpii")
 RADIUS_ERROR = 0.2
 #: what the 2D side gives the lifting besides positions: nothing, the ground truth's COCO visibility
 #: (covered by another part in the image), the learned lifter's hand shapes (--lifter), both
-SIGNALS = {"depth": (False, False), "visibility": (True, False), "lifter": (False, True), "visibility+lifter": (True, True)}
+SIGNALS = {"depth": (False, False), "visibility": (True, False),
+           "lifter": (False, True), "visibility+lifter": (True, True)}
 OCCLUSION_KEYS = ("visible_accepted_mean_error_mm", "visible_accepted_median_error_mm", "visible_flagged", "occluded",
                   "occluded_flagged_share", "flags_correct_share", "occluded_flagged_mean_error_mm",
                   "occluded_flagged_median_error_mm", "occluded_unflagged_mean_error_mm", "statuses")
@@ -145,7 +146,8 @@ def summarise(a: dict, model: str) -> dict:
         if (occ & flagged).any() else None,
         # the surface offsets are off by exactly radius_error of each joint's radius in these scenes: the
         # mean error that mismatch alone leaves on the joints above, with everything else exact
-        "offset_mismatch_floor_mm": round(float(np.mean(RADIUS_ERROR * np.asarray(km.surface_offset_mm)[a["joint"][va]])),
+        "offset_mismatch_floor_mm": round(float(np.mean(RADIUS_ERROR *
+                                                        np.asarray(km.surface_offset_mm)[a["joint"][va]])),
                                           2) if km.surface_offset_mm else None,
         "error_by_depth": bins,
         "error_by_joint_mm": per_joint,
@@ -322,7 +324,8 @@ def main() -> int:
         for model, r in per_model.items():
             print(f"{key:18s} {model:10s} visible accepted {r['visible_accepted_mean_error_mm']:6.2f} mm "
                   f"(median {r['visible_accepted_median_error_mm']:.2f}; uncorrected "
-                  f"{r['visible_accepted_mean_error_uncorrected_mm']:.2f}, z bias {r['uncorrected_surface_bias_z_mm']:+.2f})"
+                  f"{r['visible_accepted_mean_error_uncorrected_mm']:.2f}, "
+                  f"z bias {r['uncorrected_surface_bias_z_mm']:+.2f})"
                   f"  status coverage {100 * r['finite_or_status_share']:.0f} %  occluded {r['occluded']} flagged "
                   f"{r['occluded_flagged_share']}  flags right {r['flags_correct_share']}")
     for key, per_model in result["occlusion_signals"].items():

@@ -106,7 +106,8 @@ def fields(args) -> int:
     groups: dict[str, tuple[list, list]] = {"all": ([], []), "visible": ([], []), "occluded": ([], [])}
     for image, sample in synthetic.iter_samples("bench", args.split, args.images, c["model"]):
         out, s = augment(image, sample, AugmentConfig(base_scale=scale), np.random.default_rng(0), train=False)
-        t = {k: torch.from_numpy(v)[None] for k, v in encode_sample(s, out.shape[1], out.shape[0], fc).to_dict().items()}
+        t = {k: torch.from_numpy(v)[None]
+             for k, v in encode_sample(s, out.shape[1], out.shape[0], fc).to_dict().items()}
         with torch.no_grad():
             raw = net(to_float(torch.from_numpy(out).permute(2, 0, 1)[None]))
         conf, err = cif_positive_fit(raw["cif"], t, net.config.head)

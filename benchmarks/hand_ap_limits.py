@@ -52,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--preset", default="sign", choices=["bench", "sign"])
     p.add_argument("--images", type=int, default=200)
-    p.add_argument("--zoom", help="a file holding the zoom network (a run's model.pt or last.pt, or a hand-zoom file) when the checkpoint holds none")
+    p.add_argument("--zoom", help="a file holding the zoom network (a run's model.pt or last.pt, or a hand-zoom file) "
+                                  "when the checkpoint holds none")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)

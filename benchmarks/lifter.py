@@ -3,8 +3,8 @@
     nice -n 19 env OMP_NUM_THREADS=1 python benchmarks/lifter.py --minutes 10 --variants graph_jw,mlp,graph_plain \
         --json benchmarks/results/lifter_2026-12-20_10min.json
 
-Trains the graph lifter (by default `graph_jw`, a weight matrix per joint) and the MLP control (same data, same budget: `--minutes` of CPU time
-each, one thread, run side by side in two processes), then scores both with
+Trains the graph lifter (by default `graph_jw`, a weight matrix per joint) and the MLP control (same data, same budget:
+`--minutes` of CPU time each, one thread, run side by side in two processes), then scores both with
 `pifhands.evaluation.metrics3d`:
 
 - seed-disjoint synthetic hands (`--test-hands`, articulations and cameras from a seed no training
@@ -60,12 +60,15 @@ def _train(name: str, minutes: float, seed: int, out_dir: str, hidden: int, bloc
 
     cfg = LifterConfig(hidden=hidden, blocks=blocks, **VARIANTS[name.partition("@")[0]])
     res = train_lifter(cfg,
-                       TrainConfig(minutes=minutes, seed=seed, eval_every=250, lr=lr, batch_size=batch_size), should_stop=lambda: bool(stop))
+                       TrainConfig(minutes=minutes, seed=seed, eval_every=250, lr=lr, batch_size=batch_size),
+                       should_stop=lambda: bool(stop))
     path = Path(out_dir) / f"lifter_{name.replace('@', '_')}.pt"
     save_lifter(res.bundle, path)
     return {"kind": name, "per_joint": cfg.per_joint, "learn_adjacency": cfg.learn_adjacency,
-            "joint_weights": cfg.joint_weights, "refine": cfg.refine, "parameters": sum(v.numel() for v in res.bundle.network().parameters()),
-            "stopped_early": bool(stop), "hidden": hidden, "blocks": blocks, "lr": lr, "batch_size": batch_size, "path": str(path), "steps": res.steps,
+            "joint_weights": cfg.joint_weights, "refine": cfg.refine,
+            "parameters": sum(v.numel() for v in res.bundle.network().parameters()),
+            "stopped_early": bool(stop), "hidden": hidden, "blocks": blocks, "lr": lr, "batch_size": batch_size,
+            "path": str(path), "steps": res.steps,
             "cpu_min": res.cpu_s / 60, "wall_min": res.wall_s / 60, "val_mpjpe_mm": res.val_mpjpe_gt_scale_mm,
             "curve": res.history}
 
@@ -136,7 +139,8 @@ def _score(paths: dict, test_hands: int, fixtures: Path | None) -> dict:
         # at the assumed hand length instead of the true one
         assumed = rel * REFERENCE_BONE_RATIO * bundle.hand_length_mm
         root = 0.5 * (gt[:, 0] + gt[:, 9])
-        m["root_relative_mpjpe_mm_at_assumed_size"] = _metrics(assumed + root[:, None], gt, valid)["root_relative_mpjpe_mm"]
+        m["root_relative_mpjpe_mm_at_assumed_size"] = _metrics(assumed + root[:, None],
+                                                               gt, valid)["root_relative_mpjpe_mm"]
         out["synthetic"][kind] = m
         if fixture_hands:
             frel = lift_normalised(net, fuv, fvalid, fside, idx)
@@ -186,7 +190,8 @@ def main() -> int:
             hidden, blocks = (int(v) for v in size.split("x"))
         jobs.append((n, hidden, blocks))
     if args.sequential:
-        runs = [_train(k, args.minutes, args.seed, str(args.out_dir), h, b, args.lr, args.batch_size) for k, h, b in jobs]
+        runs = [_train(k, args.minutes, args.seed, str(args.out_dir), h, b, args.lr, args.batch_size)
+                for k, h, b in jobs]
     else:
         with ProcessPoolExecutor(len(jobs)) as pool:
             futures = [pool.submit(_train, k, args.minutes, args.seed, str(args.out_dir), h, b,

@@ -57,7 +57,8 @@ def run_images(predictor: Predictor, folder: Path, n: int, distinct: int) -> dic
     out: dict[int, float] = {}
     done = 0
     for pred in predictor.predict_paths(paths[i % distinct] for i in range(n)):
-        (folder / "out.json").write_text(json.dumps(prediction_record(pred, predictor.model.name, predictor.model.keypoints)))
+        (folder / "out.json").write_text(json.dumps(prediction_record(pred, predictor.model.name,
+                                                                      predictor.model.keypoints)))
         done += 1
         if done in want:
             gc.collect()

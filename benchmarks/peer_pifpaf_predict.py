@@ -85,7 +85,8 @@ def main():
                         found.append(len(preds))
             result['rows'].append({'long_edge': edge, 'median_ms': 1e3 * statistics.median(total),
                                    'cpu_ms': 1e3 * statistics.median(cpu),
-                                   'network_ms': 1e3 * statistics.median(nn), 'decoder_ms': 1e3 * statistics.median(dec),
+                                   'network_ms': 1e3 * statistics.median(nn),
+                                   'decoder_ms': 1e3 * statistics.median(dec),
                                    'instances_per_image': float(np.mean(found)), 'n': len(total)})
     print(json.dumps(result))
 

@@ -118,7 +118,8 @@ def main() -> int:
                 peer_ms = row["openpifpaf"][key] if row["openpifpaf"] else float("nan")
                 print(f"{row['long_edge']:>9} {clock:>5} {row['torch'][key]:>9.1f} {row['onnxruntime'][key]:>8.1f} "
                       f"{peer_ms:>13.1f} {row['onnxruntime'][key] / peer_ms:>8.2f} "
-                      f"{row['torch'].get('AP', float('nan')):>8.3f} {row['onnxruntime'].get('AP', float('nan')):>7.3f}")
+                      f"{row['torch'].get('AP', float('nan')):>8.3f} "
+                      f"{row['onnxruntime'].get('AP', float('nan')):>7.3f}")
     return 0
 
 

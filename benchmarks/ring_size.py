@@ -19,7 +19,7 @@ before the 'interval' edge); whether the ring size (ISO 8653, US and
 UK half sizes, the thesis's rule) from the combined width equals the one from the true width.
 Writes the JSON (--json), the error-against-noise figure (--figure) and the per-step figure of one
 frame (--steps-figure); a check run with none of them overwrites nothing.
-"""
+"""  # noqa: E501
 from __future__ import annotations
 
 import argparse
@@ -152,10 +152,12 @@ def steps_figure(path: Path, noise: float, seed: int) -> dict:
     dirs = (uv[1:] - uv[0]) / np.linalg.norm(uv[1:] - uv[0], axis=1, keepdims=True)
     scale = np.linalg.norm(uv[1] - uv[0]) / 10.0  # px per mm near the centre
     ring_steps_figure(path, f.depth_mm, f.joints_2d, get_model("hand").bones,
-                      {"outer_px": outer.pixels, "inner": s["inner"], "region": s["region"], "centre_uv": s["centre_uv"],
+                      {"outer_px": outer.pixels, "inner": s["inner"], "region": s["region"],
+                       "centre_uv": s["centre_uv"],
                        "edge_hi_px": outer.pixels[s["edge_hi"]], "edge_lo_px": outer.pixels[s["edge_lo"]],
                        "axes_uv": dirs, "axis_len_px": [s["r_outer"] * scale, 0.5 * r.width_mm * scale]},
-                      title=f"true width 18.0 mm, measured {r.width_mm:.2f} mm (thesis's raw mean {r.raw_width_mm:.2f} mm), "
+                      title=f"true width 18.0 mm, measured {r.width_mm:.2f} mm "
+                            f"(thesis's raw mean {r.raw_width_mm:.2f} mm), "
                             f"noise sigma {noise:g} mm at 50 cm")
     return {"width_mm": round(r.width_mm, 3), "raw_width_mm": round(r.raw_width_mm, 3)}
 
@@ -169,9 +171,11 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=19)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", default=None)
-    p.add_argument("--figure", help="write the error-against-noise figure here (docs/images/ring_size_error_vs_noise.png "
+    p.add_argument("--figure", help="write the error-against-noise figure here "
+                                    "(docs/images/ring_size_error_vs_noise.png "
                                     "for the docs); none without it")
-    p.add_argument("--steps-figure", help="write the per-step figure of one frame here (docs/images/ring_size_steps.png)")
+    p.add_argument("--steps-figure", help="write the per-step figure of one frame here "
+                                          "(docs/images/ring_size_steps.png)")
     p.add_argument("--figure-from", metavar="JSON", help="only redraw --figure from this written report")
     args = p.parse_args()
     if args.figure_from and not args.figure:
@@ -193,7 +197,8 @@ def main() -> int:
         s = levels[-1]["summary"]
         print(f"sigma {nz:g} mm at 50 cm: " + "; ".join(
             f"{v} thesis bias {s[v]['thesis']['bias_mm']:+.3f} MAE {s[v]['thesis']['mae_mm']:.3f} "
-            f"within 0.5: {s[v]['thesis']['within_0p5']}/{s[v]['hands_measured']} sizes {s[v]['thesis']['sizes_right']} "
+            f"within 0.5: {s[v]['thesis']['within_0p5']}/{s[v]['hands_measured']} "
+            f"sizes {s[v]['thesis']['sizes_right']} "
             f"| median bias {s[v]['median']['bias_mm']:+.3f} MAE {s[v]['median']['mae_mm']:.3f} "
             f"frames ok {s[v]['frames_ok']}/{s[v]['frames']}" for v in VARIANTS if "thesis" in s[v]), flush=True)
     if args.figure:
@@ -203,7 +208,8 @@ def main() -> int:
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load": os.getloadavg(),
                           "note": "shared 2-core machine, nice 19, one thread per worker"},
               "args": vars(args), "wall_s": round(time.time() - start, 1),
-              "keypoints": "ground truth of the synthetic hand (2D and 3D); 'lifted': ground-truth 2D through depth lifting",
+              "keypoints": "ground truth of the synthetic hand (2D and 3D); "
+                           "'lifted': ground-truth 2D through depth lifting",
               "steps_figure_frame": step, "levels": levels}
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))
