@@ -131,6 +131,19 @@ def world(tmp_path_factory) -> dict[str, Any]:
     torch.set_num_threads(threads)
 
 
+def _predict_roads(folder: Path, ck: str, tmp_path: Path) -> dict[str, Instances]:
+    """`pifhands predict` with PyTorch, and with ONNX Runtime after `pifhands export`, on the image folder."""
+    out = {}
+    assert main(["predict", str(folder), "--checkpoint", ck, "-o", str(tmp_path / "torch"), "--no-progress"]) == 0
+    out["predict"] = _written_instances(tmp_path / "torch")
+    onnx = tmp_path / "model.onnx"
+    assert main(["export", "--checkpoint", ck, "--onnx", str(onnx)]) == 0
+    assert main(["predict", str(folder), "--checkpoint", ck, "-o", str(tmp_path / "ort"), "--no-progress",
+                 "--backend", "onnxruntime", "--onnx", str(onnx)]) == 0
+    out["predict --backend onnxruntime"] = _written_instances(tmp_path / "ort")
+    return out
+
+
 def _roads(world: dict[str, Any], which: str, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> dict[str, Instances]:
     """The instances each road decodes from checkpoint `which` on the world's images."""
     from pifhands.evaluation import networks, scale_scan
@@ -143,14 +156,7 @@ def _roads(world: dict[str, Any], which: str, monkeypatch: pytest.MonkeyPatch, t
     preds = Predictor(ck).predict_arrays([im for im, _ in pairs])
     out["Predictor"] = _as_instances({int(s.image_id): p.annotations for (_, s), p in zip(pairs, preds)})
 
-    assert main(["predict", str(world["folder"]), "--checkpoint", ck, "-o", str(tmp_path / "torch"),
-                 "--no-progress"]) == 0
-    out["predict"] = _written_instances(tmp_path / "torch")
-    onnx = tmp_path / "model.onnx"
-    assert main(["export", "--checkpoint", ck, "--onnx", str(onnx)]) == 0
-    assert main(["predict", str(world["folder"]), "--checkpoint", ck, "-o", str(tmp_path / "ort"), "--no-progress",
-                 "--backend", "onnxruntime", "--onnx", str(onnx)]) == 0
-    out["predict --backend onnxruntime"] = _written_instances(tmp_path / "ort")
+    out.update(_predict_roads(world["folder"], ck, tmp_path))
 
     scored = _Spy(monkeypatch, networks, "predict_pairs", lambda a, k, done: dict(done.predictions))
     assert main(["eval", "--checkpoint", ck, *data, "--output", str(tmp_path / "eval.json"), "--no-progress"]) == 0
@@ -263,15 +269,7 @@ def test_the_zoom_network_in_a_checkpoint_is_applied_alike_by_every_road_that_pr
     moved = [not np.allclose(a[0], b[0]) for i in expected for a, b in zip(expected[i], scene[i])]
     assert any(moved), "the zoom network must move some joints for the test to mean anything"
 
-    roads: dict[str, Instances] = {}
-    assert main(["predict", str(world["folder"]), "--checkpoint", ck, "-o", str(tmp_path / "torch"),
-                 "--no-progress"]) == 0
-    roads["predict"] = _written_instances(tmp_path / "torch")
-    onnx = tmp_path / "model.onnx"
-    assert main(["export", "--checkpoint", ck, "--onnx", str(onnx)]) == 0
-    assert main(["predict", str(world["folder"]), "--checkpoint", ck, "-o", str(tmp_path / "ort"), "--no-progress",
-                 "--backend", "onnxruntime", "--onnx", str(onnx)]) == 0
-    roads["predict --backend onnxruntime"] = _written_instances(tmp_path / "ort")
+    roads = _predict_roads(world["folder"], ck, tmp_path)
     scored = _Spy(monkeypatch, networks, "predict_pairs", lambda a, k, done: dict(done.predictions))
     assert main(["eval", "--checkpoint", ck, *data, "--output", str(tmp_path / "eval.json"), "--no-progress"]) == 0
     roads["eval --checkpoint"] = _as_instances(scored.seen.pop())

@@ -12,16 +12,8 @@ from pifhands.cli.main import main
 from pifhands.training import recipe as cfg
 from pifhands.training.log import read_log
 from pifhands.training.plan import RunPlan
-from pifhands.training.trainer import Trainer, set_threads
-from tests.test_train import tiny_config, toy_records
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    threads = torch.get_num_threads()
-    set_threads(1)
-    yield
-    torch.set_num_threads(threads)
+from pifhands.training.trainer import Trainer
+from tests.test_train import _one_torch_thread, tiny_config, toy_records  # noqa: F401 - its autouse fixture
 
 
 def ticking(seconds: float):
