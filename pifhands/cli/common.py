@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
@@ -239,7 +240,61 @@ def add_data_arguments(p: argparse.ArgumentParser, images: int = 50, split: str 
     g.add_argument("--split", default=split, choices=("train", "val"), help=f"synthetic split (default: {split})")
     g.add_argument("--images", type=positive_int, default=images, help=f"number of images (default: {images})")
     g.add_argument("--annotations", help="ground-truth file or folder of a real dataset (see datasets/README.md)")
+    add_data_root_argument(g)
     g.add_argument("--format", help="format of --annotations (detected when omitted)")
+
+
+def add_data_root_argument(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """`--data-root DIR`: a real dataset found as `pifhands train` finds it, DIR/<dataset>."""
+    p.add_argument("--data-root", metavar="DIR",
+                   help="folder holding the datasets, as `pifhands train --data-root` takes it: the ground truth of "
+                        "--dataset is found in DIR/<dataset> (its --split annotations); default datasets/ for a "
+                        "dataset that is not synthetic when --annotations is not given")
+
+
+def uses_data_root(args: argparse.Namespace, dataset: str | None = None) -> bool:
+    """Whether the ground truth comes from a data root: --data-root given, or a real dataset named
+    without --annotations."""
+    dataset = dataset or args.dataset
+    if getattr(args, "annotations", None):
+        if getattr(args, "data_root", None):
+            data_root_folder(args, dataset)  # the one error for both given
+        return False
+    return bool(getattr(args, "data_root", None)) or not str(dataset).startswith("synthetic")
+
+
+def data_root_folder(args: argparse.Namespace, dataset: str | None = None) -> Path:
+    """<data root>/<dataset>: where `pifhands train` finds the dataset (`training.records.dataset_records`)."""
+    dataset = dataset or args.dataset
+    if getattr(args, "annotations", None) and getattr(args, "data_root", None):
+        raise UserError("give the ground truth either as --annotations FILE_OR_DIR or as --data-root DIR with "
+                        "--dataset NAME, not both")
+    if dataset == "synthetic" or "+" in dataset:
+        raise UserError(f"--data-root names a real dataset's folder; {dataset!r} is "
+                        f"{'a mix of sources' if '+' in dataset else 'the generated world'}: name one "
+                        "dataset at a time, or leave --data-root out for the synthetic world")
+    return Path(getattr(args, "data_root", None) or "datasets") / dataset
+
+
+def data_root_records(args: argparse.Namespace, model: str, dataset: str | None = None,
+                      labelled: bool = True) -> list:
+    """(image path, sample) of the dataset's --split in the data root (those with a labelled instance)."""
+    from pifhands.datasets.registry import load_records
+
+    dataset = dataset or args.dataset
+    folder = data_root_folder(args, dataset)
+    hint = ("give --data-root DIR (the folder that holds it, as `pifhands train --data-root` takes it) or "
+            "--annotations FILE_OR_DIR, or use --dataset synthetic")
+    try:
+        records = load_records(dataset, folder, model, args.split)
+    except (FileNotFoundError, UserError) as exc:
+        raise UserError(f"{str(exc).rstrip('.')}; {hint}") from None
+    if labelled:
+        records = [(p, s) for p, s in records if any(a.n_labelled for a in s.annotations)]
+    if not records:
+        raise UserError(f"no {'labelled ' if labelled else ''}{args.split} images of dataset {dataset!r} in "
+                        f"{folder} (see datasets/README.md): {hint}")
+    return records
 
 
 def labelled_samples(args: argparse.Namespace, model: str, what: str = "") -> list:
@@ -268,6 +323,7 @@ def synthetic_world(args: argparse.Namespace):
 def pair_source(args: argparse.Namespace, model) -> PairSource:
     """(image, sample) pairs of --annotations, or of the synthetic world, for keypoint model `model`."""
     n = max(1, int(args.images))
+    from_root = uses_data_root(args)  # refuses --annotations and --data-root given together
     if getattr(args, "annotations", None):
         from pifhands._util.image_io import read_image
         from pifhands.datasets.registry import image_path
@@ -279,6 +335,16 @@ def pair_source(args: argparse.Namespace, model) -> PairSource:
                 yield read_image(image_path(s)), s
 
         return PairSource(real, f"{args.dataset} ({args.annotations})")
+    if from_root:
+        from pifhands._util.image_io import read_image
+
+        records = data_root_records(args, model)[:n]
+
+        def from_root():
+            for path, s in records:
+                yield read_image(path), s
+
+        return PairSource(from_root, f"{args.dataset} ({data_root_folder(args)}, {args.split})")
     synthetic = synthetic_world(args)
     return PairSource(lambda: synthetic.iter_samples(args.preset, args.split, n, model),
                       f"synthetic/{args.preset}/{args.split}")

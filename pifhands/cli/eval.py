@@ -11,9 +11,11 @@ from pifhands.errors import UserError
 from pifhands.evaluation.oracle import DEFAULT_NOISE
 from pifhands.evaluation.report import eval_stats, official_summary
 from pifhands.fields.meta import FieldConfig
-from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, add_progress_argument, checkpoint_meta,
+from pifhands.cli.common import (add_data_root_argument, add_decoder_arguments, add_hand_zoom_argument,
+                                 add_progress_argument, checkpoint_meta, data_root_folder, data_root_records,
                                  decoder_config_from_args, device_name, hand_zoom_setting, labelled_samples,
-                                 nonnegative_float, positive_int, print_table, synthetic_world, write_json_atomic)
+                                 nonnegative_float, positive_int, print_table, synthetic_world, uses_data_root,
+                                 write_json_atomic)
 
 LOG = logging.getLogger(__name__)
 
@@ -32,10 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"number of synthetic images (default {DEFAULT_IMAGES}; the network takes about a second "
                         f"per image on a CPU)")
     p.add_argument("--annotations", help="ground-truth file or folder of a real dataset (see datasets/README.md)")
-    p.add_argument("--data-root", metavar="DIR",
-                   help="folder holding the datasets, as `pifhands train --data-root` takes it: the ground truth of "
-                        "--dataset is found in DIR/<dataset> (its --split annotations); default datasets/ for a "
-                        "dataset that is not synthetic when --annotations is not given")
+    add_data_root_argument(p)
     p.add_argument("--format", help="format of --annotations (detected when omitted)")
     p.add_argument("--oracle", action="store_true", help="encode the ground truth to fields and decode them")
     p.add_argument("--checkpoint", help="evaluate this trained checkpoint (runs the network on the images)")
@@ -142,8 +141,7 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
 
     Returns samples, or (image loader, sample) pairs with `with_images` (images are read lazily).
     """
-    if args.annotations and getattr(args, "data_root", None):
-        _data_root_folder(args)  # the one error for both given
+    root = uses_data_root(args)
     if getattr(args, "rgbd", False):
         if args.annotations or getattr(args, "data_root", None) or args.dataset != "synthetic":
             raise UserError("--rgbd is the synthetic RGB-D world; "
@@ -158,10 +156,10 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
         if with_images:
             return [((lambda s=s: read_image(image_path(s))), s) for s in samples]
         return samples
-    if getattr(args, "data_root", None) or not args.dataset.startswith("synthetic"):
+    if root:
         from pifhands._util.image_io import read_image
 
-        records = _data_root_records(args)
+        records = data_root_records(args, args.model)
         return [((lambda p=p: read_image(p)), s) for p, s in records] if with_images else [s for _, s in records]
     synthetic = synthetic_world(args)
     pairs = [((lambda im=im: im), s)
@@ -169,47 +167,17 @@ def load_eval_samples(args: argparse.Namespace, with_images: bool = False):
     return pairs if with_images else [s for _, s in pairs]
 
 
-def _data_root_folder(args: argparse.Namespace) -> Path:
-    """<data root>/<dataset>: where `pifhands train` finds the dataset (`training.records.dataset_records`)."""
-    if args.annotations and getattr(args, "data_root", None):
-        raise UserError("give the ground truth either as --annotations FILE_OR_DIR or as --data-root DIR with "
-                        "--dataset NAME, not both")
-    if args.dataset == "synthetic" or "+" in args.dataset:
-        raise UserError(f"--data-root names a real dataset's folder; {args.dataset!r} is "
-                        f"{'a mix of sources' if '+' in args.dataset else 'the generated world'}: evaluate one "
-                        "dataset at a time, or leave --data-root out for the synthetic world")
-    return Path(args.data_root or "datasets") / args.dataset
-
-
-def _data_root_records(args: argparse.Namespace) -> list:
-    """(image path, sample) of --dataset's --split in the data root, those with a labelled instance."""
-    from pifhands.datasets.registry import load_records
-
-    folder = _data_root_folder(args)
-    hint = ("give --data-root DIR (the folder that holds it, as `pifhands train --data-root` takes it) or "
-            "--annotations FILE_OR_DIR, or use --dataset synthetic")
-    try:
-        records = load_records(args.dataset, folder, args.model, args.split)
-    except (FileNotFoundError, UserError) as exc:
-        raise UserError(f"{str(exc).rstrip('.')}; {hint}") from None
-    records = [(p, s) for p, s in records if any(a.n_labelled for a in s.annotations)]
-    if not records:
-        raise UserError(f"no labelled {args.split} images of dataset {args.dataset!r} in {folder} (see "
-                        f"datasets/README.md): {hint}")
-    return records
-
-
 def _annotation_file(args: argparse.Namespace) -> str | None:
     """The ground-truth file of an official results file: --annotations, else the one of --dataset's --split in
     the data root (None where there is not exactly one)."""
     if args.annotations:
         return args.annotations
-    if not (getattr(args, "data_root", None) or not args.dataset.startswith("synthetic")):
+    if not uses_data_root(args):
         return None
     from pifhands.datasets.registry import split_annotations
 
     try:
-        found = split_annotations(args.dataset, _data_root_folder(args), args.split)
+        found = split_annotations(args.dataset, data_root_folder(args), args.split)
     except (FileNotFoundError, UserError):
         return None
     return str(found[0][0]) if len(found) == 1 else None

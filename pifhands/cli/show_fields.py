@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from pifhands.cli.common import device_name, nonnegative_int, positive_int
+from pifhands.cli.common import (add_data_root_argument, data_root_folder, data_root_records, device_name,
+                                 nonnegative_int, positive_int, uses_data_root)
 from pifhands.errors import UserError
 
 LOG = logging.getLogger(__name__)
@@ -27,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="train", choices=("train", "val"), help="split (default: train)")
     p.add_argument("--index", type=nonnegative_int, default=0, help="sample index in the split (default 0)")
     p.add_argument("--annotations", help="ground-truth file or folder of a real dataset")
+    add_data_root_argument(p)
     p.add_argument("--format", help="format of --annotations")
     g = p.add_argument_group("augmentation")
     g.add_argument("--aug-seed", type=int, default=None, help="seed of the augmentation draw (default: the index)")
@@ -81,8 +83,17 @@ def load_training_sample(config: dict[str, Any], args: argparse.Namespace, model
             raise UserError(f"--index {index}: {args.annotations} holds {len(samples)} samples")
         s = samples[index]
         return read_image(image_path(s)), s, f"{dataset} #{index} ({s.file_name})"
-    if dataset != "synthetic" and not dataset.startswith("synthetic"):
-        raise UserError(f"name the annotations of dataset {dataset!r} with --annotations, or use --dataset synthetic")
+    if getattr(args, "data_root", None) is None and not dataset.startswith("synthetic"):
+        args.data_root = config.get("data", {}).get("root")  # where the checkpoint's run found it
+    if uses_data_root(args, dataset):
+        from pifhands._util.image_io import read_image
+
+        records = data_root_records(args, model, dataset, labelled=False)
+        if index >= len(records):
+            raise UserError(f"--index {index}: {data_root_folder(args, dataset)} holds {len(records)} "
+                            f"{args.split} samples")
+        path, s = records[index]
+        return read_image(path), s, f"{dataset} #{index} ({s.file_name})"
     from pifhands.synthetic import scene as synthetic
     from pifhands.training.records import complete_synthetic_cache
 
