@@ -9,6 +9,18 @@ prediction record every command writes and reads (`prediction`: `DetectionRecord
     >>> a.n_labelled
     0
 """
-from pifhands.annotations.sample import Annotation, Sample, samples_from_coco, samples_to_coco
+from __future__ import annotations
 
-__all__ = ["Annotation", "Sample", "samples_from_coco", "samples_to_coco"]
+from pifhands._util.lazy import lazy_names
+
+#: public name -> the module that defines it
+_PUBLIC = {
+    "Annotation": "pifhands.annotations.sample",
+    "Sample": "pifhands.annotations.sample",
+    "samples_from_coco": "pifhands.annotations.sample",
+    "samples_to_coco": "pifhands.annotations.sample",
+}
+
+__all__ = sorted(_PUBLIC)
+
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, globals())

@@ -17,8 +17,18 @@ Example::
     from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
     annotations = CompositeFieldDecoder("hand", stride=8, config=DecoderConfig(seed_threshold=0.3)).decode(cif, caf)
 """
-from pifhands.decoder.config import DecoderConfig
-from pifhands.decoder.greedy import CompositeFieldDecoder, decode
-from pifhands.decoder.growth import Grown
+from __future__ import annotations
 
-__all__ = ["CompositeFieldDecoder", "DecoderConfig", "Grown", "decode"]
+from pifhands._util.lazy import lazy_names
+
+#: public name -> the module that defines it
+_PUBLIC = {
+    "DecoderConfig": "pifhands.decoder.config",
+    "CompositeFieldDecoder": "pifhands.decoder.greedy",
+    "decode": "pifhands.decoder.greedy",
+    "Grown": "pifhands.decoder.growth",
+}
+
+__all__ = sorted(_PUBLIC)
+
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, globals())

@@ -17,12 +17,34 @@ bootstrap interval), `sizes` (ISO 8653, US and UK tables as data; the thesis's r
 `measure` (frames and keypoint entries in, the result out), `synth` (the synthetic RGB-D hand of
 known finger widths).
 """
-from pifhands.ringsize.combine import Combined, combine_widths, density_mode, median_estimate, thesis_estimate
-from pifhands.ringsize.config import RingSizeConfig
-from pifhands.ringsize.measure import FrameResult, RingSizeResult, combine_frames, measure_frame, ring_size
-from pifhands.ringsize.sizes import ISO_8653, UK, US, size_for, sizes_for, thesis_size
-from pifhands.ringsize.width import FAILURES, FrameWidth, measure_width
+from __future__ import annotations
 
-__all__ = ["Combined", "combine_widths", "density_mode", "median_estimate", "thesis_estimate", "RingSizeConfig",
-           "FrameResult", "RingSizeResult", "combine_frames", "measure_frame", "ring_size", "ISO_8653", "UK", "US",
-           "size_for", "sizes_for", "thesis_size", "FAILURES", "FrameWidth", "measure_width"]
+from pifhands._util.lazy import lazy_names
+
+#: public name -> the module that defines it
+_PUBLIC = {
+    "Combined": "pifhands.ringsize.combine",
+    "combine_widths": "pifhands.ringsize.combine",
+    "density_mode": "pifhands.ringsize.combine",
+    "median_estimate": "pifhands.ringsize.combine",
+    "thesis_estimate": "pifhands.ringsize.combine",
+    "RingSizeConfig": "pifhands.ringsize.config",
+    "FrameResult": "pifhands.ringsize.measure",
+    "RingSizeResult": "pifhands.ringsize.measure",
+    "combine_frames": "pifhands.ringsize.measure",
+    "measure_frame": "pifhands.ringsize.measure",
+    "ring_size": "pifhands.ringsize.measure",
+    "ISO_8653": "pifhands.ringsize.sizes",
+    "UK": "pifhands.ringsize.sizes",
+    "US": "pifhands.ringsize.sizes",
+    "size_for": "pifhands.ringsize.sizes",
+    "sizes_for": "pifhands.ringsize.sizes",
+    "thesis_size": "pifhands.ringsize.sizes",
+    "FAILURES": "pifhands.ringsize.width",
+    "FrameWidth": "pifhands.ringsize.width",
+    "measure_width": "pifhands.ringsize.width",
+}
+
+__all__ = sorted(_PUBLIC)
+
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, globals())

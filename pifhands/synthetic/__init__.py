@@ -26,34 +26,25 @@ Example::
     sample = scene_to_sample(scene, "hand", image_id=1, file_name="000000.jpg")
     info = write_synthetic("out/bench-val", 200, preset="bench", split="val", progress=True)
 
-Only the configuration is imported eagerly (no OpenCV: listing presets stays cheap); the
-other names load their module on first use.
+The names below load their module on first use (the configuration needs no OpenCV: listing presets
+stays cheap).
 """
 from __future__ import annotations
 
-from importlib import import_module
-from typing import Any
+from pifhands._util.lazy import lazy_names
 
-from pifhands.synthetic.config import GENERATOR_VERSION, PRESETS, SceneConfig
-
-__all__ = ["GENERATOR_VERSION", "PRESETS", "SceneConfig", "generate_scene", "scene_to_sample", "iter_samples",
-           "write_synthetic", "write_layout"]
-
-#: the public names that live in modules importing OpenCV, loaded on first use
-_LAZY = {
-    "generate_scene": "pifhands.synthetic.scene",
-    "scene_to_sample": "pifhands.synthetic.scene",
-    "iter_samples": "pifhands.synthetic.scene",
-    "write_synthetic": "pifhands.synthetic.writer",
+#: public name -> the module that defines it (imported on first use: the configuration needs no OpenCV)
+_PUBLIC = {
+    "GENERATOR_VERSION": "pifhands.synthetic.config",
+    "PRESETS": "pifhands.synthetic.config",
+    "SceneConfig": "pifhands.synthetic.config",
     "write_layout": "pifhands.synthetic.layouts",
+    "generate_scene": "pifhands.synthetic.scene",
+    "iter_samples": "pifhands.synthetic.scene",
+    "scene_to_sample": "pifhands.synthetic.scene",
+    "write_synthetic": "pifhands.synthetic.writer",
 }
 
+__all__ = sorted(_PUBLIC)
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(import_module(_LAZY[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, globals())

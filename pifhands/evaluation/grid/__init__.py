@@ -1,5 +1,6 @@
 """The decoder threshold grid: every (seed, instance, keypoint) threshold combination on cached fields.
 
+    >>> from pifhands.evaluation.grid import GridSpec, recommend, run_grid
     >>> spec = GridSpec((0.001, 0.01, 0.1, 0.2), (0.001, 0.01, 0.1, 0.2), (0.15,))
     >>> result = run_grid(cache, samples, spec, base_config)                  # doctest: +SKIP
     >>> best = recommend(result["rows"])                                      # doctest: +SKIP
@@ -44,13 +45,29 @@ Modules: `spec` (GridSpec, the threshold names), `search` (run_grid and its step
 heatmaps are drawn by `pifhands.viz.heatmaps`; the recommendation is written into a recipe by
 `pifhands.training.recipe_writer`.
 """
-from pifhands.evaluation.grid.choose import recommend, tradeoff_summary
-from pifhands.evaluation.grid.counts import MATCH_OKS, match_counts
-from pifhands.evaluation.grid.derive import derive
-from pifhands.evaluation.grid.search import run_grid, score_combination
-from pifhands.evaluation.grid.spec import THRESHOLD_KEYS, TIE_TOLERANCE, GridSpec, recommendation_rule
-from pifhands.evaluation.grid.table import CSV_COLUMNS, format_grid, grid_csv, write_outputs
+from __future__ import annotations
 
-__all__ = ["CSV_COLUMNS", "GridSpec", "MATCH_OKS", "THRESHOLD_KEYS", "TIE_TOLERANCE", "derive", "format_grid",
-           "grid_csv", "match_counts", "recommend", "recommendation_rule", "run_grid", "score_combination",
-           "tradeoff_summary", "write_outputs"]
+from pifhands._util.lazy import lazy_names
+
+#: public name -> the module that defines it
+_PUBLIC = {
+    "recommend": "pifhands.evaluation.grid.choose",
+    "tradeoff_summary": "pifhands.evaluation.grid.choose",
+    "MATCH_OKS": "pifhands.evaluation.grid.counts",
+    "match_counts": "pifhands.evaluation.grid.counts",
+    "derive": "pifhands.evaluation.grid.derive",
+    "run_grid": "pifhands.evaluation.grid.search",
+    "score_combination": "pifhands.evaluation.grid.search",
+    "GridSpec": "pifhands.evaluation.grid.spec",
+    "THRESHOLD_KEYS": "pifhands.evaluation.grid.spec",
+    "TIE_TOLERANCE": "pifhands.evaluation.grid.spec",
+    "recommendation_rule": "pifhands.evaluation.grid.spec",
+    "CSV_COLUMNS": "pifhands.evaluation.grid.table",
+    "format_grid": "pifhands.evaluation.grid.table",
+    "grid_csv": "pifhands.evaluation.grid.table",
+    "write_outputs": "pifhands.evaluation.grid.table",
+}
+
+__all__ = sorted(_PUBLIC)
+
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, globals())
