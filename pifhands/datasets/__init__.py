@@ -18,7 +18,7 @@ from pifhands._util.lazy import lazy_names
 _PUBLIC = {
     "DATASET_NAMES": "pifhands.datasets.registry",
     "FORMATS": "pifhands.datasets.registry",
-    "register_format": "pifhands.datasets.registry",
+    "register_format": "pifhands.datasets.formats",
     "detect_format": "pifhands.datasets.registry",
     "load_source": "pifhands.datasets.registry",
     "load_records": "pifhands.datasets.registry",

@@ -15,8 +15,13 @@ from __future__ import annotations
 from pifhands._util.lazy import lazy_names
 
 #: public name -> the module that defines it (imported on first use: the thresholds need no torch)
-_PUBLIC = {name: "pifhands.inference.predictor" for name in ("ImageFields", "InputBatch", "Prediction", "Predictor")}
-_PUBLIC["resolve_decoder_config"] = "pifhands.inference.thresholds"
+_PUBLIC = {
+    "ImageFields": "pifhands.inference.predictor",
+    "InputBatch": "pifhands.inference.predictor",
+    "Prediction": "pifhands.inference.predictor",
+    "Predictor": "pifhands.inference.predictor",
+    "resolve_decoder_config": "pifhands.inference.thresholds",
+}
 
 __all__ = sorted(_PUBLIC)
 

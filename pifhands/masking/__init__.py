@@ -41,7 +41,6 @@ _PUBLIC = {
     "MpiiIndex": "pifhands.masking.mpii_index",
     "MpiiPerson": "pifhands.masking.mpii_index",
     "load_mpii_index": "pifhands.masking.mpii_index",
-    "mpii_index": "pifhands.masking.mpii_index",
     "apply_strategy": "pifhands.masking.strategies",
     "apply_to_records": "pifhands.masking.strategies",
 }
