@@ -61,3 +61,14 @@ def test_grid_write_config_stores_a_setting_that_finds_something(tmp_path):
     assert result["recommended"]["AP"] > 0
     written = json.loads(recipe.read_text())["decoder"]["synthetic"]
     assert written["seed_threshold"] == result["recommended"]["seed_threshold"]
+
+
+def test_nothing_found_message_is_true_to_the_table():
+    from pifhands.cli.grid import nothing_found
+
+    silent = [dict(r, predictions_per_image=0.0) for r in _rows(0.0)]
+    assert "finds no instance" in nothing_found(silent)
+    busy = [dict(r, predictions_per_image=p) for r, p in zip(_rows(0.0), (2.0, 3.5, 5.8, 4.0))]
+    message = nothing_found(busy)
+    assert "no instance" not in message
+    assert "no combination reaches AP > 0" in message and "5.8 per image" in message

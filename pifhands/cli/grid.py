@@ -196,7 +196,7 @@ def _print_summary(result: dict[str, Any], baseline: dict[str, Any] | None) -> N
     recommended = result["recommended"]
     print(format_grid(result["rows"], recommended))
     if recommended is None:
-        print(NOTHING_FOUND)
+        print(nothing_found(result["rows"]))
     else:
         print(f"recommended: seed {recommended['seed_threshold']:g}, instance {recommended['instance_threshold']:g}, "
               f"keypoint {recommended['keypoint_threshold']:g} (AP {recommended['AP']:.3f}); rule: {result['rule']}")
@@ -213,14 +213,22 @@ def _print_summary(result: dict[str, Any], baseline: dict[str, Any] | None) -> N
     print(line)
 
 
-NOTHING_FOUND = ("nothing recommended: every combination scored AP 0 (the network finds no instance at any of these "
-                 "thresholds); train longer, or try lower --seed-threshold values")
+def nothing_found(rows: list[dict[str, Any]]) -> str:
+    """Why nothing is recommended, true to the table: no instance found at all, or instances found
+    that never reach AP > 0 (none matches a ground truth at OKS 0.5 or above)."""
+    most = max((float(r.get("predictions_per_image") or 0.0) for r in rows), default=0.0)
+    if most <= 0.0:
+        return ("nothing recommended: every combination scored AP 0 (the network finds no instance at any of these "
+                "thresholds); train longer, or try lower --seed-threshold values")
+    return (f"nothing recommended: no combination reaches AP > 0, though the network finds instances (up to "
+            f"{most:.1f} per image): none of them matches a ground truth at OKS 0.5 or above; train longer")
 
 
-def _write_config(args: argparse.Namespace, model_name: str, recommended: dict[str, Any] | None) -> None:
+def _write_config(args: argparse.Namespace, model_name: str, result: dict[str, Any]) -> None:
     """Store the recommended thresholds in the recipe under decoder.<dataset> (--write-config)."""
+    recommended = result["recommended"]
     if recommended is None:
-        raise RunFailure(f"--write-config: {NOTHING_FOUND}; the recipe was not changed")
+        raise RunFailure(f"--write-config: {nothing_found(result['rows'])}; the recipe was not changed")
     from pifhands.evaluation.grid import THRESHOLD_KEYS
     from pifhands.training.recipe import recipe_file
     from pifhands.training.recipe_writer import write_recipe_decoder
@@ -259,7 +267,7 @@ def run(args: argparse.Namespace) -> int:
     for path in write_outputs(result, args.out or f"grid-{model_name}-{args.dataset}"):
         print(f"wrote {path}")
     if args.write_config:
-        _write_config(args, model_name, result["recommended"])
+        _write_config(args, model_name, result)
     return 0
 
 
