@@ -123,8 +123,10 @@ def part_instance(a: Annotation, model: KeypointModel, sel: np.ndarray) -> bool:
     """Whether ground truth `a` counts as an instance of the part `sel` (see the module docstring)."""
     lab = a.visible[sel]
     if len(sel) < model.n_keypoints and is_hand_part(model, sel.tolist()):
-        own = np.array([not model.keypoints[k].endswith("wrist") for k in sel])
-        return bool((lab & own).any())  # the hand's own joints, not only the (possibly body) wrist
+        # the hand's own joints, not only a wrist that is also the arm's (the model's anatomy says which)
+        arm_wrists = {arm.wrist for side in ("left", "right", None) if (arm := model.arm(side)) is not None}
+        own = np.array([k not in arm_wrists for k in sel.tolist()])
+        return bool((lab & own).any())
     return bool(lab.any())
 
 
