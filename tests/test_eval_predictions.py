@@ -79,3 +79,38 @@ def test_predict_then_eval_scores_like_eval_checkpoint(tmp_path):
     assert sa["images_with_predictions"] == 3
     for key in ("AP", "AR", "AP50"):
         assert sa[key] == pytest.approx(sb[key], abs=1e-12)
+
+
+def _predict_folder(tmp_path, n):
+    _, predictions = _oracle("hand", n, noise=0.0)
+    path = tmp_path / "preds"
+    path.mkdir()
+    for image_id, anns in predictions.items():
+        record = {"image_id": image_id, "model": "hand", "annotations": [a.to_coco(image_id) for a in anns]}
+        (path / f"{image_id - 1:06d}.json").write_text(json.dumps(record))
+    return path
+
+
+def test_only_the_images_the_predictions_name_are_scored(tmp_path, capsys):
+    path = _predict_folder(tmp_path, 3)
+    out = tmp_path / "stats.json"
+    assert main(["eval", "--model", "hand", "--images", "6", "--predictions", str(path), "--output", str(out),
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    stats = json.loads(out.read_text())
+    assert stats["images"] == 3 and stats["images_without_predictions"] == 3
+    assert stats["AP"] == pytest.approx(1.0, abs=0.02)
+    assert "3 of 6 have no prediction record" in printed
+    assert main(["eval", "--model", "hand", "--images", "6", "--predictions", str(path), "--output", str(out),
+                 "--no-progress", "--all-images"]) == 0
+    every = json.loads(out.read_text())
+    assert every["images"] == 6 and every["AR"] < 0.8
+
+
+def test_predictions_that_name_no_ground_truth_image_are_refused(tmp_path, capsys):
+    path = tmp_path / "preds"
+    path.mkdir()
+    (path / "elsewhere.json").write_text(json.dumps({"file_name": "elsewhere.jpg", "model": "hand",
+                                                     "annotations": []}))
+    assert main(["eval", "--model", "hand", "--images", "2", "--predictions", str(path), "--no-progress"]) == 2
+    assert "name none of the 2 ground-truth images" in capsys.readouterr().err

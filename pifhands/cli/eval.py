@@ -14,7 +14,7 @@ from pifhands.fields.meta import FieldConfig
 from pifhands.cli.common import (add_data_root_argument, add_decoder_arguments, add_hand_zoom_argument,
                                  add_progress_argument, checkpoint_meta, data_root_folder, data_root_records,
                                  decoder_config_from_args, device_name, hand_zoom_setting, labelled_samples,
-                                 nonnegative_float, positive_int, print_table, synthetic_world, uses_data_root,
+                                 nonnegative_float, positive_int, synthetic_world, uses_data_root,
                                  write_json_atomic)
 
 LOG = logging.getLogger(__name__)
@@ -39,7 +39,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--oracle", action="store_true", help="encode the ground truth to fields and decode them")
     p.add_argument("--checkpoint", help="evaluate this trained checkpoint (runs the network on the images)")
     p.add_argument("--predictions", metavar="FILE_OR_DIR",
-                   help="score saved predictions: a COCO results file, or `pifhands predict` JSON files")
+                   help="score saved predictions: a COCO results file, or `pifhands predict` JSON files; only "
+                        "the ground-truth images they name are scored (the count left out is printed)")
+    p.add_argument("--all-images", action="store_true",
+                   help="with --predictions: score every ground-truth image, those without a prediction record "
+                        "as misses")
     p.add_argument("--long-edge", type=positive_int, default=None,
                    help="with --checkpoint: resize images to this long edge")
     p.add_argument("--device", type=device_name, default="cpu", help="with --checkpoint: torch device")
@@ -211,9 +215,7 @@ def run(args: argparse.Namespace) -> int:
     summary = run_oracle(samples, model, FieldConfig(stride=args.stride), decoder_config, noise=args.oracle_noise,
                          progress=lambda it: tqdm(it, desc="oracle", unit="img", disable=args.no_progress),
                          predictions_out=predictions)
-    print_table([(k, summary.get(k, "-")) for k in SUMMARY_KEYS + ("decoder_ms_median",)],
-                title=f"oracle {model} on {args.dataset}/{args.preset} "
-                      f"({len(samples)} images, noise {args.oracle_noise})")
+    print(f"oracle {model} on {args.dataset}/{args.preset} ({len(samples)} images, noise {args.oracle_noise})")
     metrics = report_metrics(args, samples, predictions, model,
                              {"network_ms_per_image": 0.0, "decoder_ms_per_image": summary["decoder_ms_mean"],
                               "decoder_ms_median": summary["decoder_ms_median"]})
@@ -222,9 +224,6 @@ def run(args: argparse.Namespace) -> int:
     add_3d_scores(args, stats, samples, predictions, model)
     _write(args, stats)
     return 0
-
-
-SUMMARY_KEYS = ("AP", "AP50", "AP75", "AR", "AP_small", "AP_large", "n_gt", "n_predictions")
 
 
 def run_checkpoint(args: argparse.Namespace) -> int:
@@ -258,13 +257,11 @@ def run_checkpoint(args: argparse.Namespace) -> int:
                   "hand_zoom": predictor.hand_zoom is not None,
                   "zoom_ms_per_image": 1e3 * done.zoom_seconds / n,
                   "decoder_config": predictor.decoder_config.to_dict()})
-    shown = SUMMARY_KEYS + ("network_ms_per_image", "decoder_ms_per_image") + (
-        ("zoom_ms_per_image",) if predictor.hand_zoom is not None else ())
-    print_table([(k, stats.get(k, "-")) for k in shown],
-                title=f"{args.checkpoint} on {args.dataset} ({len(samples)} images)")
-    metrics = report_metrics(args, samples, predictions, model,
-                             {"network_ms_per_image": stats["network_ms_per_image"],
-                              "decoder_ms_per_image": stats["decoder_ms_per_image"]})
+    print(f"{args.checkpoint} on {args.dataset} ({len(samples)} images)")
+    timings = {k: stats[k] for k in ("network_ms_per_image", "decoder_ms_per_image")}
+    if predictor.hand_zoom is not None:
+        timings["zoom_ms_per_image"] = stats["zoom_ms_per_image"]
+    metrics = report_metrics(args, samples, predictions, model, timings)
     stats = eval_stats(stats, metrics, **context)
     add_3d_scores(args, stats, samples, predictions, model)
     _write(args, stats)
@@ -284,13 +281,35 @@ def run_predictions(args: argparse.Namespace, model: str) -> int:
         LOG.warning("%d predicted image ids are not in the ground truth (first: %s); they are ignored",
                     len(unknown), unknown[0])
     predictions = {k: v for k, v in predictions.items() if k in ids}
+    samples, unmatched = _matched_samples(args, samples, predictions)
     summary = evaluate_oks(samples, predictions, model)
-    print_table([(k, summary.get(k, "-")) for k in SUMMARY_KEYS], title=f"{args.predictions} against {args.dataset}")
-    stats = eval_stats(summary, report_metrics(args, samples, predictions, model),
-                       **_predictions_context(args, model, len(samples), len(predictions)))
+    print(f"{args.predictions} against {args.dataset} ({len(samples)} images)")
+    context = _predictions_context(args, model, len(samples), len(predictions))
+    context["images_without_predictions"] = unmatched
+    stats = eval_stats(summary, report_metrics(args, samples, predictions, model), **context)
     add_3d_scores(args, stats, samples, predictions, model)
     _write(args, stats)
     return 0
+
+
+def _matched_samples(args: argparse.Namespace, samples: list, predictions: dict) -> tuple[list, int]:
+    """The ground-truth images the predictions name (by `annotations.prediction`'s rule: the file name's
+    stem, else the image_id), and how many others were left out; with --all-images, all of them (those
+    without a prediction count as misses)."""
+    named = [s for s in samples if s.image_id in predictions]
+    left = len(samples) - len(named)
+    if getattr(args, "all_images", False):
+        if left:
+            print(f"{left} of {len(samples)} ground-truth images have no prediction record: scored as misses "
+                  f"(--all-images)")
+        return samples, left
+    if not named:
+        raise UserError(f"the predictions in {args.predictions} name none of the {len(samples)} ground-truth images "
+                        "(an image is matched by its file name's stem, else by the image_id the stem spells)")
+    if left:
+        print(f"scoring the {len(named)} ground-truth images the predictions name; {left} of {len(samples)} have no "
+              f"prediction record and are left out (--all-images scores them as misses)")
+    return named, left
 
 
 def _predictions_context(args: argparse.Namespace, model: str | None, images: int | None,
@@ -306,10 +325,9 @@ def run_official_results(args: argparse.Namespace, annotations: str) -> int:
     from pifhands.evaluation.protocols import format_protocol, score_results_file
 
     protocol = score_results_file(annotations, args.predictions, args.protocol)
+    print(f"{args.predictions} against {args.dataset}")
     print(format_protocol(protocol))
     summary = official_summary(protocol)
-    print_table([(k, "-" if summary.get(k) is None else summary[k]) for k in SUMMARY_KEYS],
-                title=f"{args.predictions} against {args.dataset}")
     # image counts: null, the official evaluation does not give them (reading the ground truth again would)
     stats = eval_stats(summary, {"protocol": protocol}, **_predictions_context(args, None, None, None))
     _write(args, stats)
@@ -331,7 +349,13 @@ def report_metrics(args: argparse.Namespace, samples, predictions, model, timing
     metrics = score_predictions(samples, predictions, model, args.dataset, timings=timings)
     print(format_report(metrics))
     metrics["protocol"] = evaluate_protocol(getattr(args, "protocol", None), samples, predictions, model, args.dataset)
-    print(format_protocol(metrics["protocol"]))
+    protocol = metrics["protocol"]
+    if protocol["protocol"] == "oks-handbox" and "results" in protocol and "error" not in metrics.get("oks", {}):
+        # the same scoring as the OKS table above: not printed twice
+        print(f"protocol oks-handbox ({protocol['chosen']}): the OKS table above (the stats file holds its "
+              "figures under metrics.protocol)")
+    else:
+        print(format_protocol(protocol))
     if getattr(args, "plots", None):
         for path in save_plots(metrics, args.plots):
             print(f"wrote {path}")

@@ -136,6 +136,11 @@ def write_stats(path: str | Path, stats: Mapping[str, Any]) -> Path:
     return write_json_atomic(path, stats)
 
 
+#: what pycocotools' -1 (no ground truth in a size bin) is printed as, and the note that explains it
+NO_BIN = "n/a"
+NO_BIN_NOTE = "n/a: no ground truth in that size bin (pycocotools gives -1 there)"
+
+
 def _fmt(v: Any, percent: bool = False, digits: int = 3) -> str:
     if v is None:
         return "-"
@@ -144,6 +149,20 @@ def _fmt(v: Any, percent: bool = False, digits: int = 3) -> str:
             return f"{100.0 * v:.1f}"
         return f"{v:.{digits}f}"
     return str(v)
+
+
+def is_empty_bin(column: str, v: Any) -> bool:
+    """A size bin's figure that pycocotools reports as -1: the bin holds no ground truth."""
+    binned = column.endswith(("_small", "_medium", "_large")) or column in _COCO_BINS
+    return binned and isinstance(v, (int, float)) and not isinstance(v, bool) and v < 0
+
+
+#: COCO's own names of its size bins' figures
+_COCO_BINS = ("APs", "APm", "APl", "ARs", "ARm", "ARl")
+
+
+def _fmt_bin(column: str, v: Any) -> str:
+    return NO_BIN if is_empty_bin(column, v) else _fmt(v)
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: str = "  ") -> list[str]:
@@ -165,10 +184,12 @@ def format_report(stats: Mapping[str, Any]) -> str:
     elif oks:
         lines.append("OKS keypoint AP/AR (pycocotools COCOeval, model sigmas, up to 100 detections per image)")
         cols = ("AP", "AP50", "AP75", "AR", "AP_small", "AP_large", "n_gt")
-        lines += _table(("part",) + cols, [[part] + [_fmt(r.get(c)) for c in cols] for part, r in oks.items()])
+        lines += _table(("part",) + cols, [[part] + [_fmt_bin(c, r.get(c)) for c in cols] for part, r in oks.items()])
+        if any(is_empty_bin(c, r.get(c)) for r in oks.values() for c in cols):
+            lines.append(f"  {NO_BIN_NOTE}; small: area < 32^2 px, large: the rest")
     pckh = stats.get("pckh")
     if pckh:
-        lines.append(f"PCKh (MPII; {pckh['normaliser']}; {pckh['n_persons']} persons, {pckh['n_paired']} paired)")
+        lines.append(f"PCKh in % (MPII; {pckh['normaliser']}; {pckh['n_persons']} persons, {pckh['n_paired']} paired)")
         cols = [c for c, _ in MPII_TABLE] + ["Mean"]
         rows = [[key] + [_fmt(pckh[key].get(c), percent=True) for c in cols] for key in pckh if key.startswith("PCKh@")]
         lines += _table(["threshold"] + cols, rows)
@@ -176,10 +197,11 @@ def format_report(stats: Mapping[str, Any]) -> str:
     if hands:
         first = next(iter(hands.values()))
         pck_cols = [k for k in first if k.startswith("PCK@")]
-        lines.append(f"Hands (PCK normalised by {first['normaliser']}; EPE in px over paired keypoints; "
-                     "AUC over 0..30 px)")
+        lines.append(f"Hands (PCK and AUC in %; PCK normalised by {first['normaliser']}; EPE in px over paired "
+                     "keypoints; AUC of the PCK curve over 0..30 px)")
         rows = [[part] + [_fmt(h.get(c), percent=True) for c in pck_cols]
-                + [_fmt(h.get("EPE"), digits=2), _fmt(h.get("AUC")), str(h["n_hands"]), str(h["n_paired"])]
+                + [_fmt(h.get("EPE"), digits=2), _fmt(h.get("AUC"), percent=True), str(h["n_hands"]),
+                   str(h["n_paired"])]
                 for part, h in hands.items()]
         lines += _table(["part"] + pck_cols + ["EPE", "AUC", "hands", "paired"], rows)
     timing = stats.get("timing") or {}

@@ -9,6 +9,7 @@ from typing import Any, Mapping, Sequence
 
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.errors import UserError
+from pifhands.evaluation.report import NO_BIN, NO_BIN_NOTE, is_empty_bin
 from pifhands.skeletons import KeypointModel, get_model
 
 @dataclass(frozen=True)
@@ -130,7 +131,9 @@ def score_results_file(annotations: str | Path, results: str | Path, name: str |
             "results": scored}
 
 
-def _fmt(v: Any) -> str:
+def _fmt(v: Any, column: str = "") -> str:
+    if is_empty_bin(column, v):
+        return NO_BIN
     return "-" if v is None else f"{v:.3f}" if isinstance(v, float) else str(v)
 
 
@@ -152,5 +155,7 @@ def format_protocol(stats: Mapping[str, Any]) -> str:
     width = max([len(k) for k in rows] + [4])
     lines.append("  " + "part".ljust(width) + "  " + "  ".join(f"{c:>8}" for c in cols))
     for part, r in rows.items():
-        lines.append("  " + part.ljust(width) + "  " + "  ".join(f"{_fmt(r.get(c)):>8}" for c in cols))
+        lines.append("  " + part.ljust(width) + "  " + "  ".join(f"{_fmt(r.get(c), c):>8}" for c in cols))
+    if any(is_empty_bin(c, r.get(c)) for r in rows.values() for c in cols):
+        lines.append("  " + NO_BIN_NOTE)
     return "\n".join(lines)
