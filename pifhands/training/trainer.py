@@ -312,7 +312,7 @@ class Trainer:
         self._rng_to_restore = ts["rng"]  # global generators: set when the run continues, not here
         self.zoom_entry = data.get("hand_zoom")
         self.saved_step = self.step
-        LOG.info("resumed from %s at epoch %d step %d", path, self.epoch, self.step)
+        LOG.info("resumed from %s at epoch %d step %d", path, self.epoch_number, self.step)
 
     def _log(self, record: dict[str, Any]) -> None:
         if self.dist.is_main:
@@ -478,7 +478,10 @@ class Trainer:
         scored = [h for h in self.history if isinstance(h.get("AP"), (int, float))]
         if scored:
             best = max(scored, key=lambda h: h["AP"])
-            rows.append(("best AP", f"{best['AP']:.3f} (epoch {best.get('epoch')}, step {best.get('step')})"))
+            if best["AP"] > 0:
+                rows.append(("best AP", f"{best['AP']:.3f} (epoch {best.get('epoch')}, step {best.get('step')})"))
+            else:
+                rows.append(("best AP", f"none above 0 yet ({len(scored)} validation{'s' * (len(scored) != 1)})"))
             rows.append(("last AP / AR", f"{scored[-1]['AP']:.3f} / {scored[-1].get('AR', float('nan')):.3f}"))
         losses = [h["val_loss"] for h in self.history if isinstance(h.get("val_loss"), (int, float))]
         if losses:
@@ -529,7 +532,7 @@ class Trainer:
                       "val_seconds": round(time.perf_counter() - t0, 2)})
         self.history.append({k: v for k, v in stats.items() if isinstance(v, (int, float, str))})
         self._log(stats)
-        LOG.info("epoch %d step %d: AP %.3f AR %.3f val loss %.3f", self.epoch, self.step,
+        LOG.info("epoch %d step %d: AP %.3f AR %.3f val loss %.3f", self.epoch_number, self.step,
                  stats.get("AP", float("nan")), stats.get("AR", float("nan")), stats.get("val_loss", float("nan")))
         return stats
 
