@@ -129,8 +129,12 @@ def format_3d(report: Mapping) -> str:
         for variant in ("absolute", "root_relative", "procrustes"):
             if variant in m:
                 v = m[variant]
+                if not np.isfinite(v["mpjpe"]) and not v["n_joints"]:  # nothing counted: nothing was missed either
+                    cells.append(f"{variant}: not scored (no instance with at least 3 lifted joints to align)"
+                                 if variant == "procrustes" else f"{variant}: not scored (no ground-truth root)")
+                    continue
                 if not np.isfinite(v["mpjpe"]):
-                    cells.append(f"{variant}: no joint lifted ({v['n_missed']} missed)")
+                    cells.append(f"{variant}: no joint lifted ({v['n_missed']} of {v['n_joints']} joints missed)")
                     continue
                 cells.append(f"{variant} MPJPE {v['mpjpe']:.1f} mm (AUC 0-50 {v['auc']['0_50']:.3f}, "
                              f"20-50 {v['auc']['20_50']:.3f}; {v['n_missed']} of {v['n_joints']} joints missed)")
