@@ -84,4 +84,4 @@ def test_kill_9_during_prediction_beside_a_second_writer(tmp_path):
         assert Image.open(p).size == (120, 90)
     # a rerun completes and removes the killed writer's temp files
     assert _run_here(tmp_path, ck) == 0
-    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".pifhands-outputs"]  # no temp file

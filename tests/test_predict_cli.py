@@ -12,6 +12,7 @@ import pytest
 import torch
 from PIL import Image
 
+from pifhands._util.outputs_guard import MANIFEST
 from pifhands.errors import UserError
 
 
@@ -68,7 +69,7 @@ def test_colliding_stems_write_one_file_each_inside_the_output(tmp_path, checkpo
     rc = _run(*map(str, inputs), "coll/A/p/q/r/000000.jpg", "--checkpoint", str(checkpoint), "-o", str(out),
               "--image-output", "--no-progress")  # A named twice: predicted once
     assert rc == 0
-    written = sorted(p.name for p in out.iterdir())
+    written = sorted(p.name for p in out.iterdir() if p.name != MANIFEST)
     assert len([n for n in written if n.endswith(".json")]) == 3
     assert len([n for n in written if n.endswith(".overlay.jpg")]) == 3
     sources = {json.loads((out / n).read_text())["image"] for n in written if n.endswith(".json")}
@@ -85,7 +86,7 @@ def test_output_folder_inside_the_input_is_not_read_back(tmp_path, checkpoint, m
         assert _run(".", "--checkpoint", str(checkpoint), "--image-output", "--no-progress") == 0
         assert "predict: 2 images of 2" in capsys.readouterr().out
     assert sorted(p.name for p in (tmp_path / "predictions").iterdir()) == [
-        "img0.json", "img0.overlay.jpg", "img1.json", "img1.overlay.jpg"]
+        MANIFEST, "img0.json", "img0.overlay.jpg", "img1.json", "img1.overlay.jpg"]
 
 
 def test_progress_bar_and_summary_instead_of_a_line_per_image(tmp_path, checkpoint, capsys, caplog):
@@ -114,7 +115,7 @@ def test_disk_full_stops_with_a_summary_and_keeps_what_was_written(tmp_path, che
     calls = {"n": 0}
 
     def filling(path, write, *a, **k):
-        calls["n"] += 1
+        calls["n"] += Path(path).name != MANIFEST  # the list of written files is written first
         if calls["n"] == 3:
             def half(f):
                 f.write('{"cut')
@@ -129,7 +130,7 @@ def test_disk_full_stops_with_a_summary_and_keeps_what_was_written(tmp_path, che
     assert "No space left on device" in captured.err and "free disk space" in captured.err
     assert "Traceback" not in captured.err
     assert "not predicted" in captured.out and "predict: 2 images of 5" in captured.out
-    files = sorted((tmp_path / "out").iterdir())
+    files = sorted(p for p in (tmp_path / "out").iterdir() if p.name != MANIFEST)
     assert [p.name for p in files] == ["0.json", "1.json"]
     for p in files:
         assert json.loads(p.read_text())["model"] == "hand"

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from pifhands._util.outputs_guard import claim_outputs
 from pifhands.errors import UserError
 from pifhands.inference.inputs import OVERLAY_SUFFIX, collect_inputs, expand_paths  # noqa: F401  (the command's inputs)
 from pifhands.inference.outputs import (WriteStopped as _WriteStopped, image_record, output_folders, output_names,
@@ -105,6 +106,13 @@ def _learned_lifting(args: argparse.Namespace, depth_lift):
     return lambda record: lift_record(record, bundle, args.lifter_side, args.hand_length_mm, net)
 
 
+def command_inputs(args: argparse.Namespace) -> list[tuple[str, str]]:
+    """The files a predict run reads besides its images (no output may be one of them)."""
+    flags = (("checkpoint", "--checkpoint"), ("onnx", "--onnx"), ("depth", "--depth"),
+             ("intrinsics", "--intrinsics"), ("lifter", "--lifter"))
+    return [(flag, getattr(args, dest)) for dest, flag in flags if getattr(args, dest, None)]
+
+
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
@@ -128,6 +136,10 @@ def run(args: argparse.Namespace) -> int:
     if not paths:
         raise UserError(f"no images found in {' '.join(args.paths)}")
     names = output_names(paths)
+    claim_outputs([("-o", json_dir / f"{n}.json") for n in names.values()]
+                  + ([("--image-output", image_dir / f"{n}{OVERLAY_SUFFIX}") for n in names.values()]
+                     if image_dir is not None else []),
+                  inputs=[*paths, *command_inputs(args)])
     lift = _learned_lifting(args, _depth_lifting(args, paths))
     predictor = predictor_from_args(args, str(device), args.batch_size)
     model = predictor.model
