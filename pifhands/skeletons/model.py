@@ -1,6 +1,7 @@
 """The keypoint model: one plain-data description read by encoders, losses, decoder, drawing and metrics."""
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -138,10 +139,14 @@ def validate(model: KeypointModel) -> None:
         _check(n == k, name, f"{field_name} has {n} entries, expected one per keypoint ({k})")
     _check(len(model.bone_colors) == len(model.bones), name,
            f"bone_colors has {len(model.bone_colors)} entries, expected one per bone ({len(model.bones)})")
-    for kp, s in zip(model.keypoints, model.sigmas):
-        _check(np.isfinite(s) and s > 0, name, f"OKS sigma of {kp!r} must be positive, got {s}")
-    for kp, w in zip(model.keypoints, model.score_weights):
-        _check(np.isfinite(w) and w >= 0, name, f"score weight of {kp!r} must be >= 0, got {w}")
+    # array checks, the offender found only on failure: validation stays linear and fast in the joint count
+    sigmas, weights = np.asarray(model.sigmas, dtype=np.float64), np.asarray(model.score_weights, dtype=np.float64)
+    bad = np.flatnonzero(~(np.isfinite(sigmas) & (sigmas > 0)))
+    _check(not bad.size, name, "" if not bad.size else
+           f"OKS sigma of {model.keypoints[bad[0]]!r} must be positive, got {model.sigmas[bad[0]]}")
+    bad = np.flatnonzero(~(np.isfinite(weights) & (weights >= 0)))
+    _check(not bad.size, name, "" if not bad.size else
+           f"score weight of {model.keypoints[bad[0]]!r} must be >= 0, got {model.score_weights[bad[0]]}")
     _check(sum(model.score_weights) > 0, name, "score weights must not all be zero")
     for i, j in enumerate(model.flip):
         _check(0 <= j < k, name, f"flip map sends {model.keypoints[i]!r} to index {j}, which does not exist")
@@ -155,8 +160,8 @@ def validate(model: KeypointModel) -> None:
         _check((fa, fb) in bone_set or (fb, fa) in bone_set, name,
                f"the mirror of bone {model.keypoints[a]!r}-{model.keypoints[b]!r} "
                f"({model.keypoints[fa]!r}-{model.keypoints[fb]!r}) is not a bone")
-    for p in model.pose:
-        _check(len(p) == 2 and all(np.isfinite(v) for v in p), name, "pose entries must be finite (x, y) pairs")
+    _check(all(len(p) == 2 for p in model.pose) and bool(np.isfinite(np.asarray(model.pose, dtype=np.float64)).all()),
+           name, "pose entries must be finite (x, y) pairs")
     for part, idx in model.parts.items():
         _check(all(0 <= i < k for i in idx), name, f"part {part!r} refers to a keypoint that does not exist")
     if model.surface_offset_mm:
@@ -210,7 +215,7 @@ def _from_dict(data: Mapping[str, Any]) -> KeypointModel:
     if any(not isinstance(k, str) or not k for k in raw):
         raise KeypointModelError(f"keypoint model {name!r}: keypoint names must be non-empty strings")
     keypoints = tuple(raw)
-    dup = sorted({k for k in keypoints if keypoints.count(k) > 1})
+    dup = sorted(kp for kp, n in Counter(keypoints).items() if n > 1)  # linear: models may hold many joints
     if dup:
         raise KeypointModelError(f"keypoint model {name!r}: keypoint names must be unique; repeated: {', '.join(dup)}")
     index = {kp: i for i, kp in enumerate(keypoints)}

@@ -11,8 +11,10 @@ optionally `max_steps` and `max_minutes`; the first budget spent ends the scene 
 - Time: with `train.max_minutes` M the scene network trains for M x (1 - `hand_zoom.share`)
   minutes (all M without a zoom network), the zoom network for what is left of M after it
   (its crop cutting included).
-- Steps: without a time limit the zoom network trains `hand_zoom.steps` steps, or (None)
-  `hand_zoom.step_ratio` zoom steps per scene step in the same share.
+- Steps: without a time limit, or with `train.max_steps` (a step budget bounds every stage, however
+  many minutes are given), the zoom network trains `hand_zoom.steps` steps, or (None)
+  `hand_zoom.step_ratio` zoom steps per scene step in the same share; with minutes too, whichever
+  budget ends first ends it.
 - The schedule's clock: the learning rate's progress (0 at the start, 1 at the end, see
   `pifhands.training.schedule.lr_factor`) is the largest spent fraction of the scene network's
   budgets: its steps (epochs x steps per epoch, or `max_steps` when fewer) and, with a time
@@ -37,7 +39,7 @@ from pifhands.training.recipe import Recipe
 
 @dataclass(frozen=True)
 class ZoomBudget:
-    """The zoom network's budget: minutes (crop cutting included) or, without a time limit, steps."""
+    """The zoom network's budget: minutes (crop cutting included), steps, or both (whichever ends first)."""
 
     minutes: float | None
     steps: int | None
@@ -114,21 +116,28 @@ class RunPlan:
             bool(self.scene_minutes and seconds >= 60.0 * self.scene_minutes)
 
     # ---- the zoom network ----------------------------------------------------------------------
-    def zoom_budget(self, scene_seconds: float, scene_steps: int) -> ZoomBudget:
-        """The zoom network's budget after a scene network that trained `scene_seconds` and `scene_steps`."""
-        if self.max_minutes is not None:
-            return ZoomBudget(max(0.0, self.max_minutes - scene_seconds / 60.0), None)
+    def _zoom_steps(self, scene_steps: int) -> int:
+        """The zoom network's steps by the step rule: `hand_zoom.steps`, else the step ratio in its share."""
         if self.zoom_steps is not None:
-            return ZoomBudget(None, int(self.zoom_steps))
+            return int(self.zoom_steps)
         share = self.zoom_share
-        return ZoomBudget(None, max(1, round(scene_steps * self.zoom_step_ratio * share / (1.0 - share))))
+        return max(1, round(scene_steps * self.zoom_step_ratio * share / (1.0 - share)))
+
+    def zoom_budget(self, scene_seconds: float, scene_steps: int) -> ZoomBudget:
+        """The zoom network's budget after a scene network that trained `scene_seconds` and `scene_steps`:
+        what is left of `max_minutes`, and steps by the step rule without a time limit or with `max_steps`
+        (a step budget bounds both networks, whatever the minutes: whichever ends first)."""
+        minutes = None if self.max_minutes is None else max(0.0, self.max_minutes - scene_seconds / 60.0)
+        steps = self._zoom_steps(scene_steps) if self.max_minutes is None or self.max_steps else None
+        return ZoomBudget(minutes, steps)
 
     def zoom_key(self, scene_steps: int) -> dict[str, Any]:
         """What a trained zoom network must have been planned with to count as this plan's (stored in its entry)."""
         key: dict[str, Any] = {"max_minutes": self.max_minutes, "config": dict(self.zoom_config)}
-        if self.max_minutes is None:
-            key["steps"] = self.zoom_budget(0.0, scene_steps).steps
-        else:
+        steps = self.zoom_budget(0.0, scene_steps).steps
+        if steps is not None:
+            key["steps"] = steps
+        if self.max_minutes is not None:
             key["share"] = self.zoom_share
         return key
 

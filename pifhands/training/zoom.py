@@ -54,7 +54,8 @@ def train_run_zoom(recipe: Recipe | Mapping[str, Any], plan: RunPlan, records: S
     bank_seconds = time.perf_counter() - t0
     remaining = None if budget.minutes is None else max(0.0, budget.minutes - bank_seconds / 60)
     LOG.info("hand zoom: %d hand crops from %d images in %.1f s; training %s", len(bank), len(records), bank_seconds,
-             f"{remaining:.1f} min" if remaining is not None else f"{budget.steps} steps")
+             " and at most ".join(([f"{remaining:.1f} min"] if remaining is not None else [])
+                                  + ([f"{budget.steps} steps"] if budget.steps is not None else [])))
     pbar = None
     if progress:
         from tqdm import tqdm
@@ -65,7 +66,7 @@ def train_run_zoom(recipe: Recipe | Mapping[str, Any], plan: RunPlan, records: S
         if pbar is not None:
             pbar.n = min(100.0, 100 * frac)
             pbar.set_postfix(step=step, loss=f"{losses['total']:.3f}", xy=f"{losses['xy']:.4f}")
-    net, run = train_zoom(bank, zoom_config, minutes=remaining, steps=None if remaining is not None else budget.steps,
+    net, run = train_zoom(bank, zoom_config, minutes=remaining, steps=budget.steps,
                           seed=int(r.train.seed), device=device, progress=report, on_evaluate=on_evaluate,
                           evaluate_every=evaluate_every)
     if pbar is not None:
