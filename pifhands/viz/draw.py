@@ -48,6 +48,7 @@ def draw_annotations(image_rgb: np.ndarray, annotations: Sequence[Annotation],
     out = np.ascontiguousarray(image_rgb, dtype=np.uint8).copy()
     h, w = out.shape[:2]
     base = max(1, int(round(min(h, w) / 400)))
+    labels: list[tuple[str, tuple[int, int]]] = []
     for ann in annotations:
         km = get_model(model if model is not None else ann.model)
         kps = np.asarray(ann.keypoints, dtype=np.float64)
@@ -81,10 +82,54 @@ def draw_annotations(image_rgb: np.ndarray, annotations: Sequence[Annotation],
             if show_boxes:
                 cv2.rectangle(out, _pt((x, y)), _pt((x + bw, y + bh)), (255, 255, 255), 1, cv2.LINE_AA, _SHIFT)
             if show_scores:
-                org = (int(x), max(10, int(y) - 3))
-                text = f"{ann.score:.2f}"
-                cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * base, (0, 0, 0), 3 * base, cv2.LINE_AA)
-                cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * base, (255, 255, 255), base, cv2.LINE_AA)
+                labels.append((f"{ann.score:.2f}", (int(x), max(10, int(y) - 3))))
+    # the scores last, over every skeleton, each moved off the labels placed before it
+    sizes = [_label_size(text, base) for text, _ in labels]
+    for (text, _), org in zip(labels, place_labels([a for _, a in labels], sizes, (h, w))):
+        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * base, (0, 0, 0), 3 * base, cv2.LINE_AA)
+        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * base, (255, 255, 255), base, cv2.LINE_AA)
+    return out
+
+
+def _label_size(text: str, base: int) -> tuple[int, int, int]:
+    """Width, height above the baseline and depth below it of a score label, its outline included."""
+    (tw, th), below = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * base, 3 * base)
+    return tw, th, below
+
+
+def label_box(origin: tuple[int, int], size: tuple[int, int, int]) -> tuple[int, int, int, int]:
+    """The (x0, y0, x1, y1) pixels a label of `size` (`_label_size`) covers when written at `origin`
+    (its baseline's left end, as cv2.putText takes it)."""
+    (x, y), (tw, th, below) = origin, size
+    return x, y - th, x + tw, y + below
+
+
+def _overlaps(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def place_labels(anchors: Sequence[tuple[int, int]], sizes: Sequence[tuple[int, int, int]],
+                 image_shape: tuple[int, int], tries: int = 12) -> list[tuple[int, int]]:
+    """Where to write each label so that none covers an earlier one: at its anchor if that is free, else
+    moved down or up by whole label heights (nearest first, kept inside the image); a label with no free
+    place within `tries` steps stays at its anchor."""
+    h = image_shape[0]
+    placed: list[tuple[int, int, int, int]] = []
+    out: list[tuple[int, int]] = []
+    for (x, y), size in zip(anchors, sizes):
+        step = size[1] + size[2] + 1
+        chosen = (x, y)
+        for k in range(2 * tries + 1):
+            dy = ((k + 1) // 2) * step * (1 if k % 2 else -1)
+            candidate = (x, y + dy)
+            box = label_box(candidate, size)
+            if box[1] < 0 or box[3] > h:
+                continue
+            if not any(_overlaps(box, other) for other in placed):
+                chosen = candidate
+                break
+        placed.append(label_box(chosen, size))
+        out.append(chosen)
     return out
 
 
