@@ -14,8 +14,12 @@ the depth map shows (ground truth `keypoints_3d_occluded` 0) that were accepted 
 filled), with the surface correction and without it (the raw surface read back-projected; its
 mean z error is the uncorrected surface bias); the
 error of every depth-visible joint whatever its status; the occluded joints: how many, the share
-flagged (status occluded or rejected), the share of flags that are right; error by joint and a
-PCK-3D curve (0-50 mm). With --checkpoint, the same scenes end to end: the network's 2D
+flagged (any status of `lifting.DROPPED`: occluded, breaks_bone, off_surface, no_depth), the share of
+flags that are right; error by joint and a PCK-3D curve (0-50 mm). Partial 2D (`--conditions`): the
+flat-noise scenes again with joints taken away before lifting (`removed_joints`: 10, 30, 60 % at random,
+the DIP and MCP joints of the four fingers, one finger, all but the tips and the wrist; seeds fixed),
+per condition the share of the given depth-visible joints measured and their mean 3D error.
+With --checkpoint, the same scenes end to end: the network's 2D
 predictions lifted, paired with the ground truth by OKS, scored with `evaluation.metrics3d`.
 """
 from __future__ import annotations
@@ -51,11 +55,54 @@ def scenes(n: int, config) -> list:
     return [generate_rgbd_scene(cfg, (cfg.val_seed, i), config) for i in range(n)]
 
 
-def gt_lift(rgbds: list, model: str, prior=None, visibility: bool = False) -> dict:
+#: partial 2D input: the same scenes with joints taken away before lifting (seeded per image)
+CONDITIONS = ("complete", "random_10", "random_30", "random_60", "dip_mcp", "one_finger", "tips_wrist")
+#: conditions that name hand joints (the others apply to any model)
+HAND_CONDITIONS = ("dip_mcp", "one_finger", "tips_wrist")
+CONDITION_SEED = 20261225
+FINGERS = ("thumb", "index", "middle", "ring", "little")
+
+
+def removed_joints(condition: str, model, labelled: np.ndarray, seed) -> np.ndarray:
+    """(N, K) bool: the labelled joints a partial-2D condition takes away.
+
+    `random_P`: P % of each instance's labelled joints, drawn without replacement; `dip_mcp`: the DIP
+    and MCP joints of the four fingers (3 and 1); `one_finger`: all joints of one finger, drawn per
+    instance; `tips_wrist`: everything but the five tips and the wrist."""
+    n, k = labelled.shape
+    rng = np.random.default_rng(seed)
+    out = np.zeros((n, k), bool)
+    if condition == "complete":
+        return out
+    if condition.startswith("random_"):
+        share = int(condition.split("_")[1]) / 100.0
+        for i in range(n):
+            idx = np.flatnonzero(labelled[i])
+            out[i, rng.choice(idx, int(round(share * len(idx))), replace=False)] = True
+        return out
+    names = list(model.keypoints)
+    if condition == "dip_mcp":
+        cols = [names.index(f"{f}{j}") for f in FINGERS[1:] for j in (1, 3)]
+        out[:, cols] = True
+    elif condition == "one_finger":
+        finger = rng.integers(0, len(FINGERS), n)
+        for i in range(n):
+            out[i, [names.index(f"{FINGERS[finger[i]]}{j}") for j in range(1, 5)]] = True
+    elif condition == "tips_wrist":
+        keep = [names.index("wrist")] + [names.index(f"{f}4") for f in FINGERS]
+        out[:, np.setdiff1d(np.arange(k), keep)] = True
+    else:
+        raise ValueError(f"unknown condition {condition!r}")
+    return out & labelled
+
+
+def gt_lift(rgbds: list, model: str, prior=None, visibility: bool = False, condition: str = "complete") -> dict:
     """Arrays over all labelled keypoints of all instances: error, z error, status, occluded, depth, joint index,
     and the error and z error of the raw surface read (no surface correction). `prior`: a
     `depth.lifting.PriorFn` (the learned lifter's shapes judge the readings); `visibility`: the ground
-    truth's COCO visibility goes in (v = 1, covered in the image by another part: occluded, not read)."""
+    truth's COCO visibility goes in (v = 1, covered in the image by another part: occluded, not read);
+    `condition`: the partial-2D condition (`removed_joints`) whose joints are given with confidence 0
+    (`given` says which labelled joints went in)."""
     from pifhands.depth.results import covered_by_visibility
     from pifhands.depth.camera import back_project
     from pifhands.depth.config import LiftConfig
@@ -65,7 +112,7 @@ def gt_lift(rgbds: list, model: str, prior=None, visibility: bool = False) -> di
 
     km = get_model(model)
     cols = {k: [] for k in ("err", "dz", "raw_err", "raw_dz", "status", "occluded", "z", "joint", "finite", "pred",
-                            "gt")}
+                            "gt", "given")}
     for i, r in enumerate(rgbds):
         s = rgbd_to_sample(r, model, i + 1, f"{i:06d}.jpg")
         if not s.annotations:
@@ -75,6 +122,8 @@ def gt_lift(rgbds: list, model: str, prior=None, visibility: bool = False) -> di
         occ = np.stack([np.asarray(a.extra["keypoints_3d_occluded"]) for a in s.annotations]).astype(bool)
         inp = kps.copy()
         inp[..., 2] = (kps[..., 2] > 0).astype(float)
+        gone = removed_joints(condition, km, kps[..., 2] > 0, (CONDITION_SEED, i))
+        inp[gone] = 0.0
         res = lift_keypoints(inp, r.depth_mm, r.intrinsics, km, LiftConfig(),
                              hidden=covered_by_visibility(kps) if visibility else None,
                              prior=prior(km, inp) if prior is not None else None)
@@ -89,6 +138,7 @@ def gt_lift(rgbds: list, model: str, prior=None, visibility: bool = False) -> di
         cols["z"].append(gt[..., 2][lab])
         cols["joint"].append(np.broadcast_to(np.arange(km.n_keypoints), lab.shape)[lab])
         cols["finite"].append(np.isfinite(res.points).all(axis=2)[lab])
+        cols["given"].append(~gone[lab])
         cols["pred"].append(res.points)
         cols["gt"].append(np.where(lab[..., None], gt, np.nan))
     out = {k: np.concatenate(v) for k, v in cols.items() if k not in ("pred", "gt")}
@@ -98,15 +148,15 @@ def gt_lift(rgbds: list, model: str, prior=None, visibility: bool = False) -> di
 
 def summarise(a: dict, model: str) -> dict:
     """The figures of one model."""
-    from pifhands.depth.lifting import FILLED, MEASURED, OCCLUDED, REJECTED, STATUSES
+    from pifhands.depth.lifting import ACCEPTED, DROPPED, STATUSES
     from pifhands.evaluation.metrics3d import pck_curves
     from pifhands.skeletons import get_model
 
     km = get_model(model)
     st, occ = a["status"], a["occluded"]
     visible = ~occ
-    accepted = np.isin(st, [MEASURED, FILLED])
-    flagged = np.isin(st, [OCCLUDED, REJECTED])
+    accepted = np.isin(st, ACCEPTED)
+    flagged = np.isin(st, DROPPED)
     va = visible & accepted
     thresholds = np.linspace(0.0, 50.0, 20)
     errors = np.full((int(va.sum()), km.n_keypoints), np.nan)
@@ -154,6 +204,44 @@ def summarise(a: dict, model: str) -> dict:
         "pck3d_0_50": {"thresholds_mm": thresholds.round(2).tolist(), "pck": np.round(curve, 4).tolist(),
                        "auc": round(float(auc), 4)},
     }
+
+
+def summarise_partial(a: dict) -> dict:
+    """The figures of one partial-2D condition: of the given, depth-visible joints, the share measured
+    (status measured or filled) and their 3D error; the statuses of the given joints."""
+    from pifhands.depth.lifting import ACCEPTED, STATUSES
+
+    given_visible = a["given"] & ~a["occluded"]
+    accepted = np.isin(a["status"], ACCEPTED)
+    ok = given_visible & accepted
+    st = a["status"][a["given"]]
+    return {"given": int(a["given"].sum()), "given_depth_visible": int(given_visible.sum()),
+            "measured_share": round(float(ok.sum() / max(given_visible.sum(), 1)), 4),
+            "mean_error_mm": round(float(a["err"][ok].mean()), 2) if ok.any() else None,
+            "median_error_mm": round(float(np.median(a["err"][ok])), 2) if ok.any() else None,
+            "occluded_given": int((a["given"] & a["occluded"]).sum()),
+            "occluded_flagged_share": round(float((~accepted)[a["given"] & a["occluded"]].mean()), 4)
+            if (a["given"] & a["occluded"]).any() else None,
+            "statuses": {name: int((st == code).sum()) for code, name in enumerate(STATUSES) if (st == code).any()}}
+
+
+def partial_2d(rgbds: list, conditions, prior=None) -> dict:
+    """Per model and condition (hand conditions for the hand model only) the `summarise_partial` figures,
+    with the error ratio to the complete hands'."""
+    out = {}
+    for model in MODELS:
+        rows = {}
+        for cond in ("complete",) + tuple(c for c in conditions if c != "complete"):
+            if cond in HAND_CONDITIONS and model != "hand":
+                continue
+            rows[cond] = summarise_partial(gt_lift(rgbds, model, prior, condition=cond))
+            if prior is not None:
+                rows[cond]["with_lifter"] = True
+        base = rows["complete"]["mean_error_mm"]
+        for r in rows.values():
+            r["error_ratio_to_complete"] = round(r["mean_error_mm"] / base, 3) if r["mean_error_mm"] and base else None
+        out[model] = rows
+    return out
 
 
 def end_to_end(rgbds: list, checkpoint: str, model_hint: str | None, prior=None) -> dict:
@@ -278,13 +366,20 @@ def main() -> int:
     ap.add_argument("--figures", help="folder for the PNG figures")
     ap.add_argument("--lifter", help="a lifter file (pifhands train-lifter): also lift with its hand shapes as the "
                                      "prior that flags occluded joints, and end to end with it")
+    ap.add_argument("--conditions", nargs="*", default=list(CONDITIONS), choices=CONDITIONS, metavar="C",
+                    help="partial-2D conditions on the flat-noise scenes (and the realistic sensor's): "
+                         f"{', '.join(CONDITIONS)} (default all; none: skip)")
+    ap.add_argument("--no-realistic", action="store_true",
+                    help="skip the scenes with the realistic sensor (quantisation, edge and dark-surface dropout, "
+                         "misregistration)")
     args = ap.parse_args()
     prior = None
     if args.lifter:
         from pifhands.lifter.checkpoint import load_lifter
         from pifhands.lifter.results import depth_prior
         prior = depth_prior(load_lifter(args.lifter))
-    result = {"images": args.images, "world": {}, "variants": {}, "occlusion_signals": {}, "lifter": args.lifter}
+    result = {"images": args.images, "world": {}, "variants": {}, "occlusion_signals": {}, "lifter": args.lifter,
+              "partial_2d": {}, "partial_2d_lifter": {}}
     hand_run = example = None
     t0 = time.perf_counter()
     for key, growth in (("flat_1mm", 0.0), ("growing_1mm_at_1m", 2.0)):
@@ -306,6 +401,10 @@ def main() -> int:
                 full = summarise(gt_lift(rgbds, model, prior if use_prior else None, visibility), model)
                 signals[name] = {k: full[k] for k in OCCLUSION_KEYS}
             result["occlusion_signals"][key][model] = signals
+        if args.conditions and key == "flat_1mm":
+            result["partial_2d"][key] = partial_2d(rgbds, args.conditions)
+            if prior is not None:
+                result["partial_2d_lifter"][key] = partial_2d(rgbds, args.conditions, prior)
         if args.checkpoint and key == "flat_1mm":
             result["end_to_end"] = end_to_end(rgbds, args.checkpoint, None)
             if prior is not None:
@@ -333,6 +432,14 @@ def main() -> int:
             for name, r in signals.items():
                 print(f"{key:18s} {model:10s} {name:18s} occluded flagged {r['occluded_flagged_share']}  flags right "
                       f"{r['flags_correct_share']}  visible accepted {r['visible_accepted_mean_error_mm']} mm")
+    for table, label in (("partial_2d", ""), ("partial_2d_lifter", " +lifter")):
+        for key, per_model in result[table].items():
+            for model, rows in per_model.items():
+                for cond, r in rows.items():
+                    print(f"{key:18s} {model:10s} {cond + label:20s} given depth-visible {r['given_depth_visible']:5d}"
+                          f"  measured {100 * r['measured_share']:5.1f} %  mean error {r['mean_error_mm']} mm "
+                          f"(x{r['error_ratio_to_complete']} of complete)  occluded flagged "
+                          f"{r['occluded_flagged_share']}")
     if "end_to_end" in result:
         print("end to end:", json.dumps(result["end_to_end"]["parts"]))
     return 0

@@ -6,7 +6,8 @@ import numpy as np
 
 from pifhands.depth.camera import Intrinsics
 from pifhands.depth.config import LiftConfig
-from pifhands.depth.lifting import (FILLED, MEASURED, MISSING, OCCLUDED, REJECTED, STATUSES, PriorShape,
+from pifhands.depth.lifting import (BREAKS_BONE, FILLED, MEASURED, MISSING, NO_DEPTH, OCCLUDED, OFF_SURFACE, REJECTED,
+                                    STATUSES, PriorShape,
                                     ValidPixels, lift_keypoints, place_prior, window_depths)
 from pifhands.skeletons import get_model
 
@@ -86,7 +87,7 @@ def test_an_outlier_joint_is_rejected_and_an_occluded_one_flagged():
     x, y = np.round(kps[0, mid, :2]).astype(int)
     depth[y - 3:y + 4, x - 3:x + 4] = 250.0  # something in front of one joint
     res = lift_keypoints(kps, depth, INTR, km, LiftConfig())
-    assert res.status[0, tip] == REJECTED
+    assert res.status[0, tip] == BREAKS_BONE
     assert res.status[0, mid] == OCCLUDED
     others = np.setdiff1d(np.arange(km.n_keypoints), [tip, mid])
     assert (res.status[0, others] == MEASURED).all()
@@ -112,7 +113,7 @@ def test_every_keypoint_gets_a_status():
     # accepted keypoints have a finite 3D point; random 2D positions stretch bones, so many are rejected
     ok = has2d & np.isin(res.status, [MEASURED, FILLED])
     assert ok.any() and np.isfinite(res.points[ok]).all()
-    assert (res.status == REJECTED).any()
+    assert np.isin(res.status, [BREAKS_BONE, OFF_SURFACE, NO_DEPTH]).any() and not (res.status == REJECTED).any()
     assert np.isnan(res.points[~has2d]).all()
 
 

@@ -28,6 +28,9 @@ class LiftConfig:
       (in front of their neighbours: occluded) one at a time until none is broken; a connected
       group of joints whose bones (at least `min_scale_mm` of model length) add up to less than
       1 / (1 + tolerance) or more than 1 + tolerance times the model's is rejected as a whole.
+    - `surface_jump_mm`: a joint with no bone to another joint with a reading (its neighbours missing
+      in 2D or without depth) is judged by its own surface too: its reading is off the surface when
+      it lies more than this + 2 x the joint's offset behind the front of its window (0: off).
     - `surface_correction`: add the keypoint model's `surface_offset_mm` to the measured depth
       (the camera sees the skin, in front of the joint); off: the raw surface depth.
     - `min_confidence`: keypoints whose 2D confidence is at most this have no 2D position.
@@ -56,6 +59,7 @@ class LiftConfig:
     bone_tolerance: float = 0.5
     bone_margin_mm: float = 15.0
     min_scale_mm: float = 60.0
+    surface_jump_mm: float = 30.0
     surface_correction: bool = True
     min_confidence: float = 0.0
     prior_front_mm: float = 20.0
@@ -91,7 +95,7 @@ class LiftConfig:
         if self.fit_max_px < 1:
             raise ValueError(f"LiftConfig.fit_max_px must be >= 1, got {self.fit_max_px}")
         for name in ("fit_window", "fit_band", "fit_prior", "fit_min_pixels", "fit_noise_gate", "radius_cap",
-                     "min_scale_mm", "near_band_mm", "max_fill_px",
+                     "min_scale_mm", "surface_jump_mm", "near_band_mm", "max_fill_px",
                      "bone_tolerance", "bone_margin_mm", "prior_front_mm"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):

@@ -43,8 +43,13 @@ from pifhands.depth.config import LiftConfig
 from pifhands.depth.surface_fit import fit_spheres, radius_scales
 from pifhands.skeletons import KeypointModel
 
-STATUSES = ("missing", "measured", "filled", "rejected", "occluded")
-MISSING, MEASURED, FILLED, REJECTED, OCCLUDED = range(len(STATUSES))
+STATUSES = ("missing", "measured", "filled", "rejected", "occluded", "breaks_bone", "off_surface", "no_depth")
+MISSING, MEASURED, FILLED, REJECTED, OCCLUDED, BREAKS_BONE, OFF_SURFACE, NO_DEPTH = range(len(STATUSES))
+#: the statuses of joints whose own reading was kept
+ACCEPTED = (MEASURED, FILLED)
+#: the statuses of joints with a 2D position whose reading was not kept, each saying why (`rejected`: the
+#: one word files written before the reasons existed use for the last three)
+DROPPED = (OCCLUDED, BREAKS_BONE, OFF_SURFACE, NO_DEPTH, REJECTED)
 #: keypoints read per gather (memory: this x (2 max_window_px + 1)^2 values)
 _CHUNK = 2048
 
@@ -155,90 +160,191 @@ def _neighbour_mean(z: np.ndarray, known: np.ndarray, adjacency: np.ndarray) -> 
         return (zk @ adjacency) / count, count
 
 
+@dataclass(frozen=True)
+class SkeletonPaths:
+    """The keypoint model's skeleton as paths between every pair of joints: `length_mm` (K, K) the model
+    length along the bones from one joint to the other (inf: not connected, 0 on the diagonal); `inner`
+    (K, K, K) bool: the joints strictly inside that path; `bone` (K, K) bool: the pair is one bone."""
+
+    length_mm: np.ndarray
+    inner: np.ndarray
+    bone: np.ndarray
+
+
+_PATHS: dict[tuple, SkeletonPaths] = {}
+
+
+def skeleton_paths(model: KeypointModel) -> SkeletonPaths:
+    """`SkeletonPaths` of a model with bones and bone lengths (the shortest path where the bones form cycles)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    key = (model.n_keypoints, tuple(map(tuple, model.bones)), tuple(model.bone_length_mm))
+    if key in _PATHS:
+        return _PATHS[key]
+    k = model.n_keypoints
+    bones = np.asarray(model.bones, dtype=np.int64).reshape(-1, 2)
+    mm = np.maximum(np.asarray(model.bone_length_mm, dtype=np.float64), 1e-6)
+    graph = coo_matrix((mm, (bones[:, 0], bones[:, 1])), shape=(k, k)).tocsr()
+    length, pred = shortest_path(graph, directed=False, return_predecessors=True)
+    inner = np.zeros((k, k, k), bool)
+    for i in range(k):
+        for j in range(k):
+            m = pred[i, j]
+            while m >= 0 and m != i:
+                inner[i, j, m] = True
+                m = pred[i, m]
+    bone = np.zeros((k, k), bool)
+    bone[bones[:, 0], bones[:, 1]] = bone[bones[:, 1], bones[:, 0]] = True
+    _PATHS[key] = SkeletonPaths(length_mm=length, inner=inner, bone=bone)
+    return _PATHS[key]
+
+
+def chain_edges(present: np.ndarray, paths: SkeletonPaths) -> np.ndarray:
+    """(N, K, K) bool, symmetric: pairs of `present` joints whose path along the bones passes through no
+    other present joint (a bone, or a chain of bones through joints that are not there)."""
+    n, k = present.shape
+    p = present.astype(np.float64)
+    blocked = np.einsum("nm,ijm->nij", p, paths.inner.astype(np.float64)) > 0
+    off_diagonal = ~np.eye(k, dtype=bool) & np.isfinite(paths.length_mm)
+    return present[:, :, None] & present[:, None, :] & ~blocked & off_diagonal[None]
+
+
+def chain_limits(paths: SkeletonPaths, config: LiftConfig) -> np.ndarray:
+    """(K, K) the longest 3D distance two joints may lie apart: their path's model length x (1 + tolerance)
+    + margin (a chain of bones is at most as long as its bones together)."""
+    return paths.length_mm * (1.0 + config.bone_tolerance) + config.bone_margin_mm
+
+
 def check_skeleton(points: np.ndarray, accepted: np.ndarray, model: KeypointModel,
-                   config: LiftConfig) -> np.ndarray:
-    """(N, K) bool: joints whose reading breaks bones of the skeleton (see the module doc, step 5)."""
+                   config: LiftConfig, support: np.ndarray | None = None) -> np.ndarray:
+    """(N, K) bool: joints whose reading breaks bones of the skeleton (see the module doc, step 5).
+
+    The bones judged join the joints of `support` (default `accepted`: the joints with a reading) that
+    are next to each other along the skeleton: a bone, or a chain of bones through joints without a
+    reading (missing in 2D, no depth), whose 3D length may be at most the chain's model length x
+    (1 + tolerance) + margin. A joint missing is no evidence: its two neighbours are judged by the
+    chain between them."""
     n, k = accepted.shape
     out = np.zeros((n, k), bool)
     if not model.bone_length_mm or not model.bones:
         return out
-    a, b, limit = _bone_arrays(model, config)
-    adjacency = np.zeros((k, k))
-    adjacency[a, b] = adjacency[b, a] = 1.0
+    paths = skeleton_paths(model)
+    edges = chain_edges(accepted if support is None else support | accepted, paths)
+    edges &= accepted[:, :, None] & accepted[:, None, :]
+    limit = chain_limits(paths, config)
     ok = accepted.copy()
     rows = np.arange(n)
+    length = np.linalg.norm(points[:, :, None] - points[:, None, :], axis=3)
+    too_long = edges & (np.nan_to_num(length, nan=0.0) > limit[None])
+    z = np.nan_to_num(points[..., 2], nan=0.0)
     for _ in range(k):
-        both = ok[:, a] & ok[:, b]
-        length = np.linalg.norm(points[:, a] - points[:, b], axis=2)
-        broken = both & (length > limit[None])
+        live = ok[:, :, None] & ok[:, None, :]
+        broken = too_long & live
         if not broken.any():
             break
-        count = np.zeros((n, k))
-        np.add.at(count, (rows[:, None].repeat(len(a), 1), np.broadcast_to(a, broken.shape)), broken)
-        np.add.at(count, (rows[:, None].repeat(len(b), 1), np.broadcast_to(b, broken.shape)), broken)
-        ref, _ = _neighbour_mean(points[..., 2], ok, adjacency)
-        deviation = np.nan_to_num(np.abs(points[..., 2] - ref), nan=0.0)
+        count = broken.sum(axis=2).astype(np.float64)
+        adj = (edges & live).astype(np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ref = np.einsum("nij,nj->ni", adj, z) / adj.sum(axis=2)
+        deviation = np.nan_to_num(np.abs(z - ref), nan=0.0)
         # most broken bones first, then the largest depth deviation from the neighbours
         key = np.where(count > 0, count * 1e9 + deviation, -1.0)
         worst = key.argmax(axis=1)
-        hit = broken.any(axis=1)
+        hit = broken.any(axis=(1, 2))
         out[rows[hit], worst[hit]] = True
         ok[rows[hit], worst[hit]] = False
     return out
 
 
-def _bone_arrays(model: KeypointModel, config: LiftConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def loose_behind_surface(depth_mm: np.ndarray, xy: np.ndarray, half: np.ndarray, surface: np.ndarray,
+                         accepted: np.ndarray, kind: np.ndarray, model: KeypointModel,
+                         config: LiftConfig) -> np.ndarray:
+    """(N, K) bool: accepted joints without a bone to another joint with a reading whose window reads
+    behind a nearer surface it also holds (its median more than `surface_jump_mm` + 2 x the joint's offset
+    behind the window's front, `near` statistic): the background seen past a finger or a flying pixel,
+    which only a bone could otherwise catch (a chain through missing joints allows far more)."""
+    n, k = accepted.shape
+    if config.surface_jump_mm <= 0 or not model.bones:
+        return np.zeros((n, k), bool)
     bones = np.asarray(model.bones, dtype=np.int64).reshape(-1, 2)
-    limit = np.asarray(model.bone_length_mm) * (1.0 + config.bone_tolerance) + config.bone_margin_mm
-    return bones[:, 0], bones[:, 1], limit
+    adjacency = np.zeros((k, k), bool)
+    adjacency[bones[:, 0], bones[:, 1]] = adjacency[bones[:, 1], bones[:, 0]] = True
+    bound = (accepted.astype(np.int64) @ adjacency.astype(np.int64)) > 0
+    todo = accepted & ~bound & (kind == MEASURED)
+    out = np.zeros((n, k), bool)
+    if not todo.any():
+        return out
+    offset = np.asarray(model.surface_offset_mm, dtype=np.float64) if model.surface_offset_mm else np.zeros(k)
+    front = window_depths(depth_mm, xy[todo], np.maximum(half[todo], 1), "near", config.near_band_mm)
+    gap = config.surface_jump_mm + 2.0 * np.broadcast_to(offset, (n, k))[todo]
+    out[todo] = np.nan_to_num(surface[todo] - front, nan=0.0) > gap
+    return out
 
 
-def reject_detached(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, model: KeypointModel,
-                    intr: Intrinsics, config: LiftConfig) -> np.ndarray:
-    """(N, K) bool: accepted joints cut off from their skeleton's main part whose depth breaks a bone to it.
+def judge_islands(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, model: KeypointModel,
+                  intr: Intrinsics, config: LiftConfig,
+                  support: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(N, K) bool twice: accepted joints whose island of accepted joints has an implausible size (read on
+    another surface: an occluder, the background), and those of islands cut off from their skeleton's main
+    part whose depth breaks a bone (or chain) to it.
 
-    Rejections can leave islands of accepted joints (a fingertip pair lying on an occluder, say)
-    that agree among themselves. An island whose bones (`min_scale_mm` of model length or more)
-    add up to less than 1 / (1 + tolerance) or more than (1 + tolerance) times the model's is
-    rejected whole: read at an occluder's depth a hand comes out too small, at the background's
-    too large (and when nothing left is large enough to show its size, the rest goes with it).
-    Per instance, the largest remaining island is the anchor; each other
-    island (largest first) joins it when every bone from it to a joint whose depth the anchor
-    implies (spread along the bones) is unbroken, else all its joints are rejected.
+    Islands are the groups of accepted joints joined by bones or by chains of bones through joints
+    without a reading (`support`: the joints with a reading, default `accepted`; a joint whose reading was
+    rejected separates its two sides). An island whose lifted bones (both ends in it, `min_scale_mm` of
+    model length or more) add up to less than 1 / (1 + tolerance) or more than (1 + tolerance) times the
+    model's is rejected whole: read at an occluder's depth a hand comes out too small, at the
+    background's too large (and when nothing left is large enough to show its size, the rest goes with
+    it). An island too small to show its size is never rejected for that alone. Per instance, the largest
+    remaining island is the anchor; each other island (largest first) joins it when every bone from it to
+    a joint whose depth the anchor implies (spread along the bones) is unbroken and no pair of its joints
+    and the anchor's lies farther apart than their chain allows, else all its joints are rejected.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     n, k = accepted.shape
-    out = np.zeros((n, k), bool)
+    wrong = np.zeros((n, k), bool)
+    detached = np.zeros((n, k), bool)
     if not model.bone_length_mm or not model.bones:
-        return out
+        return wrong, detached
     a, b, limit = _bone_arrays(model, config)
+    paths = skeleton_paths(model)
+    support = accepted if support is None else support
+    edges = chain_edges(support, paths) & accepted[:, :, None] & accepted[:, None, :]
+    chain_limit = chain_limits(paths, config)
+    bone_mm = np.asarray(model.bone_length_mm, dtype=np.float64)
     for i in np.flatnonzero(accepted.any(axis=1)):
         ok = accepted[i]
+        # an island's size: its lifted bones against the model's, over the groups joined by bones (a
+        # chain through missing joints may be bent, so it shows no size); read at an occluder's (or the
+        # background's) depth, a whole hand comes out too small (too large)
         inner = ok[a] & ok[b]
         graph = coo_matrix((np.ones(int(inner.sum())), (a[inner], b[inner])), shape=(k, k))
         _, labels = connected_components(graph, directed=False)
-        islands = [np.flatnonzero(ok & (labels == c)) for c in np.unique(labels[ok])]
-        # an island's size: its lifted bones against the model's; read at an occluder's (or the
-        # background's) depth, a whole hand comes out too small (too large)
         length = np.linalg.norm(points[i, a] - points[i, b], axis=1)
         plausible, judged, wrong_size = [], False, False
-        for island in islands:
-            inside = np.isin(a, island) & np.isin(b, island)
-            model_mm = float(np.sum(np.asarray(model.bone_length_mm)[inside]))
+        for c in np.unique(labels[ok]):
+            group = np.flatnonzero(ok & (labels == c))
+            inside = np.isin(a, group) & np.isin(b, group)
+            model_mm = float(np.sum(bone_mm[inside]))
             ratio = float(length[inside].sum()) / model_mm if model_mm > 0 else 1.0
             if model_mm >= config.min_scale_mm and not (
                     1.0 / (1.0 + config.bone_tolerance) <= ratio <= 1.0 + config.bone_tolerance):
-                out[i, island] = True
+                wrong[i, group] = True
                 wrong_size = True
             else:
-                plausible.append(island)
+                plausible.append(group)
                 judged |= model_mm >= config.min_scale_mm
-        if wrong_size and not judged:  # what is left is too small to show its size: no anchor to trust
-            for island in plausible:
-                out[i, island] = True
+        rest = np.concatenate(plausible) if plausible else np.zeros(0, np.int64)
+        if wrong_size and not judged and wrong[i].sum() >= len(rest):
+            # most of the hand was read on another surface and what is left is too small to show its
+            # size: no anchor to trust (a few joints next to a wrong-sized part are no evidence of that)
+            wrong[i, rest] = True
             continue
+        keep = ok & ~wrong[i]
+        _, labels = connected_components(edges[i] & keep[:, None] & keep[None], directed=False)
+        plausible = [np.flatnonzero(keep & (labels == c)) for c in np.unique(labels[keep])]
         islands = plausible
         if len(islands) < 2:
             continue
@@ -249,22 +355,36 @@ def reject_detached(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, mo
             member = np.zeros(k, bool)
             member[island] = True
             z, known = infer_from_neighbours(np.where(anchor, points[i, :, 2], np.nan)[None], anchor[None],
-                                             ~anchor[None] & ~member[None] & np.isfinite(xy[i, :, 0])[None], model)
-            z, known = z[0], known[0]
+                                             ~anchor[None] & ~member[None], model)
+            known = known[0] & np.isfinite(xy[i, :, 0])
+            z = z[0]
             guess = np.full((k, 3), np.nan)
             guess[known] = back_project(xy[i, known], z[known], intr)
             guess[anchor] = points[i, anchor]
             cross = (member[a] & known[b] & ~member[b]) | (member[b] & known[a] & ~member[a])
-            if not cross.any():
-                continue
             ends_in = np.where(member[a[cross]], a[cross], b[cross])
             ends_out = np.where(member[a[cross]], b[cross], a[cross])
-            length = np.linalg.norm(points[i, ends_in] - guess[ends_out], axis=1)
-            if (length > limit[cross]).any():
-                out[i, island] = True
+            bones_broken = (np.linalg.norm(points[i, ends_in] - guess[ends_out], axis=1) > limit[cross]).any()
+            gap = np.linalg.norm(points[i, member][:, None] - points[i, anchor][None], axis=2)
+            chains_broken = (gap > chain_limit[np.ix_(member, anchor)]).any()
+            if bones_broken or chains_broken:
+                detached[i, island] = True
             else:
                 anchor |= member
-    return out
+    return wrong, detached
+
+
+def _bone_arrays(model: KeypointModel, config: LiftConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    bones = np.asarray(model.bones, dtype=np.int64).reshape(-1, 2)
+    limit = np.asarray(model.bone_length_mm) * (1.0 + config.bone_tolerance) + config.bone_margin_mm
+    return bones[:, 0], bones[:, 1], limit
+
+
+def reject_detached(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, model: KeypointModel,
+                    intr: Intrinsics, config: LiftConfig, support: np.ndarray | None = None) -> np.ndarray:
+    """(N, K) bool: the accepted joints `judge_islands` rejects, for either reason."""
+    wrong, detached = judge_islands(points, xy, accepted, model, intr, config, support)
+    return wrong | detached
 
 
 def infer_from_neighbours(z: np.ndarray, known: np.ndarray, want: np.ndarray,
@@ -374,7 +494,12 @@ def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics
     if reading.any():
         points[reading] = back_project(xy[reading], z[reading], intr)
     broken = check_skeleton(points, reading, model, config)
-    broken |= reject_detached(points, xy, reading & ~broken, model, intr, config)
+    behind = loose_behind_surface(depth_mm, xy, half, surface, reading & ~broken, kind, model, config)
+    broken |= behind
+    xy_given = np.where(has2d[..., None], xy, np.nan)  # a joint missing in 2D has no position to guess at
+    wrong_size, detached = judge_islands(points, xy_given, reading & ~broken, model, intr, config, support=reading)
+    off_surface = (wrong_size & ~broken) | behind
+    broken |= wrong_size | detached
     # covered joints stay in the checks above: taking their (occluder's) readings out of them left the
     # depth-visible accepted hand joints at 8.2 mm instead of 3.9 on the benchmark (docs/3d.md)
     covered = np.zeros((n, k), bool) if hidden is None else has2d & np.asarray(hidden, bool).reshape(n, k)
@@ -385,13 +510,18 @@ def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics
         behind_cover = accepted & np.isfinite(placed) & (z < placed - config.prior_front_mm)
         covered |= behind_cover
         accepted &= ~behind_cover
-    z_inf, known = infer_from_neighbours(np.where(accepted, z, np.nan), accepted, has2d & ~accepted, model)
+    # the depths of the joints without an accepted reading spread along the bones, through the joints
+    # missing in 2D too (they carry no position of their own, only the chain)
+    z_inf, known = infer_from_neighbours(np.where(accepted, z, np.nan), accepted, ~accepted, model)
+    known &= has2d
     if placed is not None and config.prior_fill:
         use = has2d & ~accepted & np.isfinite(placed)
         z_inf, known = np.where(use, placed, z_inf), known | use
     status = np.where(accepted, kind, MISSING)
     unread = has2d & ~accepted
-    status = np.where(unread, REJECTED, status)
+    status = np.where(unread & broken, BREAKS_BONE, status)
+    status = np.where(unread & off_surface, OFF_SURFACE, status)
+    status = np.where(has2d & ~reading, NO_DEPTH, status)
     # a reading in front of where the skeleton (or the prior) puts the joint: something covers it
     in_front = (broken & np.isfinite(z_inf) & (z < z_inf)) | covered
     status = np.where(in_front, OCCLUDED, status)
