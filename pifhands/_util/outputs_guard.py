@@ -20,11 +20,12 @@
 """
 from __future__ import annotations
 
+import fnmatch
 import json
 import os
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable, Iterator, Union
+from typing import Iterable, Iterator, Sequence, Union
 
 from pifhands.errors import UserError
 
@@ -150,6 +151,13 @@ def _folder_lock(folder: Path) -> Iterator[None]:
         os.close(fd)
 
 
+def record_written(folder: str | Path, paths: Iterable[str | Path]) -> list[Path]:
+    """Record files a command has just written in `folder` (`record_outputs`); their paths, for a loop."""
+    paths = [Path(p) for p in paths]
+    record_outputs(folder, [p.name for p in paths])
+    return paths
+
+
 def _refuse_foreign(what: str, force_flag: str | None) -> None:
     how = f"pass {force_flag} to replace it, " if force_flag else ""
     raise UserError(f"{what} not written by pifhands (no {MANIFEST} names it) and is never replaced; {how}"
@@ -179,7 +187,14 @@ def claim_outputs(outputs: Iterable[Named], inputs: Iterable[Named] = (), inside
     return [p for _, p in outs]
 
 
-def _files_below(folder: Path) -> list[str]:
+def _files_below(folder: Path, patterns: Sequence[str] | None = None) -> list[str]:
+    """The files below `folder` (relative names), or with `patterns` its own files whose names match one."""
+    if patterns is not None:
+        try:
+            return sorted(e.name for e in os.scandir(folder) if not e.is_dir() and e.name != MANIFEST
+                          and any(fnmatch.fnmatchcase(e.name, pat) for pat in patterns))
+        except OSError:
+            return []
     found = []
     for root, dirs, files in os.walk(folder):
         dirs.sort()
@@ -191,16 +206,17 @@ def _files_below(folder: Path) -> list[str]:
 
 
 def check_folder(folder: str | Path, label: str, inputs: Iterable[Named] = (), force: bool = False,
-                 force_flag: str | None = None) -> Path:
-    """Check an output folder whose files a command names as it goes (`synth --out`): not an input, not a
-    file, and holding no file pifhands did not write (unless `force`); a UserError otherwise, before any work."""
+                 force_flag: str | None = None, patterns: Sequence[str] | None = None) -> Path:
+    """Check an output folder whose files a command names as it goes (`synth --out`; `eval --plots` with
+    `patterns` ["*.png"]: the kinds of file it writes there): not an input, not a file, and holding no file
+    (matching `patterns`, when given) pifhands did not write, unless `force`; a UserError otherwise."""
     folder = Path(folder)
     check_outputs([(label, folder)], inputs)
     if folder.exists() and not folder.is_dir():
         raise UserError(f"{label} {folder} is a file; name a folder")
     if folder.is_dir() and not force:
         lists = _Manifests()
-        for rel in _files_below(folder):
+        for rel in _files_below(folder, patterns):
             if not lists.written_by_pifhands(folder / rel):
                 _refuse_foreign(f"{label} {folder} holds {rel}, a file", force_flag)
     return folder
@@ -208,15 +224,15 @@ def check_folder(folder: str | Path, label: str, inputs: Iterable[Named] = (), f
 
 @contextmanager
 def claim_folder(folder: str | Path, label: str, inputs: Iterable[Named] = (), force: bool = False,
-                 force_flag: str | None = None) -> Iterator[Path]:
+                 force_flag: str | None = None, patterns: Sequence[str] | None = None) -> Iterator[Path]:
     """`check_folder`, then the block writes; afterwards (also when it fails) every file below the folder
     is recorded as pifhands's, so that the next run may replace them."""
-    folder = check_folder(folder, label, inputs, force, force_flag)
+    folder = check_folder(folder, label, inputs, force, force_flag, patterns)
     try:
         yield folder
     finally:
         if folder.is_dir():
             try:
-                record_outputs(folder, _files_below(folder))
+                record_outputs(folder, _files_below(folder, patterns))
             except UserError:
                 pass  # a full disk: the outputs' own error is the one to report

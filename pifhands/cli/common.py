@@ -360,3 +360,23 @@ def print_table(rows: list[tuple[str, Any]], title: str = "") -> None:
         if isinstance(value, float):
             value = f"{value:.4f}"
         print(f"  {key:<{width}}  {value}")
+
+
+#: the arguments that name files or folders a command reads (outputs must not be any of them: `_util.outputs_guard`)
+INPUT_ARGUMENTS = ("checkpoint", "predictions", "annotations", "data_root", "onnx", "depth", "intrinsics", "lifter",
+                   "recipe", "init", "log", "frames")
+
+
+def command_inputs(args: argparse.Namespace, *extra: str) -> list[tuple[str, str]]:
+    """(flag, path) of every input argument the command was given (`INPUT_ARGUMENTS` and `extra`), a keypoint
+    model file (`--model x.json`) included."""
+    found = []
+    for dest in (*INPUT_ARGUMENTS, *extra):
+        values = getattr(args, dest, None)
+        for value in values if isinstance(values, (list, tuple)) else [values]:
+            if isinstance(value, (str, Path)) and str(value):
+                found.append((f"--{dest.replace('_', '-')}", str(value)))
+    model = getattr(args, "model", None)
+    if isinstance(model, str) and model.endswith(".json"):
+        found.append(("--model", model))
+    return found

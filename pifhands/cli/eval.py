@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from pifhands._util.outputs_guard import check_folder, claim_outputs, record_written
 from pifhands.errors import UserError
 from pifhands.evaluation.oracle import DEFAULT_NOISE
 from pifhands.evaluation.report import eval_stats, official_summary
 from pifhands.fields.meta import FieldConfig
-from pifhands.cli.common import (add_data_root_argument, add_decoder_arguments, add_hand_zoom_argument,
+from pifhands.cli.common import (add_data_root_argument, add_decoder_arguments, add_hand_zoom_argument, command_inputs,
                                  add_progress_argument, checkpoint_meta, data_root_folder, data_root_records,
                                  decoder_config_from_args, device_name, hand_zoom_setting, labelled_samples,
                                  nonnegative_float, positive_int, synthetic_world, uses_data_root,
@@ -196,6 +197,7 @@ def run(args: argparse.Namespace) -> int:
     modes = [m for m in ("oracle", "checkpoint", "predictions") if getattr(args, m)]
     if len(modes) != 1:
         raise UserError("say what to evaluate, one of: --oracle, --checkpoint C, --predictions FILE_OR_DIR")
+    claim_eval_outputs(args)
     if args.checkpoint:
         return run_checkpoint(args)
     model = get_model(args.model).name if not args.model.endswith(".json") else args.model
@@ -334,6 +336,16 @@ def run_official_results(args: argparse.Namespace, annotations: str) -> int:
     return 0
 
 
+def claim_eval_outputs(args: argparse.Namespace) -> None:
+    """--output and --plots checked by the outputs rule (`_util.outputs_guard`) before anything is evaluated:
+    neither an input nor a file pifhands did not write; not inside a predictions folder (read back as one)."""
+    inputs = command_inputs(args)
+    folder = args.predictions if args.predictions and Path(args.predictions).is_dir() else None
+    claim_outputs([("--output", args.output)], inputs, inside=[("--predictions", folder)])
+    if getattr(args, "plots", None):
+        check_folder(args.plots, "--plots", inputs, patterns=["*.png"])
+
+
 def _write(args: argparse.Namespace, stats: dict) -> None:
     """The statistics as JSON to --output, when given."""
     if args.output:
@@ -357,6 +369,6 @@ def report_metrics(args: argparse.Namespace, samples, predictions, model, timing
     else:
         print(format_protocol(protocol))
     if getattr(args, "plots", None):
-        for path in save_plots(metrics, args.plots):
+        for path in record_written(args.plots, save_plots(metrics, args.plots)):
             print(f"wrote {path}")
     return metrics

@@ -12,6 +12,8 @@ import numpy as np
 from pifhands.cli.common import (PairSource, add_checkpoint_arguments, add_data_arguments, add_progress_argument,
                                  checkpoint_meta, fraction, nonnegative_float, pair_source, positive_float,
                                  set_threads)
+from pifhands._util.outputs_guard import check_folder, check_outputs, record_written
+from pifhands.cli.common import command_inputs
 from pifhands.errors import RunFailure, UserError
 
 LOG = logging.getLogger(__name__)
@@ -242,6 +244,22 @@ def _write_config(args: argparse.Namespace, model_name: str, result: dict[str, A
     print(f"wrote decoder.{args.dataset} = {settings} to {target}")
 
 
+def _claim_grid_outputs(args: argparse.Namespace, model_name: str) -> Path:
+    """The output folder and, with --write-config, the recipe checked before the grid runs (`_util.outputs_guard`:
+    no input, no file pifhands did not write; the recipe must be one, `recipe_writer.check_recipe_file`)."""
+    from pifhands.training.recipe import recipe_file
+    from pifhands.training.recipe_writer import check_recipe_file
+
+    out = Path(args.out or f"grid-{model_name}-{args.dataset}")
+    inputs = command_inputs(args)
+    check_folder(out, "--out", inputs, patterns=["grid.csv", "grid.json", "grid_*.png"])
+    if args.write_config:  # the recipe is edited in place: it may be an input of its own, no other
+        target = Path(args.recipe_file) if args.recipe_file else recipe_file(model_name)
+        check_outputs([("--recipe-file", target)], inputs)
+        check_recipe_file(target)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     from pifhands.evaluation.grid import TIE_TOLERANCE, write_outputs
 
@@ -249,6 +267,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("give either --checkpoint CHECKPOINT or --oracle [NOISE]")
     set_threads(args)
     model_name, base = _model_and_base(args)
+    out = _claim_grid_outputs(args, model_name)
     spec = _grid_spec(args, base)
     pairs = pair_source(args, model_name)
     tolerance = TIE_TOLERANCE if args.tie_tolerance is None else float(args.tie_tolerance)
@@ -264,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
     if predictor is not None and predictor.hand_zoom is not None:
         print("the checkpoint's hand zoom network was not applied: the grid scores the scene network's decoding "
               "(pifhands eval scores the whole pipeline)")
-    for path in write_outputs(result, args.out or f"grid-{model_name}-{args.dataset}"):
+    for path in record_written(out, write_outputs(result, out)):
         print(f"wrote {path}")
     if args.write_config:
         _write_config(args, model_name, result)

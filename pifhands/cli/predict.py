@@ -12,8 +12,8 @@ from pifhands.errors import UserError
 from pifhands.inference.inputs import OVERLAY_SUFFIX, collect_inputs, expand_paths  # noqa: F401  (the command's inputs)
 from pifhands.inference.outputs import (WriteStopped as _WriteStopped, image_record, output_folders, output_names,
                                         write_outputs)
-from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, positive_float, positive_int,
-                                 predictor_from_args, print_table)
+from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, command_inputs, positive_float,
+                                 positive_int, predictor_from_args, print_table)
 from pifhands.cli.predict_video import add_video_arguments, is_video_request, refuse_video_flags, run_video
 
 LOG = logging.getLogger(__name__)
@@ -104,13 +104,6 @@ def _learned_lifting(args: argparse.Namespace, depth_lift):
     bundle = load_lifter(args.lifter)
     net = bundle.network()
     return lambda record: lift_record(record, bundle, args.lifter_side, args.hand_length_mm, net)
-
-
-def command_inputs(args: argparse.Namespace) -> list[tuple[str, str]]:
-    """The files a predict run reads besides its images (no output may be one of them)."""
-    flags = (("checkpoint", "--checkpoint"), ("onnx", "--onnx"), ("depth", "--depth"),
-             ("intrinsics", "--intrinsics"), ("lifter", "--lifter"))
-    return [(flag, getattr(args, dest)) for dest, flag in flags if getattr(args, dest, None)]
 
 
 def _plural(n: int, word: str) -> str:

@@ -5,7 +5,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from pifhands.cli.common import positive_int, print_table
+from pifhands._util.outputs_guard import claim_outputs
+from pifhands.cli.common import command_inputs, positive_int, print_table
 from pifhands.errors import UserError
 
 
@@ -86,6 +87,8 @@ def run_video(args: argparse.Namespace) -> int:
             raise UserError(f"-o/--json-output {json_dir} is a file, not a folder")
         json_dir.mkdir(parents=True, exist_ok=True)
         jsonl = json_dir / f"{name}.jsonl"
+    claim_outputs([("--jsonl" if args.jsonl else "-o", jsonl), ("--video-output", args.video_output)],
+                  inputs=[*(("video", p) for p in args.paths), *command_inputs(args)])
     predictor = predictor_from_args(args, str(device), 1)
     sink = None
     first = None

@@ -8,24 +8,36 @@ from typing import Any
 
 from pifhands.synthetic.config import DEFAULT_UNANNOTATED_SHARE, LAYOUTS, PRESETS
 from pifhands.cli.common import add_progress_argument
+from pifhands._util.outputs_guard import claim_folder
 from pifhands.errors import UserError
 
 HELP = "write synthetic multi-person images with hand and body ground truth"
 DESCRIPTION = ("Render synthetic scenes (articulated people, two hands each) and write images/%06d.jpg, "
                "annotations/{hand,hand-body-nzl,body-mpii}.json (COCO style) and scene_info.json, or (--layout) "
                "the same scenes in the on-disk layout of MPII+NZL, MPII or Panoptic. Same arguments give "
-               "byte-identical files, whatever the number of workers.")
+               "byte-identical files, whatever the number of workers. --video CLIP.mp4 writes a moving scene as a "
+               "video with its ground truth per frame; --ring-size DIR writes RGB-D frames of a hand of known "
+               "ring-finger width (a capture for pifhands ring-size).")
+#: frames of a --video clip and of a --ring-size capture when --frames is not given
+DEFAULT_FRAMES = {"video": 60, "ring_size": 10}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the `synth` subcommand."""
     p = sub.add_parser("synth", help=HELP, description=DESCRIPTION)
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--out", type=Path, help="output folder of a set of images")
+    what.add_argument("--video", type=Path, metavar="CLIP",
+                      help="write a moving scene as this video (.mp4 or .avi) and its ground truth per frame as "
+                           "CLIP's stem + .<model>.jsonl for hand, hand-body-nzl and body-mpii beside it")
+    what.add_argument("--ring-size", type=Path, metavar="DIR",
+                      help="write RGB-D frames of one hand of known ring-finger width to DIR: images/, depth/ "
+                           "(16-bit mm), intrinsics.json, the ground truth as predictions.json, truth.json")
     p.add_argument("--images", type=int, default=100, help="number of images (default 100)")
     p.add_argument("--seed", type=int, default=None,
                    help="base seed; image i uses (seed, i) (default: the preset's seed of --split)")
-    p.add_argument("--preset", default="default", choices=sorted(PRESETS),
-                   help="scene preset (default 'default'; 'bench' is frozen for benchmarks)")
+    p.add_argument("--preset", default="bench", choices=sorted(PRESETS),
+                   help="scene preset (default 'bench', the world eval, grid and train use; frozen for benchmarks)")
     p.add_argument("--split", default="val", choices=("val", "train"), help="which seed the default is (default val)")
     p.add_argument("--draw", type=int, default=0, metavar="K",
                    help="also write overlays/%%06d.png with skeletons drawn for the first K images")
@@ -34,8 +46,25 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "1: render in this process)")
     _add_layout_arguments(p)
     _add_depth_arguments(p)
+    _add_frames_arguments(p)
     add_progress_argument(p)
     p.set_defaults(func=run)
+
+
+def _add_frames_arguments(p: argparse.ArgumentParser) -> None:
+    """--video and --ring-size: how many frames, and what they show."""
+    from pifhands.ringsize.synth import RingHandConfig
+
+    r = RingHandConfig()
+    p.add_argument("--frames", type=int, default=None, metavar="N",
+                   help=f"--video, --ring-size: number of frames (default {DEFAULT_FRAMES['video']} for a clip, "
+                        f"{DEFAULT_FRAMES['ring_size']} for a ring-size capture)")
+    p.add_argument("--fps", type=float, default=15.0, help="--video: frames per second (default 15)")
+    p.add_argument("--ring-width", type=float, default=r.ring_width_mm, metavar="MM",
+                   help=f"--ring-size: the ring finger's true width (default {r.ring_width_mm})")
+    p.add_argument("--ring-noise", type=float, default=r.noise_mm_at_50cm, metavar="MM",
+                   help=f"--ring-size: depth noise standard deviation at 50 cm (default {r.noise_mm_at_50cm})")
+    p.add_argument("--hand", choices=("right", "left"), default="right", help="--ring-size: which hand (default right)")
 
 
 def _add_layout_arguments(p: argparse.ArgumentParser) -> None:
@@ -139,11 +168,86 @@ def _print_summary(info: dict[str, Any], out: Path, layout: str, share: float, e
               f"{d['noise_mm_at_1m']} mm at 1 m), camera {out / 'intrinsics.json'}, 3D ground truth in the annotations")
 
 
+def _frames(args: argparse.Namespace, kind: str) -> int:
+    n = DEFAULT_FRAMES[kind] if args.frames is None else args.frames
+    if n < 1:
+        raise UserError(f"--frames must be >= 1, got {n}")
+    return n
+
+
+def run_video(args: argparse.Namespace) -> int:
+    """--video: a moving scene as a video file and its ground truth per frame (`synthetic.clip_writer`)."""
+    from pifhands.synthetic.clip_writer import write_clip
+
+    t0 = time.perf_counter()
+    try:
+        info = write_clip(args.video, _frames(args, "video"), preset=args.preset, split=args.split, seed=args.seed,
+                          fps=args.fps, progress=not getattr(args, "no_progress", False))
+    except OSError as exc:
+        raise UserError(f"cannot write {args.video}: {exc}") from None
+    print(f"wrote {info['frames']} frames ({info['width']} x {info['height']}, {info['fps']:g} fps) to {info['video']} "
+          f"(preset {info['preset']}, seed {info['seed']}, {info['people']} people) in "
+          f"{time.perf_counter() - t0:.1f} s")
+    for model, path in info["ground_truth"].items():
+        print(f"ground truth {model}: {path} ({info['instances'][model]} instances)")
+    if info["crossing"] is not None:
+        (a, sa), (b, sb) = info["crossing"]
+        sides = ("left", "right")
+        print(f"crossing hands: person {a}'s {sides[sa]} and person {b}'s {sides[sb]} swap places over the clip")
+    return 0
+
+
+def run_ring_size(args: argparse.Namespace) -> int:
+    """--ring-size: RGB-D frames of a synthetic hand of known ring-finger width (`ringsize.synth`)."""
+    from pifhands._util.atomic import write_json_atomic
+    from pifhands.ringsize.sizes import sizes_for
+    from pifhands.ringsize.synth import RingHandConfig, render_frames, write_frames
+
+    n = _frames(args, "ring_size")
+    try:
+        config = RingHandConfig(ring_width_mm=args.ring_width, noise_mm_at_50cm=args.ring_noise,
+                                left=args.hand == "left")
+        if not config.ring_width_mm > 0 or config.noise_mm_at_50cm < 0:
+            raise ValueError("--ring-width must be > 0 and --ring-noise >= 0")
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    seed = 0 if args.seed is None else args.seed
+    t0 = time.perf_counter()
+    frames = render_frames(config, n, seed)
+    out = args.ring_size
+    try:
+        paths = write_frames(out, frames)
+        truth = {"ring_width_mm": config.ring_width_mm, "sizes": sizes_for(config.ring_width_mm),
+                 "hand": args.hand, "hand_length_mm": frames[0].hand_length_mm, "frames": n, "seed": seed,
+                 "config": config.to_dict()}
+        paths["truth"] = write_json_atomic(out / "truth.json", truth)
+    except OSError as exc:
+        raise UserError(f"cannot write to {out}: {exc}") from None
+    print(f"wrote {n} RGB-D frames of a {args.hand} hand (ring finger {config.ring_width_mm:g} mm, depth noise "
+          f"{config.noise_mm_at_50cm:g} mm at 50 cm, seed {seed}) to {out} in {time.perf_counter() - t0:.1f} s")
+    for key in ("images", "depth", "intrinsics", "predictions", "truth"):
+        print(f"  {key}: {paths[key]}")
+    print(f"measure it: pifhands ring-size {paths['images']} --depth {paths['depth']} --intrinsics "
+          f"{paths['intrinsics']} --predictions {paths['predictions']} --hand {args.hand}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    """Write the data set and print a summary."""
+    """Write the data set (or the clip, or the ring-size capture) and print a summary."""
+    if getattr(args, "video", None) is not None or getattr(args, "ring_size", None) is not None:
+        flag = "--video" if getattr(args, "video", None) is not None else "--ring-size"
+        given = [f for f, on in (("--layout", getattr(args, "layout", "coco") != "coco"),
+                                 ("--depth", getattr(args, "depth", False)), ("--draw", bool(args.draw))) if on]
+        if given:
+            raise UserError(f"{flag} does not take {', '.join(given)} (those shape a set of images: --out)")
+    if getattr(args, "video", None) is not None:
+        return run_video(args)
+    if getattr(args, "ring_size", None) is not None:
+        return run_ring_size(args)
     layout = getattr(args, "layout", "coco")
     share = _checked_share(args, layout)
     t0 = time.perf_counter()
-    info = _write(args, layout, share)
+    with claim_folder(args.out, "--out"):  # never over files pifhands did not write (`_util.outputs_guard`)
+        info = _write(args, layout, share)
     _print_summary(info, args.out, layout, share, time.perf_counter() - t0)
     return 0

@@ -104,3 +104,28 @@ def write_recipe_decoder(path: str | Path, dataset: str, settings: Mapping[str, 
     text = path.read_text() if path.is_file() else "{}\n"
     write_text_atomic(path, set_recipe_decoder(text, dataset, settings))
     return path
+
+
+def check_recipe_file(path: str | Path, flag: str = "--recipe-file") -> Path:
+    """A UserError unless `path` is a recipe that may be edited (or does not exist yet): a JSON object with
+    `model` or `train` and no key a recipe does not have (`_comment`-style keys aside), so that no other
+    JSON file (a COCO annotation file, predictions, statistics) gains a `decoder` section."""
+    from pifhands.errors import UserError
+    from pifhands.training.recipe import default_config
+
+    path = Path(path)
+    if not path.exists():
+        return path
+    if not path.is_file():
+        raise UserError(f"{flag} {path} is not a file; name a recipe (configs/<model>.json)")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise UserError(f"{flag} {path} is not a readable JSON recipe ({exc})") from None
+    known = set(default_config())
+    foreign = sorted(k for k in data if not str(k).startswith("_") and k not in known) if isinstance(data, dict) else []
+    if not isinstance(data, dict) or foreign or not ({"model", "train"} & set(data)):
+        what = (f"it has keys a recipe does not have ({', '.join(map(str, foreign[:5]))})" if foreign
+                else "it is not a JSON object with `model` or `train`")
+        raise UserError(f"{flag} {path} is not a recipe: {what}; name a recipe (configs/<model>.json)")
+    return path
