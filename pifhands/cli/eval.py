@@ -286,9 +286,8 @@ def run_predictions(args: argparse.Namespace, model: str) -> int:
     samples, unmatched = _matched_samples(args, samples, predictions)
     summary = evaluate_oks(samples, predictions, model)
     print(f"{args.predictions} against {args.dataset} ({len(samples)} images)")
-    context = _predictions_context(args, model, len(samples), len(predictions))
-    context["images_without_predictions"] = unmatched
-    stats = eval_stats(summary, report_metrics(args, samples, predictions, model), **context)
+    stats = eval_stats(summary, report_metrics(args, samples, predictions, model),
+                       **_predictions_context(args, model, len(samples), len(predictions), unmatched))
     add_3d_scores(args, stats, samples, predictions, model)
     _write(args, stats)
     return 0
@@ -315,10 +314,12 @@ def _matched_samples(args: argparse.Namespace, samples: list, predictions: dict)
 
 
 def _predictions_context(args: argparse.Namespace, model: str | None, images: int | None,
-                         with_predictions: int | None) -> dict:
-    """What saved predictions were scored against (the same keys on both roads of `eval --predictions`)."""
+                         with_predictions: int | None, without_predictions: int | None = None) -> dict:
+    """What saved predictions were scored against (the same keys on both roads of `eval --predictions`;
+    `images_without_predictions`: the ground-truth images no prediction record names)."""
     return {"predictions": str(args.predictions), "annotations": _annotation_file(args), "model": model,
-            "dataset": args.dataset, "images": images, "images_with_predictions": with_predictions}
+            "dataset": args.dataset, "images": images, "images_with_predictions": with_predictions,
+            "images_without_predictions": without_predictions}
 
 
 def run_official_results(args: argparse.Namespace, annotations: str) -> int:
