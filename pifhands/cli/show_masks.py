@@ -62,7 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="keypoint model (repeatable; default both)")
     p.add_argument("--split", default="train", choices=("train", "val"), help="which split to read (default train)")
     p.add_argument("--images", type=int, default=2, help="samples drawn per source (default 2)")
-    p.add_argument("--preset", default="default", help="--synthetic: scene preset (default 'default')")
+    p.add_argument("--preset", default="bench", help="--synthetic: scene preset (default 'bench', as every command)")
     p.add_argument("--synthetic-images", type=int, default=8, help="--synthetic: images written per layout")
     p.add_argument("--hold-out", action="store_true",
                    help="treat the annotated MPII+NZL people as unannotated (stand-ins from their own wrists, "
