@@ -171,8 +171,9 @@ def claim_outputs(outputs: Iterable[Named], inputs: Iterable[Named] = (), inside
     Refused (a UserError): an output that is an input (`check_outputs`), one that is a folder, and an
     existing file no list of written files names (unless `force`; `force_flag` is the command's flag
     for it, named in the message)."""
+    outputs = list(outputs)
     outs = _named(outputs)
-    check_outputs(outs, inputs, inside)
+    check_outputs(outputs, inputs, inside)
     lists = _Manifests()
     for label, path in outs:
         if path.is_dir():

@@ -6,7 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from pifhands.cli.common import nonnegative_float, nonnegative_int
+from pifhands.cli.common import command_inputs, nonnegative_float, nonnegative_int
+from pifhands._util.outputs_guard import check_folder, claim_outputs, record_written
 from pifhands.errors import UserError
 
 HELP = "count images, persons, hands and problems of the datasets under a data root"
@@ -39,6 +40,9 @@ def run(args: argparse.Namespace) -> int:
     from pifhands.datasets import checks
 
     root = Path(args.data_root)
+    claim_outputs([("--json", args.json_output)], command_inputs(args))
+    if args.overlays:
+        check_folder(args.overlays, "--overlays", command_inputs(args), patterns=["*.jpg"])
     reports = checks.check_data_root(root, args.dataset, hash_files=args.hash_files,
                                      outside_tolerance=args.outside_tolerance)
     if not reports:
@@ -50,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
 
         write_text_atomic(args.json_output, json.dumps(checks.summary(reports), indent=1, default=str))
     if args.overlays:
-        written = checks.write_overlays(reports, Path(args.overlays), args.overlay_count)
+        written = record_written(args.overlays, checks.write_overlays(reports, Path(args.overlays), args.overlay_count))
         print(f"{len(written)} overlays in {args.overlays}", file=sys.stderr)
     failed = any(r.errors for r in reports) or (args.strict and any(r.warnings for r in reports))
     return 1 if failed else 0

@@ -364,7 +364,7 @@ def print_table(rows: list[tuple[str, Any]], title: str = "") -> None:
 
 #: the arguments that name files or folders a command reads (outputs must not be any of them: `_util.outputs_guard`)
 INPUT_ARGUMENTS = ("checkpoint", "predictions", "annotations", "data_root", "onnx", "depth", "intrinsics", "lifter",
-                   "recipe", "init", "log", "frames")
+                   "recipe", "init", "frames")
 
 
 def command_inputs(args: argparse.Namespace, *extra: str) -> list[tuple[str, str]]:

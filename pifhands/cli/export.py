@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pifhands._util.outputs_guard import claim_outputs
 from pifhands.cli.common import positive_int, print_table
 from pifhands.errors import UserError
 
@@ -42,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--onnx {target} is a folder; name the file to write")
     if not target.parent.exists():
         raise UserError(f"the folder of --onnx {target} does not exist")
+    claim_outputs([("--onnx", target)], [("--checkpoint", args.checkpoint)])
     data = read_checkpoint(args.checkpoint)
     net = load_network(data, use_ema=not args.no_ema)
     recipe = checkpoint_recipe(data)

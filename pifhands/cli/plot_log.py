@@ -14,6 +14,7 @@ from pathlib import Path
 
 # the log's reading and series are pifhands.training.log's, the figure pifhands.viz.curves'
 # (re-exported here under their old names)
+from pifhands._util.outputs_guard import claim_outputs
 from pifhands.training.log import X_AXES, loss_terms, plot_loss_curves, read_log_records
 from pifhands.viz.curves import moving_average
 
@@ -40,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
         log = log / "log.jsonl"
     records, bad = read_log_records(log)
     out = Path(args.out) if args.out else log.with_name("loss_terms.png")
+    claim_outputs([("--out", out)], [("the log", log)])
     path = plot_loss_curves(records, out, x_axis=args.x_axis, terms=args.terms, smooth=args.smooth,
                             title=str(log), log_scale=not args.linear)
     n_train = sum(1 for r in records if r.get("type") == "train")

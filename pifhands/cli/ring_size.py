@@ -7,8 +7,9 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, fraction, positive_float,
-                                 positive_int, print_table)
+from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, command_inputs, fraction,
+                                 positive_float, positive_int, print_table)
+from pifhands._util.outputs_guard import claim_outputs
 from pifhands.errors import UserError
 
 HELP = "ring-finger width and ring size from RGB-D frames"
@@ -137,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
     from pifhands.ringsize.measure import FrameResult, combine_frames, measure_frame
 
     config = config_from_args(args)
+    claim_outputs([("--json", args.json)], command_inputs(args))
     intr = read_intrinsics(args.intrinsics)
     frames, problems = collect_inputs(args.frames)
     for path, reason in problems:

@@ -4,8 +4,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pifhands._util.outputs_guard import claim_outputs
 from pifhands.errors import UserError
-from pifhands.cli.common import (add_data_arguments, add_decoder_arguments, add_hand_zoom_argument,
+from pifhands.cli.common import (add_data_arguments, command_inputs, add_decoder_arguments, add_hand_zoom_argument,
                                  add_progress_argument, checkpoint_meta, decoder_config_from_args, device_name,
                                  hand_zoom_setting, pair_source, positive_float, positive_int, set_threads)
 
@@ -55,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
     edges = _check_sizes(args)
     meta = checkpoint_meta(args.checkpoint)
     model = meta["keypoint_model"]
+    out = Path(args.out or f"scale-{model}")
+    claim_outputs([("--out", out / "scale.json"), ("--out", out / "scale.png")], command_inputs(args))
     # thresholds: the command line, then the checkpoint's stored recipe for --dataset (as every road)
     decoder = decoder_config_from_args(args, dict(meta.get("config") or {}), args.dataset)
     pairs = pair_source(args, model)
@@ -81,7 +84,6 @@ def run(args: argparse.Namespace) -> int:
     if train_long_edge:
         print(f"training resolution: long edge about {train_long_edge:.0f} px "
               f"(recipe base_scale {result['train_scale']:g})")
-    out = Path(args.out or f"scale-{model}")
     print(f"wrote {write_stats(out / 'scale.json', result)}")
     title = f"{model}: {Path(args.checkpoint).name} on {pairs.description}"
     print(f"wrote {plot_scan(result, out / 'scale.png', title=title, train_long_edge=train_long_edge)}")

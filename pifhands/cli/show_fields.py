@@ -4,13 +4,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pifhands.cli.common import (add_data_root_argument, data_root_folder, data_root_records, device_name,
-                                 nonnegative_int, positive_int, uses_data_root)
+from pifhands.cli.common import (add_data_root_argument, command_inputs, data_root_folder, data_root_records,
+                                 device_name, nonnegative_int, positive_int, uses_data_root)
+from pifhands._util.outputs_guard import check_folder, record_written
 from pifhands.errors import UserError
 
 LOG = logging.getLogger(__name__)
@@ -147,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     net = load_network(data, use_ema=not args.no_ema).to(args.device).eval()
     model = net.keypoint_model
     config["model"] = model.name
+    out = check_folder(args.out or f"fields-{model.name}-{args.index}", "--out", command_inputs(args),
+                       patterns=["*.png"])
     try:
         augment_config = cfg.augment_config(config)
         field_config = cfg.field_config(config)
@@ -166,8 +168,8 @@ def run(args: argparse.Namespace) -> int:
     bone_names = [f"{model.keypoints[a]}-{model.keypoints[b]}" for a, b in model.bones]
     types = _pick(args.types, list(model.keypoints), "keypoint type")
     bones = _pick(args.bones, bone_names, "bone")
-    out = Path(args.out or f"fields-{model.name}-{args.index}")
-    paths = render_all(view, out, types=types, bones=bones, overview=not args.no_overview, dpi=args.dpi)
+    paths = record_written(out, render_all(view, out, types=types, bones=bones, overview=not args.no_overview,
+                                           dpi=args.dpi))
     h, w = view.image.shape[:2]
     print(f"{desc}: input {w}x{h}, field grid {view.grid[1]}x{view.grid[0]}, "
           f"{sum(1 for a in view.sample.annotations if a.n_labelled)} labelled instances; {len(paths)} panels in {out}")

@@ -27,6 +27,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from pifhands._util.outputs_guard import check_folder, record_outputs
+from pifhands.cli.common import command_inputs
 from pifhands.errors import UserError
 
 
@@ -115,6 +117,7 @@ def _draw(args: argparse.Namespace, models: list, root: Path | None) -> tuple[li
                 if match is not None:
                     rows.append((m, strategy_views(match, index_m, args.hold_out, size=size)))
             path = args.out / f"masks_{name}_{Path(sample.file_name).stem}.png"
+            record_outputs(args.out, [path.name])  # before the write: a run stopped half-way may be run again
             write_png(path, render(image, rows, args.panel, args.crop), args.palette)
             written.append(path)
     return written, empty
@@ -126,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
     if sum(bool(x) for x in (args.synthetic, args.data_root, args.annotations)) != 1:
         raise UserError("give exactly one of --synthetic, --data-root, --annotations")
     models = args.model or list(MODELS)
+    check_folder(args.out, "--out", command_inputs(args), patterns=["masks_*.png"])
     args.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="pifhands-masks-") as tmpdir:
         root = args.data_root

@@ -191,6 +191,20 @@ def run(args: argparse.Namespace) -> int:
         shutdown(ctx)
 
 
+def claim_run_folder(args: argparse.Namespace, out: Path) -> None:
+    """The run folder and its files checked against the run's inputs before anything runs (`_util.outputs_guard`):
+    never the data root, the recipe or a checkpoint it starts from; resuming reads its own last.pt, but --force
+    would delete a checkpoint given to --resume from the folder. Files of another run: `RunFolder`'s rules."""
+    from pifhands._util.outputs_guard import check_outputs
+    from pifhands.cli.common import command_inputs
+    from pifhands.training.run_folder import RUN_FILES
+
+    inputs = command_inputs(args)
+    if isinstance(args.resume, str) and args.force:
+        inputs.append(("--resume", args.resume))
+    check_outputs([("--out", out), *(("--out", out / name) for name in RUN_FILES)], inputs)
+
+
 def train_run(args: argparse.Namespace, config: dict, ctx: Any) -> int:
     """The run of one process: rank 0 holds the folder and trains the zoom network; every process trains.
     Resuming a finished run trains nothing and writes nothing (`pifhands.training.run.finished_run`)."""
@@ -203,6 +217,7 @@ def train_run(args: argparse.Namespace, config: dict, ctx: Any) -> int:
     from pifhands.training.trainer import Trainer, TrainingDiverged, prepare_process
 
     out = Path(args.out)
+    claim_run_folder(args, out)
     progress = not args.no_progress and ctx.is_main
     folder = RunFolder(out, resume=bool(args.resume), force=args.force) if ctx.is_main else contextlib.nullcontext()
     with folder as held:

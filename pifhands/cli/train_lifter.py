@@ -4,8 +4,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pifhands._util.outputs_guard import claim_outputs
 from pifhands.errors import UserError
-from pifhands.cli.common import positive_float, positive_int, print_table
+from pifhands.cli.common import command_inputs, positive_float, positive_int, print_table
 
 
 #: --weights -> the graph convolution's LifterConfig settings
@@ -54,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if out.exists() and not args.force:
         raise UserError(f"{out} exists; pass --force to overwrite it")
+    claim_outputs([("-o", out)], command_inputs(args), force=args.force, force_flag="--force")
     torch.set_num_threads(args.threads)
     defaults = {"graph": (64, 3), "mlp": (64, 4)}[args.kind]
     graph = {**GRAPH_WEIGHTS[args.weights], "refine": args.refine} if args.kind == "graph" else {}

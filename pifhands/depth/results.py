@@ -220,16 +220,12 @@ def lift_targets(predictions: str | Path, out: str | Path,
     else:
         inputs = prediction_paths(predictions)
         pairs = [(predictions, out / predictions.name if out.is_dir() else out)]
-    sources = {p.resolve() for p in inputs}
-    others = [Path(p).resolve() for p in other_inputs]
-    for _, target in pairs:
-        t = target.resolve()
-        if t in sources:
-            raise UserError(f"the output {target} is one of the predictions files; write the lifted results "
-                            "elsewhere")
-        if any(t == o or t.is_relative_to(o) for o in others):
-            raise UserError(f"the output {target} is (or lies in) an input of the lift (the depth maps or the "
-                            "intrinsics); write the lifted results elsewhere")
+    # the outputs rule (`_util.outputs_guard`): no output is (or links to) a predictions file or lies in an input,
+    # and no existing file pifhands did not write is replaced
+    from pifhands._util.outputs_guard import claim_outputs
+
+    claim_outputs([("-o", target) for _, target in pairs], [("predictions", p) for p in inputs],
+                  inside=[("(depth maps or intrinsics)", p) for p in other_inputs])
     return pairs
 
 
