@@ -222,7 +222,7 @@ def nothing_found(rows: list[dict[str, Any]]) -> str:
     if most <= 0.0:
         return ("nothing recommended: every combination scored AP 0 (the network finds no instance at any of these "
                 "thresholds); train longer, or try lower --seed-threshold values")
-    return (f"nothing recommended: no combination reaches AP > 0, though the network finds instances (up to "
+    return (f"nothing recommended: no combination reaches AP > 0, though instances are found (up to "
             f"{most:.1f} per image): none of them matches a ground truth at OKS 0.5 or above; train longer")
 
 
