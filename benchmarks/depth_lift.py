@@ -18,7 +18,8 @@ flagged (any status of `lifting.DROPPED`: occluded, breaks_bone, off_surface, no
 flags that are right; error by joint and a PCK-3D curve (0-50 mm). Partial 2D (`--conditions`): the
 flat-noise scenes again with joints taken away before lifting (`removed_joints`: 10, 30, 60 % at random,
 the DIP and MCP joints of the four fingers, one finger, all but the tips and the wrist; seeds fixed),
-per condition the share of the given depth-visible joints measured and their mean 3D error.
+per condition the share of the given depth-visible joints measured and their mean 3D error; the same
+on scenes with a realistic sensor (`REALISTIC`), with and without its depth-to-colour misregistration.
 With --checkpoint, the same scenes end to end: the network's 2D
 predictions lifted, paired with the ground truth by OKS, scored with `evaluation.metrics3d`.
 """
@@ -55,6 +56,12 @@ def scenes(n: int, config) -> list:
     return [generate_rgbd_scene(cfg, (cfg.val_seed, i), config) for i in range(n)]
 
 
+#: the realistic sensor's effects on top of the flat-noise world (`synthetic.depth.sensor`): disparity-like
+#: quantisation (2.5 mm steps at 1 m, x (z / 1 m)^2), no depth within 1 px of silhouette edges, dark or glossy
+#: parts (30 % of them) losing 60 % of their pixels, the depth map 1-2 px off the colour image (and a second
+#: variant with all of them but the misregistration)
+REALISTIC = {"quant_mm_at_1m": 2.5, "edge_dropout_px": 1, "dark_share": 0.3, "dark_dropout": 0.6,
+             "misregistration_px": 2.0}
 #: partial 2D input: the same scenes with joints taken away before lifting (seeded per image)
 CONDITIONS = ("complete", "random_10", "random_30", "random_60", "dip_mcp", "one_finger", "tips_wrist")
 #: conditions that name hand joints (the others apply to any model)
@@ -370,8 +377,8 @@ def main() -> int:
                     help="partial-2D conditions on the flat-noise scenes (and the realistic sensor's): "
                          f"{', '.join(CONDITIONS)} (default all; none: skip)")
     ap.add_argument("--no-realistic", action="store_true",
-                    help="skip the scenes with the realistic sensor (quantisation, edge and dark-surface dropout, "
-                         "misregistration)")
+                    help="skip the partial-2D conditions on the scenes with the realistic sensor (REALISTIC: "
+                         "quantisation, edge and dark-surface dropout, misregistration)")
     args = ap.parse_args()
     prior = None
     if args.lifter:
@@ -409,6 +416,17 @@ def main() -> int:
             result["end_to_end"] = end_to_end(rgbds, args.checkpoint, None)
             if prior is not None:
                 result["end_to_end_lifter"] = end_to_end(rgbds, args.checkpoint, None, prior)
+    for key, effects in (("realistic_sensor", REALISTIC),
+                         ("realistic_registered", {**REALISTIC, "misregistration_px": 0.0})):
+        if not args.conditions or args.no_realistic:
+            break
+        config = DepthWorldConfig(radius_mode="extreme", radius_error=RADIUS_ERROR, hole_share=0.2, noise_mm_at_1m=1.0,
+                                  noise_growth=0.0, **effects)
+        result["world"][key] = config.to_dict()
+        rgbds = scenes(args.images, config)
+        result["partial_2d"][key] = partial_2d(rgbds, args.conditions)
+        if prior is not None:
+            result["partial_2d_lifter"][key] = partial_2d(rgbds, args.conditions, prior)
     result["seconds"] = round(time.perf_counter() - t0, 1)
     if args.figures:
         result["figures"] = [str(p) for p in figures(result, hand_run, Path(args.figures), example)]

@@ -13,8 +13,9 @@ DESCRIPTION = ("Read predictions (a `pifhands predict` folder or record, or a CO
                "the file with the image's name, else the one with its stem and .png or .npy; or DEPTH itself when "
                "it is one file and the predictions hold one image; 16-bit PNG in mm unless the intrinsics give "
                "depth_scale_mm; 0 = no reading) and write the same records with keypoints_3d (x, y, z in mm, "
-               "keypoints_3d_frame camera_mm) and keypoints_3d_status (measured, filled, rejected, occluded, "
-               "missing). A predictions folder is written to the folder -o under the same file names; nothing is "
+               "keypoints_3d_frame camera_mm) and keypoints_3d_status (measured, filled; occluded, breaks_bone, "
+               "off_surface, no_depth: the reading dropped and why; missing: no 2D position). A predictions folder "
+               "is written to the folder -o under the same file names; nothing is "
                "written when any input is bad, and no output replaces an input. See docs/3d.md.")
 
 
@@ -81,7 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from pifhands.depth.camera import read_intrinsics
-    from pifhands.depth.results import lift_file
+    from pifhands.depth.results import DROP_REASONS, dropped_by_reason, lift_file
 
     intr = read_intrinsics(args.intrinsics)
     config = lift_config_from_args(args)
@@ -91,5 +92,9 @@ def run(args: argparse.Namespace) -> int:
     total = sum(counts.values())
     parts = ", ".join(f"{k} {v} ({100 * v / max(total, 1):.1f} %)" for k, v in counts.most_common())
     print(f"lifted {total} keypoints: {parts or 'none'}")
+    dropped = dropped_by_reason(counts)
+    if dropped:
+        print(f"dropped {sum(n for _, n in dropped)} readings: "
+              + ", ".join(f"{name} {n} ({DROP_REASONS[name]})" for name, n in dropped))
     print(f"wrote {args.out}")
     return 0

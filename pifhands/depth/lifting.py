@@ -217,7 +217,8 @@ def chain_limits(paths: SkeletonPaths, config: LiftConfig) -> np.ndarray:
 
 
 def check_skeleton(points: np.ndarray, accepted: np.ndarray, model: KeypointModel,
-                   config: LiftConfig, support: np.ndarray | None = None) -> np.ndarray:
+                   config: LiftConfig, support: np.ndarray | None = None,
+                   weak: np.ndarray | None = None) -> np.ndarray:
     """(N, K) bool: joints whose reading breaks bones of the skeleton (see the module doc, step 5).
 
     The bones judged join the joints of `support` (default `accepted`: the joints with a reading) that
@@ -249,6 +250,8 @@ def check_skeleton(points: np.ndarray, accepted: np.ndarray, model: KeypointMode
             ref = np.einsum("nij,nj->ni", adj, z) / adj.sum(axis=2)
         deviation = np.nan_to_num(np.abs(z - ref), nan=0.0)
         # most broken bones first, then the largest depth deviation from the neighbours
+        if weak is not None:  # then a reading filled from the nearest pixels before one read in its window
+            deviation = deviation + 1e6 * weak
         key = np.where(count > 0, count * 1e9 + deviation, -1.0)
         worst = key.argmax(axis=1)
         hit = broken.any(axis=(1, 2))
@@ -493,7 +496,7 @@ def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics
     points = np.full((n, k, 3), np.nan)
     if reading.any():
         points[reading] = back_project(xy[reading], z[reading], intr)
-    broken = check_skeleton(points, reading, model, config)
+    broken = check_skeleton(points, reading, model, config, weak=kind == FILLED)
     behind = loose_behind_surface(depth_mm, xy, half, surface, reading & ~broken, kind, model, config)
     broken |= behind
     xy_given = np.where(has2d[..., None], xy, np.nan)  # a joint missing in 2D has no position to guess at

@@ -6,7 +6,8 @@ with the image's stem (`annotations.prediction.image_key`) and a depth suffix (.
 for a detection with only an `image_id`, the one whose stem is that number; or the depth path
 itself when it is one file (then the predictions may hold one image only). Each detection gains
 `keypoints_3d` (x, y, z in mm per keypoint; null where unknown) in the frame `camera_mm` and
-`keypoints_3d_status` (one of `lifting.STATUSES` per keypoint). `lift_file` lifts a predictions
+`keypoints_3d_status` (one of `lifting.STATUSES` per keypoint; a dropped reading says why:
+`DROP_REASONS`). `lift_file` lifts a predictions
 file, or a folder of them into another folder, and never writes over an input.
 """
 from __future__ import annotations
@@ -189,6 +190,18 @@ def _lift_file(pf: PredictionFile, depth: Path, intr: Intrinsics, config: LiftCo
 def status_counts(files: Sequence[PredictionFile]) -> Counter:
     """How many keypoints got each status in lifted predictions."""
     return Counter(s for pf in files for _, d in pf.detections() for s in (d.keypoints_3d_status or []))
+
+
+#: why a keypoint with a 2D position has no accepted depth reading, by status (`rejected`: files written
+#: before the reasons were told apart)
+DROP_REASONS = {"occluded": "something covers it", "breaks_bone": "breaks a bone to a trusted joint",
+                "off_surface": "read off its own surface", "no_depth": "no depth reading",
+                "rejected": "rejected (no reason recorded)"}
+
+
+def dropped_by_reason(counts: Counter) -> list[tuple[str, int]]:
+    """The dropped keypoints of `status_counts` by reason, in `DROP_REASONS` order (reasons with none left out)."""
+    return [(name, int(counts[name])) for name in DROP_REASONS if counts.get(name)]
 
 
 def _images_named(files: Sequence[PredictionFile]) -> set:

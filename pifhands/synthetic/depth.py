@@ -27,7 +27,9 @@ factor per body part (`radius_error`: uniform within +-, or exactly +- with `rad
 'extreme'), over a tilted wall. Then the sensor: Gaussian noise of `noise_mm_at_1m` x (z / 1 m) ^
 `noise_growth` (2 by default),
 flying pixels (a mix of both sides) on a share of the depth edges, and holes (blobs and speckle,
-exactly `hole_share` of the pixels), 0 in the written 16-bit PNG (mm).
+exactly `hole_share` of the pixels), 0 in the written 16-bit PNG (mm); off by default, a real
+camera's effects (`sensor`): quantisation growing with the square of the distance, no depth at
+silhouette edges and on dark or glossy parts, a depth-to-colour misregistration.
 
 Ground truth per annotation: `extra['keypoints_3d']` (K x [x, y, z] mm, camera frame) and
 `extra['keypoints_3d_occluded']` (K x 0/1: the clean depth map does not show the joint's own
@@ -88,17 +90,24 @@ class DepthWorldConfig:
     edge_jump_mm: float = 50.0
     wall_gap_mm: tuple[float, float] = (500.0, 3000.0)
     max_range_mm: float = 15000.0
+    quant_mm_at_1m: float = 0.0
+    edge_dropout_px: int = 0
+    dark_share: float = 0.0
+    dark_dropout: float = 0.6
+    misregistration_px: float = 0.0
 
     def __post_init__(self) -> None:
         if self.radius_mode not in RADIUS_MODES:
             raise ValueError(f"DepthWorldConfig.radius_mode must be one of {RADIUS_MODES}, got {self.radius_mode!r}")
-        for name in ("hole_share", "flying_share"):
+        for name in ("hole_share", "flying_share", "dark_share", "dark_dropout"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"DepthWorldConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
         if not 0.0 <= self.radius_error < 1.0:
             raise ValueError(f"DepthWorldConfig.radius_error must lie in [0, 1), got {self.radius_error}")
         if self.focal_px <= 0 or self.noise_mm_at_1m < 0 or self.min_gap_mm < 0:
             raise ValueError("DepthWorldConfig: focal_px must be > 0, noise and gap >= 0")
+        if self.quant_mm_at_1m < 0 or self.edge_dropout_px < 0 or self.misregistration_px < 0:
+            raise ValueError("DepthWorldConfig: quant_mm_at_1m, edge_dropout_px and misregistration_px must be >= 0")
 
     def to_dict(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
@@ -327,16 +336,25 @@ def wall(rng: np.random.Generator, intr: Intrinsics, width: int, height: int, z0
     return z0 / np.maximum(denom, 0.2)
 
 
-def sensor(clean: np.ndarray, rng: np.random.Generator, config: DepthWorldConfig) -> np.ndarray:
-    """The depth a sensor reports: noise growing with distance, flying pixels at edges, holes (NaN)."""
+def sensor(clean: np.ndarray, rng: np.random.Generator, config: DepthWorldConfig,
+           owner: np.ndarray | None = None) -> np.ndarray:
+    """The depth a sensor reports: noise growing with distance, flying pixels at edges, holes (NaN); with
+    the realistic effects on (off by default): quantisation in steps of `quant_mm_at_1m` x (z / 1 m)^2 (a
+    stereo or structured-light camera's disparity step), no reading within `edge_dropout_px` of a depth
+    edge (silhouettes), dark or glossy parts (each part of `owner` with probability `dark_share`) losing
+    `dark_dropout` of their pixels, and the whole map shifted against the colour image by 1 to
+    `misregistration_px` px in a random direction (a depth-to-colour misregistration)."""
     z = clean + rng.normal(0.0, 1.0, clean.shape) * config.noise_mm_at_1m * (clean / 1000.0) ** config.noise_growth
-    if config.flying_share > 0:
+    edge_any = None
+    if config.flying_share > 0 or config.edge_dropout_px > 0:
         pad = np.pad(clean, 1, mode="edge")
         neigh = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
         diff = neigh - clean[None]
         pick = np.abs(diff).argmax(axis=0)
         jump = np.take_along_axis(diff, pick[None], axis=0)[0]
-        edge = (np.abs(jump) > config.edge_jump_mm) & (rng.random(clean.shape) < config.flying_share)
+        edge_any = np.abs(jump) > config.edge_jump_mm
+    if config.flying_share > 0:
+        edge = edge_any & (rng.random(clean.shape) < config.flying_share)
         z = np.where(edge, clean + rng.uniform(0.2, 0.8, clean.shape) * jump, z)
     if config.hole_share > 0:
         field = rng.random(clean.shape).astype(np.float32)
@@ -345,6 +363,27 @@ def sensor(clean: np.ndarray, rng: np.random.Generator, config: DepthWorldConfig
             field = 0.5 * field / field.std() + blob / max(float(blob.std()), 1e-9)
         cut = np.quantile(field, 1.0 - config.hole_share)
         z = np.where(field > cut, np.nan, z)
+    if config.quant_mm_at_1m > 0:
+        step = config.quant_mm_at_1m * (np.maximum(clean, 1.0) / 1000.0) ** 2
+        z = np.round(z / step) * step
+    if config.edge_dropout_px > 0:
+        size = 2 * int(config.edge_dropout_px) + 1
+        near_edge = cv2.dilate(edge_any.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
+        z = np.where(near_edge, np.nan, z)
+    if config.dark_share > 0 and owner is not None:
+        parts = np.unique(owner[owner > 0])
+        dark = parts[rng.random(len(parts)) < config.dark_share]
+        lost = np.isin(owner, dark) & (rng.random(clean.shape) < config.dark_dropout)
+        z = np.where(lost, np.nan, z)
+    if config.misregistration_px > 0:
+        r = rng.uniform(1.0, max(config.misregistration_px, 1.0))
+        angle = rng.uniform(0.0, 2.0 * np.pi)
+        dx, dy = int(round(r * np.cos(angle))), int(round(r * np.sin(angle)))
+        shifted = np.full_like(z, np.nan)
+        h, w = z.shape
+        shifted[max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
+            z[max(-dy, 0):h + min(-dy, 0), max(-dx, 0):w + min(-dx, 0)]
+        z = shifted
     z[(z <= 0) | (z > config.max_range_mm)] = np.nan
     return z
 
@@ -388,7 +427,7 @@ def rgbd_from_scene(scene: Scene, config: DepthWorldConfig = DepthWorldConfig())
         hit = np.isfinite(depth_l)
         clean[hit], own[hit] = depth_l[hit], own_l[hit]
         layer_of[list(layer)] = rank
-    depth = sensor(clean, rng, config)
+    depth = sensor(clean, rng, config, own)
     occluded = []
     for p, (pts, r) in enumerate(zip(points, radii)):
         uv = np.stack([intr.fx * pts[:, 0] / pts[:, 2] + intr.cx, intr.fy * pts[:, 1] / pts[:, 2] + intr.cy], 1)
