@@ -79,3 +79,18 @@ def test_train_defaults_to_the_bench_preset():
 
     assert build_parser().parse_args(["train", "--out", "x"]).preset is None  # the recipe decides
     assert default_config()["data"]["synthetic_preset"] == "bench"
+
+
+def test_clips_and_captures_replace_only_their_own_files(tmp_path, capsys):
+    out = tmp_path / "capture"
+    assert main(["synth", "--ring-size", str(out), "--frames", "1", "--no-progress"]) == 0
+    assert main(["synth", "--ring-size", str(out), "--frames", "1", "--no-progress"]) == 0  # its own files
+    (out / "notes.txt").write_text("mine")
+    assert main(["synth", "--ring-size", str(out), "--frames", "1", "--no-progress"]) == 2
+    assert (out / "notes.txt").read_text() == "mine"
+    foreign = tmp_path / "c.hand.jsonl"
+    foreign.write_text("mine\n")
+    assert main(["synth", "--video", str(tmp_path / "c.mp4"), "--frames", "1", "--no-progress"]) == 2
+    assert foreign.read_text() == "mine\n" and not (tmp_path / "c.mp4").exists()
+    assert main(["synth", "--out", str(tmp_path / "set"), "--frames", "3", "--no-progress"]) == 2
+    assert "--frames applies to --video and --ring-size" in capsys.readouterr().err

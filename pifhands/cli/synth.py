@@ -177,8 +177,12 @@ def _frames(args: argparse.Namespace, kind: str) -> int:
 
 def run_video(args: argparse.Namespace) -> int:
     """--video: a moving scene as a video file and its ground truth per frame (`synthetic.clip_writer`)."""
-    from pifhands.synthetic.clip_writer import write_clip
+    from pifhands._util.outputs_guard import claim_outputs
+    from pifhands.synthetic.clip_writer import CLIP_MODELS, ground_truth_path, write_clip
 
+    # never over files pifhands did not write (`_util.outputs_guard`): the clip and its ground truth files
+    claim_outputs([("--video", args.video)] + [(f"the {m} ground truth", ground_truth_path(args.video, m))
+                                               for m in CLIP_MODELS])
     t0 = time.perf_counter()
     try:
         info = write_clip(args.video, _frames(args, "video"), preset=args.preset, split=args.split, seed=args.seed,
@@ -216,11 +220,12 @@ def run_ring_size(args: argparse.Namespace) -> int:
     frames = render_frames(config, n, seed)
     out = args.ring_size
     try:
-        paths = write_frames(out, frames)
-        truth = {"ring_width_mm": config.ring_width_mm, "sizes": sizes_for(config.ring_width_mm),
-                 "hand": args.hand, "hand_length_mm": frames[0].hand_length_mm, "frames": n, "seed": seed,
-                 "config": config.to_dict()}
-        paths["truth"] = write_json_atomic(out / "truth.json", truth)
+        with claim_folder(out, "--ring-size"):  # never over files pifhands did not write
+            paths = write_frames(out, frames)
+            truth = {"ring_width_mm": config.ring_width_mm, "sizes": sizes_for(config.ring_width_mm),
+                     "hand": args.hand, "hand_length_mm": frames[0].hand_length_mm, "frames": n, "seed": seed,
+                     "config": config.to_dict()}
+            paths["truth"] = write_json_atomic(out / "truth.json", truth)
     except OSError as exc:
         raise UserError(f"cannot write to {out}: {exc}") from None
     print(f"wrote {n} RGB-D frames of a {args.hand} hand (ring finger {config.ring_width_mm:g} mm, depth noise "
@@ -244,6 +249,8 @@ def run(args: argparse.Namespace) -> int:
         return run_video(args)
     if getattr(args, "ring_size", None) is not None:
         return run_ring_size(args)
+    if getattr(args, "frames", None) is not None:
+        raise UserError("--frames applies to --video and --ring-size; a set of images takes --images")
     layout = getattr(args, "layout", "coco")
     share = _checked_share(args, layout)
     t0 = time.perf_counter()
