@@ -121,3 +121,53 @@ def test_lift_cli_prints_the_dropped_readings_by_reason(tmp_path, capsys):
     assert "dropped 2 readings: breaks_bone 1" in text and "no_depth 1" in text
     status = json.loads(out.read_text())[0]["keypoints_3d_status"]
     assert status[km.index("index4")] == "breaks_bone" and status[km.index("little4")] == "no_depth"
+
+
+def test_the_lifter_prior_takes_partial_hands():
+    from pifhands.lifter.network import LifterConfig
+    from pifhands.lifter.results import depth_prior
+    from pifhands.lifter.train import TrainConfig, train_lifter
+
+    train = TrainConfig(max_steps=3, minutes=1.0, pool=2000, val_hands=64)
+    bundle = train_lifter(LifterConfig(kind="graph", hidden=8, blocks=1), train).bundle
+    km, kps, depth, joint_z = _hand()
+    prior = depth_prior(bundle)
+    # the DIPs missing: the lifter still gives the hand a shape (the missing joints' too, unused)
+    given, gone = _only(km, kps, [n for n in km.keypoints if not (n[:-1] in FINGERS and n[-1] == "3")])
+    shape = prior(km, given)
+    assert np.isfinite(shape.points).all()
+    _cover(depth, kps, km.index("ring4"), 700.0, half=6)
+    res = lift_keypoints(given, depth, INTR, km, LiftConfig(), prior=shape)
+    tip = km.index("ring4")
+    assert res.status[0, tip] == BREAKS_BONE and np.isfinite(res.points[0, tip]).all()  # placed by the shape
+    assert (res.status[0, gone] == MISSING).all()
+    # without the middle MCP the lifter gives no shape: the neighbours place the dropped joint instead
+    given, gone = _only(km, kps, [n for n in km.keypoints if not (n[:-1] in FINGERS and n[-1] in "13")])
+    shape = prior(km, given)
+    assert np.isnan(shape.points).all()
+    res = lift_keypoints(given, depth, INTR, km, LiftConfig(), prior=shape)
+    assert res.status[0, tip] == BREAKS_BONE
+    assert abs(res.points[0, tip, 2] - joint_z[km.index("ring2")]) < 15.0
+
+
+def test_the_realistic_sensor_effects_do_what_they_say():
+    from pifhands.synthetic.depth import DepthWorldConfig, sensor
+
+    clean = np.full((60, 80), 3000.0)
+    clean[20:40, 30:50] = 1000.0  # a box in front of a wall
+    owner = np.zeros((60, 80), np.uint16)
+    owner[20:40, 30:50] = 1
+    quiet = dict(noise_mm_at_1m=0.0, flying_share=0.0, hole_share=0.0)
+    plain = sensor(clean, np.random.default_rng(0), DepthWorldConfig(**quiet), owner)
+    assert np.array_equal(plain, clean)  # all off: the clean map
+    step = sensor(clean + 0.4, np.random.default_rng(0), DepthWorldConfig(**quiet, quant_mm_at_1m=2.0), owner)
+    units = step / (2.0 * ((clean + 0.4) / 1000.0) ** 2)  # steps of 2 mm x (z / 1 m)^2
+    assert np.allclose(units, np.round(units)) and not np.allclose(step, clean + 0.4)
+    edge = sensor(clean, np.random.default_rng(0), DepthWorldConfig(**quiet, edge_dropout_px=1), owner)
+    assert np.isnan(edge[18:22, 40]).all() and np.isfinite(edge[30, 40]) and np.isfinite(edge[16, 40])
+    dark = sensor(clean, np.random.default_rng(0), DepthWorldConfig(**quiet, dark_share=1.0, dark_dropout=0.5), owner)
+    assert 0.35 < np.isnan(dark[20:40, 30:50]).mean() < 0.65 and np.isfinite(dark[owner == 0]).all()
+    moved = sensor(clean, np.random.default_rng(0), DepthWorldConfig(**quiet, misregistration_px=3.0), owner)
+    box = np.argwhere(moved == 1000.0)
+    shift = box.min(axis=0) - (20, 30)
+    assert 1 <= np.hypot(*shift) <= 3.5 and len(box) == 400
