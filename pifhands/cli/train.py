@@ -179,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pifhands.training.recipe import Recipe
 
+    claim_run_folder(args, Path(args.out))
     config = run_config(args)
     t = Recipe.from_config(config).train
     # under torchrun: this process's rank and device (a single process otherwise, as always)
@@ -217,7 +218,6 @@ def train_run(args: argparse.Namespace, config: dict, ctx: Any) -> int:
     from pifhands.training.trainer import Trainer, TrainingDiverged, prepare_process
 
     out = Path(args.out)
-    claim_run_folder(args, out)
     progress = not args.no_progress and ctx.is_main
     folder = RunFolder(out, resume=bool(args.resume), force=args.force) if ctx.is_main else contextlib.nullcontext()
     with folder as held:
