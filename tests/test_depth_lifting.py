@@ -39,10 +39,13 @@ def test_k3_fill_equals_brute_force():
     km = get_model("hand")
     kps = np.zeros((1, km.n_keypoints, 3))
     kps[0, 0] = (40.2, 30.6, 1.0)
-    res = lift_keypoints(kps, depth, INTR, km, LiftConfig(surface_correction=False, max_window_px=2, window=0.1))
+    # (a lone joint: a fill with no bone to check it counts as no reading unless loose_fill_dropped is off)
+    config = LiftConfig(surface_correction=False, max_window_px=2, window=0.1, loose_fill_dropped=False)
+    res = lift_keypoints(kps, depth, INTR, km, config)
     rows, cols = np.nonzero(np.isfinite(depth))
     d2 = (cols - 40.2) ** 2 + (rows - 30.6) ** 2
     assert res.status[0, 0] == FILLED
+    assert lift_keypoints(kps, depth, INTR, km, LiftConfig(surface_correction=False)).status[0, 0] == NO_DEPTH
     assert abs(res.surface_mm[0, 0] - depth[rows, cols][np.argsort(d2)[:3]].mean()) < 1e-9
 
 

@@ -31,6 +31,10 @@ class LiftConfig:
     - `surface_jump_mm`: a joint with no bone to another joint with a reading (its neighbours missing
       in 2D or without depth) is judged by its own surface too: its reading is off the surface when
       it lies more than this + 2 x the joint's offset behind the front of its window (0: off).
+    - `loose_fill_dropped`: a filled reading (no valid pixel in the window: the k nearest, up to
+      `max_fill_px` away) of a joint with no bone to another joint with a reading is no reading at
+      all (status no_depth): nothing checks it (on the benchmark, hands given only their tips and
+      wrist: 8.5 mm mean error of the accepted depth-visible joints with it kept, 4.4 without).
     - `surface_correction`: add the keypoint model's `surface_offset_mm` to the measured depth
       (the camera sees the skin, in front of the joint); off: the raw surface depth.
     - `min_confidence`: keypoints whose 2D confidence is at most this have no 2D position.
@@ -60,6 +64,7 @@ class LiftConfig:
     bone_margin_mm: float = 15.0
     min_scale_mm: float = 60.0
     surface_jump_mm: float = 30.0
+    loose_fill_dropped: bool = True
     surface_correction: bool = True
     min_confidence: float = 0.0
     prior_front_mm: float = 20.0

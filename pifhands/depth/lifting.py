@@ -260,6 +260,15 @@ def check_skeleton(points: np.ndarray, accepted: np.ndarray, model: KeypointMode
     return out
 
 
+def bound_by_bones(present: np.ndarray, model: KeypointModel) -> np.ndarray:
+    """(N, K) bool: joints with a bone to another `present` joint."""
+    k = present.shape[1]
+    bones = np.asarray(model.bones, dtype=np.int64).reshape(-1, 2)
+    adjacency = np.zeros((k, k), np.int64)
+    adjacency[bones[:, 0], bones[:, 1]] = adjacency[bones[:, 1], bones[:, 0]] = 1
+    return (present.astype(np.int64) @ adjacency) > 0
+
+
 def loose_behind_surface(depth_mm: np.ndarray, xy: np.ndarray, half: np.ndarray, surface: np.ndarray,
                          accepted: np.ndarray, kind: np.ndarray, model: KeypointModel,
                          config: LiftConfig) -> np.ndarray:
@@ -270,11 +279,7 @@ def loose_behind_surface(depth_mm: np.ndarray, xy: np.ndarray, half: np.ndarray,
     n, k = accepted.shape
     if config.surface_jump_mm <= 0 or not model.bones:
         return np.zeros((n, k), bool)
-    bones = np.asarray(model.bones, dtype=np.int64).reshape(-1, 2)
-    adjacency = np.zeros((k, k), bool)
-    adjacency[bones[:, 0], bones[:, 1]] = adjacency[bones[:, 1], bones[:, 0]] = True
-    bound = (accepted.astype(np.int64) @ adjacency.astype(np.int64)) > 0
-    todo = accepted & ~bound & (kind == MEASURED)
+    todo = accepted & ~bound_by_bones(accepted, model) & (kind == MEASURED)
     out = np.zeros((n, k), bool)
     if not todo.any():
         return out
@@ -499,6 +504,11 @@ def lift_keypoints(keypoints: np.ndarray, depth_mm: np.ndarray, intr: Intrinsics
     broken = check_skeleton(points, reading, model, config, weak=kind == FILLED)
     behind = loose_behind_surface(depth_mm, xy, half, surface, reading & ~broken, kind, model, config)
     broken |= behind
+    if config.loose_fill_dropped:
+        # a fill (the nearest valid pixels, up to max_fill_px away) with no bone to check it by: no reading
+        loose_fill = reading & ~broken & (kind == FILLED) & ~bound_by_bones(reading & ~broken, model)
+        reading = reading & ~loose_fill
+        points[loose_fill] = np.nan
     xy_given = np.where(has2d[..., None], xy, np.nan)  # a joint missing in 2D has no position to guess at
     wrong_size, detached = judge_islands(points, xy_given, reading & ~broken, model, intr, config, support=reading)
     off_surface = (wrong_size & ~broken) | behind
