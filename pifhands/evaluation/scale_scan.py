@@ -33,7 +33,7 @@ from pifhands.annotations.sample import Annotation, Sample
 from pifhands.evaluation.coco import evaluate_oks_parts
 from pifhands.evaluation.networks import PredictedSet, predict_pairs
 from pifhands.inference.predictor import Predictor
-from pifhands.inference.thresholds import checkpoint_recipe, stored_decoder_config, training_scale
+from pifhands.inference.thresholds import StoredRecipe
 from pifhands.skeletons import KeypointModel, get_model
 
 #: default hand size bin edges in network-input pixels: <24, 24-32, 32-48, 48-96, >=96
@@ -207,15 +207,15 @@ def _train_scale_and_network(checkpoint: Any, decoder: Any, dataset: str | None 
     from pifhands.network.checkpoint import load_network, read_checkpoint
 
     data = read_checkpoint(checkpoint)
-    recipe = checkpoint_recipe(data)
+    stored = StoredRecipe.of_checkpoint(data)
     if hand_zoom is True:
         zoom = HandZoom.from_checkpoint(data, device) or False
     elif isinstance(hand_zoom, Mapping):
         zoom = HandZoom.from_checkpoint(data, device, **hand_zoom) or False
     else:
         zoom = hand_zoom
-    return (load_network(data), training_scale(recipe),
-            stored_decoder_config(recipe, dataset) if decoder is None else decoder, zoom)
+    return (load_network(data), stored.base_scale,
+            stored.decoder_config(dataset) if decoder is None else decoder, zoom)
 
 
 def _scan_row(long_edge: int | None, done: PredictedSet, model: KeypointModel, edges: Sequence[float],

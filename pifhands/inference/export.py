@@ -34,7 +34,7 @@ from pifhands._util.artefact import KINDS, Artefact, artefact_props, read_artefa
 from pifhands._util.atomic import write_bytes_atomic
 from pifhands.errors import UserError
 from pifhands.fields.meta import CAF_CHANNELS, CIF_CHANNELS
-from pifhands.inference.thresholds import stored_decoder_config, training_dataset
+from pifhands.inference.thresholds import StoredRecipe
 
 #: the ONNX opset the export targets (ONNX Runtime >= 1.12 runs it)
 OPSET = 17
@@ -67,27 +67,28 @@ def _require(module: str) -> Any:
                         f"(or pip install onnx onnxruntime)") from None
 
 
-def onnx_metadata(net: nn.Module, recipe: Mapping[str, Any] | None = None, opset: int = OPSET,
+def onnx_metadata(net: nn.Module, recipe: Any = None, opset: int = OPSET,
                   source: str = "", decoder: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The meta of the exported model (plain data), stored in its `metadata_props` (`export_onnx`).
 
     `decoder`: the settings to decode with; None: those the checkpoint's roads use, the stored
-    recipe's for the dataset it was trained on (`thresholds.stored_decoder_config`). The recipe's
+    recipe's for the dataset it was trained on (`thresholds.StoredRecipe`: `recipe` is one, a typed
+    training recipe or a recipe dict). The recipe's
     `decoder` section and training dataset travel too, so a reader can apply the same rule for
     another dataset.
     """
     km = net.keypoint_model
-    recipe = dict(recipe or {})
+    stored = StoredRecipe.from_config(recipe)
     return {
         "keypoint_model": km.name, "keypoint_model_data": km.to_dict(),
         "n_keypoints": km.n_keypoints, "n_bones": km.n_bones,
         "network": net.config.to_dict(), "stride": int(net.stride), "opset": int(opset),
         "input": f"{INPUT_NAME}: (N, H, W, 3) uint8 RGB, H = W = k * stride + 1 padded with gray",
         "cif_channels": ",".join(CIF_CHANNELS), "caf_channels": ",".join(CAF_CHANNELS),
-        "decoder": dict(decoder) if decoder is not None else stored_decoder_config(recipe).to_dict(),
-        "decoder_dataset": training_dataset(recipe) or "",
-        "recipe_decoder": dict(recipe.get("decoder") or {}),
-        "base_scale": float((recipe.get("augment") or {}).get("base_scale", 1.0)),
+        "decoder": dict(decoder) if decoder is not None else stored.decoder_config().to_dict(),
+        "decoder_dataset": stored.dataset or "",
+        "recipe_decoder": {k: dict(v) for k, v in stored.decoder_sets.items()},
+        "base_scale": stored.base_scale,
         "source_checkpoint": Path(source).name if source else "",
     }
 

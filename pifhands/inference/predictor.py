@@ -39,7 +39,7 @@ from pifhands._util.image_io import PAD_VALUE, ImageReadError, read_image
 from pifhands.annotations.sample import Annotation
 from pifhands.decoder import CompositeFieldDecoder, DecoderConfig
 from pifhands.inference.backends import make_backend
-from pifhands.inference.thresholds import as_decoder_config, checkpoint_recipe, stored_decoder_config, training_scale
+from pifhands.inference.thresholds import StoredRecipe, as_decoder_config, checkpoint_recipe
 
 #: smallest padded input side
 MIN_SIDE = 33
@@ -134,9 +134,10 @@ class Predictor:
             (`pifhands.inference.backends`); the hand zoom stage runs in PyTorch either way.
         onnx_model: with backend 'onnxruntime', the exported model (a file or bytes) to run;
             None: the network exported in memory.
-        recipe: the training recipe whose decoder thresholds (`stored_decoder_config`) and
-            training scale apply when `decoder` / `scale` are None; None: the checkpoint's stored
-            recipe (none for a network given as a module: the built-in decoder settings).
+        recipe: the training recipe (a `StoredRecipe`, a typed training recipe or its dict) whose
+            decoder thresholds and training scale apply when `decoder` / `scale` are None; None:
+            the checkpoint's stored recipe (none for a network given as a module: the built-in
+            decoder settings).
         **thresholds: decoder overrides, e.g. seed_threshold=0.05 (None: not given).
     """
 
@@ -144,21 +145,22 @@ class Predictor:
                  long_edge: int | None = None, scale: float | None = None, batch_size: int = 1,
                  device: str = "cpu", use_ema: bool = True, dataset: str | None = None,
                  hand_zoom: Any = True, backend: Any = "torch", onnx_model: Any = None,
-                 recipe: Mapping[str, Any] | None = None, **thresholds: Any) -> None:
+                 recipe: Any = None, **thresholds: Any) -> None:
         from pifhands.handzoom.stage import HandZoom
         from pifhands.network.checkpoint import load_network, read_checkpoint
 
-        self.recipe: dict[str, Any] = {}
+        stored: Any = None
         data: Mapping[str, Any] = {}
         if isinstance(checkpoint, torch.nn.Module):  # a PoseNetwork (or anything with .fields)
             self.net = checkpoint
         else:  # a path, or a checkpoint's contents already read (read_checkpoint)
             data = checkpoint if isinstance(checkpoint, Mapping) else read_checkpoint(checkpoint)
-            self.recipe = checkpoint_recipe(data)
+            stored = checkpoint_recipe(data)
             self.net = load_network(data, use_ema=use_ema, source=None if isinstance(checkpoint, Mapping)
                                     else str(checkpoint))
-        if recipe is not None:
-            self.recipe = dict(recipe)
+        #: what decoding reads of the training recipe (typed), and the whole recipe it came from
+        self.stored = StoredRecipe.from_config(recipe if recipe is not None else stored)
+        self.recipe: dict[str, Any] = dict(self.stored.config)
         if isinstance(hand_zoom, HandZoom):
             self.hand_zoom: HandZoom | None = hand_zoom
         elif isinstance(hand_zoom, Mapping):  # the checkpoint's zoom network with settings replaced
@@ -170,11 +172,11 @@ class Predictor:
         self.model = self.net.keypoint_model
         self.backend = make_backend(backend, self.net, self.device, onnx_model, self.recipe)
         if decoder is None:
-            self.decoder_config = stored_decoder_config(self.recipe, dataset, thresholds)
+            self.decoder_config = self.stored.decoder_config(dataset, thresholds)
         else:
             self.decoder_config = as_decoder_config(decoder).updated(**thresholds)
         self.long_edge = long_edge
-        self.scale = scale if scale is not None else training_scale(self.recipe)
+        self.scale = scale if scale is not None else self.stored.base_scale
         self.batch_size = max(1, int(batch_size))
 
     # ---- the steps -----------------------------------------------------------------------------

@@ -544,7 +544,7 @@ class Trainer:
         recs = self.val_records[:n]
         losses = self._validation_losses(net, recs)
         stats: dict[str, Any] = {"val_loss": losses.get("total", float("nan")), "val_losses": losses}
-        predictor = Predictor(net, recipe=self.config,  # thresholds as for the run's checkpoint
+        predictor = Predictor(net, recipe=self.recipe,  # thresholds as for the run's checkpoint
                               scale=float(self.recipe.augment.base_scale), device=str(self.device))
         try:
             stats.update(evaluate_predictor(predictor, ((load_rgb(r), s) for r, s in recs)))
