@@ -241,10 +241,13 @@ FACE_BONES = (
     (66, 57), (57, 56), (56, 55), (57, 58), (58, 59), (57, 8),
 )
 
-#: the body as a tree (by name): face to ears to shoulders, arms, torso sides, legs, feet, hands
+#: the body as a tree (by name): the nose to the eyes and ears and to both shoulders, arms, torso
+#: sides, legs, feet, hands. A flip-symmetric tree joins the two sides of the body only through
+#: joints on the mid line; here that is the nose alone, so that a person whose ear or eye is not
+#: labelled (a face turned aside) stays one instance
 WHOLEBODY_BODY_BONES = (
     ("nose", "left_eye"), ("nose", "right_eye"), ("left_eye", "left_ear"), ("right_eye", "right_ear"),
-    ("left_ear", "left_shoulder"), ("right_ear", "right_shoulder"),
+    ("nose", "left_shoulder"), ("nose", "right_shoulder"),
     ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"), ("right_shoulder", "right_elbow"),
     ("right_elbow", "right_wrist"), ("left_shoulder", "left_hip"), ("right_shoulder", "right_hip"),
     ("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_hip", "right_knee"), ("right_knee", "right_ankle"),
@@ -316,6 +319,12 @@ def wholebody_model() -> dict[str, Any]:
     hand_pose = {side: [(sign * 0.30 - sign * x * hand_scale, 0.83 + y * hand_scale) for x, y in HAND_POSE]
                  for side, sign in (("left", 1.0), ("right", -1.0))}
     pose = list(_COCO_BODY_POSE) + list(_FOOT_POSE) + _face_pose() + hand_pose["left"] + hand_pose["right"]
+    parts = {"body": list(COCO_BODY_NAMES), "foot": list(WHOLEBODY_FOOT_NAMES), "face": list(WHOLEBODY_FACE_NAMES),
+             "left_hand": list(left), "right_hand": list(right)}
+    # each part weighs the same in an instance's score (the weights average 1 over the joints): with
+    # one weight per joint the face's 68 points would be half of it, and a person whose face and
+    # hands are not seen (or, in COCO-WholeBody, marked invalid) would score at most 23 / 133
+    weight = {n: len(names) / (len(parts) * len(members)) for members in parts.values() for n in members}
     colors = (["#f0d040" if not n.startswith(("left", "right")) else "#40a0ff" if n.startswith("left") else "#ff6040"
                for n in COCO_BODY_NAMES + WHOLEBODY_FOOT_NAMES]
               + ["#f0f0f0"] * 68 + _hand_colors() + _hand_colors())
@@ -327,11 +336,10 @@ def wholebody_model() -> dict[str, Any]:
         "sigmas": list(COCO_BODY_SIGMAS + WHOLEBODY_FOOT_SIGMAS + WHOLEBODY_FACE_SIGMAS + HAND_SIGMAS + HAND_SIGMAS),
         "flip": flip,
         "pose": [list(p) for p in pose],
-        "score_weights": [1.0] * len(names),
+        "score_weights": [weight[n] for n in names],
         "keypoint_colors": colors,
         "bone_colors": [colors[b] for _, b in bones],
-        "parts": {"body": list(COCO_BODY_NAMES), "foot": list(WHOLEBODY_FOOT_NAMES), "face": list(WHOLEBODY_FACE_NAMES),
-                  "left_hand": list(left), "right_hand": list(right)},
+        "parts": parts,
     }
 
 
