@@ -324,9 +324,10 @@ def judge_islands(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, mode
     bone_mm = np.asarray(model.bone_length_mm, dtype=np.float64)
     for i in np.flatnonzero(accepted.any(axis=1)):
         ok = accepted[i]
-        # an island's size: its lifted bones against the model's, over the groups joined by bones (a
-        # chain through missing joints may be bent, so it shows no size); read at an occluder's (or the
-        # background's) depth, a whole hand comes out too small (too large)
+        # an island's size: the median ratio of its lifted bones to the model's, over the groups joined by
+        # bones (a chain through missing joints may be bent, so it shows no size; the median, so that one
+        # noisy bone of a small group does not hide its size); read at an occluder's (or the background's)
+        # depth, a whole hand comes out too small (too large)
         inner = ok[a] & ok[b]
         graph = coo_matrix((np.ones(int(inner.sum())), (a[inner], b[inner])), shape=(k, k))
         _, labels = connected_components(graph, directed=False)
@@ -336,7 +337,7 @@ def judge_islands(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, mode
             group = np.flatnonzero(ok & (labels == c))
             inside = np.isin(a, group) & np.isin(b, group)
             model_mm = float(np.sum(bone_mm[inside]))
-            ratio = float(length[inside].sum()) / model_mm if model_mm > 0 else 1.0
+            ratio = float(np.median(length[inside] / bone_mm[inside])) if model_mm > 0 else 1.0
             if model_mm >= config.min_scale_mm and not (
                     1.0 / (1.0 + config.bone_tolerance) <= ratio <= 1.0 + config.bone_tolerance):
                 wrong[i, group] = True
