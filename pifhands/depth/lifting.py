@@ -324,10 +324,9 @@ def judge_islands(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, mode
     bone_mm = np.asarray(model.bone_length_mm, dtype=np.float64)
     for i in np.flatnonzero(accepted.any(axis=1)):
         ok = accepted[i]
-        # an island's size: the median ratio of its lifted bones to the model's, over the groups joined by
-        # bones (a chain through missing joints may be bent, so it shows no size; the median, so that one
-        # noisy bone of a small group does not hide its size); read at an occluder's (or the background's)
-        # depth, a whole hand comes out too small (too large)
+        # an island's size: its lifted bones against the model's, over the groups joined by bones (a chain
+        # through missing joints may be bent, so it shows no size); read at an occluder's (or the
+        # background's) depth, a whole hand comes out too small (too large)
         inner = ok[a] & ok[b]
         graph = coo_matrix((np.ones(int(inner.sum())), (a[inner], b[inner])), shape=(k, k))
         _, labels = connected_components(graph, directed=False)
@@ -337,7 +336,7 @@ def judge_islands(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, mode
             group = np.flatnonzero(ok & (labels == c))
             inside = np.isin(a, group) & np.isin(b, group)
             model_mm = float(np.sum(bone_mm[inside]))
-            ratio = float(np.median(length[inside] / bone_mm[inside])) if model_mm > 0 else 1.0
+            ratio = _size_ratio(length[inside], bone_mm[inside])
             if model_mm >= config.min_scale_mm and not (
                     1.0 / (1.0 + config.bone_tolerance) <= ratio <= 1.0 + config.bone_tolerance):
                 wrong[i, group] = True
@@ -381,6 +380,17 @@ def judge_islands(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, mode
             else:
                 anchor |= member
     return wrong, detached
+
+
+def _size_ratio(lifted_mm: np.ndarray, model_mm: np.ndarray, small: int = 4) -> float:
+    """A group's size against the model's: its lifted bones' total length over their model lengths; for a
+    group of at most `small` bones the median of their ratios, so that one noisy bone does not hide its
+    size (over a whole hand the total, which a hand's own proportions move less)."""
+    if model_mm.sum() <= 0:
+        return 1.0
+    if len(model_mm) <= small:
+        return float(np.median(lifted_mm / model_mm))
+    return float(lifted_mm.sum() / model_mm.sum())
 
 
 def _bone_arrays(model: KeypointModel, config: LiftConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
