@@ -11,11 +11,12 @@ Per keypoint, vectorised over all the keypoints of an image:
    its depth and radius (`depth.surface_fit`); elsewhere the keypoint model's `surface_offset_mm`
    is added to the depth read, scaled by the ratio of fitted to assumed radii of its part;
 4. back-projection through the intrinsics (undistorted);
-5. skeleton check: a bone whose lifted 3D length exceeds its model length (`bone_length_mm`)
-   x (1 + `bone_tolerance`) + `bone_margin_mm` is broken; the joint breaking most bones (ties:
+5. skeleton check: a bone (or a chain of bones through joints without a reading) whose lifted 3D
+   length exceeds its model length (`bone_length_mm`, summed) x (1 + `bone_tolerance`) +
+   `bone_margin_mm` is broken; the joint breaking most bones (ties:
    the one farthest in depth from its neighbours) loses its reading, repeatedly, until no bone
    is broken. A joint read in front of where its neighbours put it is *occluded* (something
-   covers it), one read behind *rejected*;
+   covers it), one read behind *breaks_bone*; then groups of a size no hand has are *off_surface*;
 6. covered joints: a joint the 2D source marks as covered (`hidden`, e.g. COCO visibility 1) is
    not read; with a `prior` (a shape from the learned lifter, pifhands.lifter.results.depth_prior)
    the prior's relative depths are placed at the median offset of the accepted readings, and an
@@ -27,8 +28,15 @@ Per keypoint, vectorised over all the keypoints of an image:
    depth of their accepted neighbours along the bones (spreading through the tree), so they keep a
    3D position when the skeleton gives one.
 
-Statuses (`STATUSES`): measured (window read, accepted), filled (k-nearest fill, accepted),
-rejected, occluded, missing (no 2D position: its 3D position is NaN).
+Joints missing in 2D are unknowns: the checks judge each reading by the joints that are there, along
+the chain of bones through the missing ones (at most as long as its bones together), never by the
+size of what is left; a joint with no bone to another reading is judged by its own surface too.
+
+Statuses (`STATUSES`): measured (window read, accepted), filled (k-nearest fill, accepted); a reading
+dropped says why: occluded (something covers it), breaks_bone (breaks a bone or chain to a trusted
+joint, or its group cannot join the rest), off_surface (read on another surface: its group's size, or
+behind the front of its own window), no_depth (no reading); missing (no 2D position: its 3D position is
+NaN). `rejected` is the one word of files written before the reasons (`DROPPED` holds them all).
 """
 from __future__ import annotations
 
