@@ -179,7 +179,8 @@ def test_a_file_pifhands_did_not_write_is_never_replaced(world, tmp_path, capsys
         (out / name).write_bytes(b"the user's own " + name.encode())
     rc = main(argv(world, out))
     err = capsys.readouterr().err
-    assert rc == 2 and "not written by pifhands" in err and "Traceback" not in err, err
+    expected = "exists; pass --force" if command == "train-lifter -o" else "not written by pifhands"  # stricter
+    assert rc == 2 and expected in err and "Traceback" not in err, err
     for name in names:
         assert (out / name).read_bytes() == b"the user's own " + name.encode()
     assert not (out / MANIFEST).exists()  # refused before anything was claimed
@@ -277,8 +278,8 @@ FULL_DISK = {
     "lift -o": ("out/l.json", lambda w, t: ["lift", str(w["pred"]), "--depth", str(w["depth"]), "--intrinsics",
                                            str(w["cam"]), "-o", str(t / "out" / "l.json")]),
     "plot-log --out": ("out/loss.png", lambda w, t: ["plot-log", str(w["log"]), "--out", str(t / "out" / "loss.png")]),
-    "train-lifter -o": ("out/l.pt", lambda w, t: ["train-lifter", "-o", str(t / "out" / "l.pt"), "--steps", "1",
-                                                 "--no-progress"]),
+    "train-lifter -o": ("out/l.pt", lambda w, t: ["train-lifter", "-o", str(t / "out" / "l.pt"), "--force", "--steps",
+                                                 "1", "--no-progress"]),
     "check-data --json": ("out/report.json", lambda w, t: [
         "check-data", "--data-root", str(w["root"]), "--json", str(t / "out" / "report.json")]),
 }

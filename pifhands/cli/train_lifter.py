@@ -5,6 +5,7 @@ import argparse
 from pathlib import Path
 
 from pifhands._util.outputs_guard import claim_outputs
+from pifhands.errors import UserError
 from pifhands.cli.common import command_inputs, positive_float, positive_int, print_table
 
 
@@ -38,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=positive_float, default=8e-3, help="peak learning rate (default: 8e-3)")
     p.add_argument("--seed", type=int, default=0, help="training seed (validation uses a disjoint one)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads (default: 1)")
-    p.add_argument("--force", action="store_true", help="replace an output file pifhands did not write")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -52,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
     from pifhands.lifter.train import TrainConfig, train_lifter
 
     out = Path(args.output)
+    if out.exists() and not args.force:  # stricter than the outputs rule: a lifter file is minutes of training
+        raise UserError(f"{out} exists; pass --force to overwrite it")
     claim_outputs([("-o", out)], command_inputs(args), force=args.force, force_flag="--force")
     torch.set_num_threads(args.threads)
     defaults = {"graph": (64, 3), "mlp": (64, 4)}[args.kind]
