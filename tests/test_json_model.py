@@ -136,7 +136,7 @@ def test_predict_writes_json_and_draws_overlays(data_root, checkpoint, tmp_path)
     record = json.loads((preds / f"{image.stem}.json").read_text())
     assert record["model"] == MODEL["name"] and record["annotations"]
     assert all(len(a["keypoints"]) == 3 * 12 for a in record["annotations"])
-    drawn = list(overlays.iterdir())
+    drawn = [p for p in overlays.iterdir() if not p.name.startswith(".")]  # the list of written files aside
     assert len(drawn) == 1 and drawn[0].stat().st_size > 0
 
 
