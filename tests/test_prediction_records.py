@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from pifhands._util.outputs_guard import MANIFEST
 from pifhands.annotations.prediction import (CAMERA_MM, ROOT_RELATIVE_MM, DetectionRecord, ImageRecord,
                                              PredictionFile, camera_points, frame_of, match_images,
                                              read_annotations, read_prediction_file, read_prediction_files)
@@ -42,7 +43,7 @@ def world(tmp_path_factory) -> Path:
 
 
 def _texts(folder: Path) -> dict[str, str]:
-    return {p.name: p.read_text() for p in sorted(folder.iterdir())}
+    return {p.name: p.read_text() for p in sorted(folder.iterdir()) if p.name != MANIFEST}
 
 
 def test_predict_lift_ring_size_chain_on_folders(world, tmp_path, capsys):
@@ -67,7 +68,7 @@ def test_predict_lift_ring_size_chain_on_folders(world, tmp_path, capsys):
     assert n > 0
     # no output replaces an input: the predictions folder itself, or the depth maps' folder
     capsys.readouterr()
-    for out, why in ((P, "the predictions folder itself"), (w / "depth", "an input of the lift"),
+    for out, why in ((P, "the predictions folder itself"), (w / "depth", "lies in the input"),
                      (P / "lifted", "inside the predictions folder"), (tmp_path / "L.json", "not a file")):
         assert main(["lift", str(P), *cam, "-o", str(out)]) == 2
         assert why in capsys.readouterr().err

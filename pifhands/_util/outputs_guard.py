@@ -165,12 +165,14 @@ def _refuse_foreign(what: str, force_flag: str | None) -> None:
 
 
 def claim_outputs(outputs: Iterable[Named], inputs: Iterable[Named] = (), inside: Iterable[Named] = (),
-                  force: bool = False, force_flag: str | None = None) -> list[Path]:
+                  force: bool = False, force_flag: str | None = None, record: bool = True) -> list[Path]:
     """Check outputs by the module's rule before any work and record them as pifhands's; their paths.
 
     Refused (a UserError): an output that is an input (`check_outputs`), one that is a folder, and an
     existing file no list of written files names (unless `force`; `force_flag` is the command's flag
-    for it, named in the message)."""
+    for it, named in the message). `record` False checks only, writing nothing: a command that reads
+    and computes everything before its first write calls `record_outputs` then, so that a refused
+    input leaves no folder behind."""
     outputs = list(outputs)
     outs = _named(outputs)
     check_outputs(outputs, inputs, inside)
@@ -180,12 +182,18 @@ def claim_outputs(outputs: Iterable[Named], inputs: Iterable[Named] = (), inside
             raise UserError(f"{label} is a folder; name the file to write")
         if (path.exists() or path.is_symlink()) and not force and not lists.written_by_pifhands(path):
             _refuse_foreign(f"{label} exists, a file", force_flag)
+    if record:
+        record_all([p for _, p in outs])
+    return [p for _, p in outs]
+
+
+def record_all(paths: Iterable[str | Path]) -> None:
+    """`record_outputs` for files in any folders, one update per folder."""
     by_folder: dict[Path, set[str]] = {}
-    for _, path in outs:
+    for path in map(Path, paths):
         by_folder.setdefault(path.parent, set()).add(path.name)
     for folder, names in by_folder.items():
         record_outputs(folder, names)
-    return [p for _, p in outs]
 
 
 def _files_below(folder: Path, patterns: Sequence[str] | None = None) -> list[str]:

@@ -238,7 +238,7 @@ def lift_targets(predictions: str | Path, out: str | Path,
     from pifhands._util.outputs_guard import claim_outputs
 
     claim_outputs([("-o", target) for _, target in pairs], [("predictions", p) for p in inputs],
-                  inside=[("(depth maps or intrinsics)", p) for p in other_inputs])
+                  inside=[("(depth maps or intrinsics)", p) for p in other_inputs], record=False)
     return pairs
 
 
@@ -260,6 +260,9 @@ def lift_file(predictions: str | Path, depth: str | Path, intr: Intrinsics, out:
                         "images; give a folder of depth maps named like the images")
     lifted = [_lift_file(pf, depth, intr, config, model, str(src), prior, visibility)
               for pf, (src, _) in zip(files, pairs)]
+    from pifhands._util.outputs_guard import record_all
+
+    record_all(target for _, target in pairs)  # every input read and lifted: the outputs become pifhands's
     for pf, (_, target) in zip(lifted, pairs):
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
