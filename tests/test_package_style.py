@@ -79,3 +79,15 @@ def test_the_public_names_resolve_lazily_to_their_modules(path):
         if name != "pifhands" and (inspect.isclass(value) or inspect.isfunction(value)):
             assert value.__module__ == module, f"{name}.{public} is defined in {value.__module__}, not {module}"
         assert public in listed, f"dir({name}) does not list {public}"
+
+
+@pytest.mark.parametrize("path", PACKAGES)
+def test_no_public_name_is_also_a_submodule(path):
+    """A public name that is also a submodule's name would turn into the module once that is imported
+    (Python sets the package attribute), so which object a user gets would depend on import order."""
+    name = package_name(path)
+    table = importlib.import_module(name).__dict__.get("_PUBLIC") or {}
+    submodules = {p.stem for p in path.parent.glob("*.py") if p.stem != "__init__"}
+    submodules |= {p.name for p in path.parent.iterdir() if (p / "__init__.py").is_file()}
+    clashes = sorted(set(table) & submodules)
+    assert not clashes, f"{name}: public names {clashes} are also submodules"

@@ -39,8 +39,8 @@ Recommendation (`recommend`): the highest AP; combinations within `tolerance` (d
 it tie, and among ties the highest seed threshold wins, then the highest instance threshold, then
 the highest keypoint threshold (higher thresholds decode faster and keep fewer duplicates).
 
-Modules: `spec` (GridSpec, the threshold names), `search` (run_grid and its steps), `derive`
-(one decoding filtered to an instance/keypoint threshold pair), `counts` (duplicates, misses),
+Modules: `spec` (GridSpec, the threshold names), `search` (run_grid and its steps), `derivation`
+(`derive`: one decoding filtered to an instance/keypoint threshold pair), `counts` (duplicates, misses),
 `choose` (recommend, tradeoff_summary), `table` (CSV, printed table, the output folder). The
 heatmaps are drawn by `pifhands.viz.heatmaps`; the recommendation is written into a recipe by
 `pifhands.training.recipe_writer`.
@@ -55,7 +55,7 @@ _PUBLIC = {
     "tradeoff_summary": "pifhands.evaluation.grid.choose",
     "MATCH_OKS": "pifhands.evaluation.grid.counts",
     "match_counts": "pifhands.evaluation.grid.counts",
-    "derive": "pifhands.evaluation.grid.derive",
+    "derive": "pifhands.evaluation.grid.derivation",
     "run_grid": "pifhands.evaluation.grid.search",
     "score_combination": "pifhands.evaluation.grid.search",
     "GridSpec": "pifhands.evaluation.grid.spec",

@@ -22,7 +22,7 @@ from pifhands.decoder import CompositeFieldDecoder, DecoderConfig, Grown
 from pifhands.evaluation.coco import evaluate_oks, evaluate_oks_parts
 from pifhands.evaluation.fieldcache import FieldCache, decode_entry, finish_entry, grow_entry
 from pifhands.evaluation.grid.counts import match_counts
-from pifhands.evaluation.grid.derive import derive
+from pifhands.evaluation.grid.derivation import derive
 from pifhands.evaluation.grid.spec import GridSpec
 from pifhands.skeletons import KeypointModel
 
