@@ -203,9 +203,7 @@ def run_video(args: argparse.Namespace) -> int:
 
 def run_ring_size(args: argparse.Namespace) -> int:
     """--ring-size: RGB-D frames of a synthetic hand of known ring-finger width (`ringsize.synth`)."""
-    from pifhands._util.atomic import write_json_atomic
-    from pifhands.ringsize.sizes import sizes_for
-    from pifhands.ringsize.synth import RingHandConfig, render_frames, write_frames
+    from pifhands.ringsize.synth import RingHandConfig, write_capture
 
     n = _frames(args, "ring_size")
     try:
@@ -217,15 +215,10 @@ def run_ring_size(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     seed = 0 if args.seed is None else args.seed
     t0 = time.perf_counter()
-    frames = render_frames(config, n, seed)
     out = args.ring_size
     try:
         with claim_folder(out, "--ring-size"):  # never over files pifhands did not write
-            paths = write_frames(out, frames)
-            truth = {"ring_width_mm": config.ring_width_mm, "sizes": sizes_for(config.ring_width_mm),
-                     "hand": args.hand, "hand_length_mm": frames[0].hand_length_mm, "frames": n, "seed": seed,
-                     "config": config.to_dict()}
-            paths["truth"] = write_json_atomic(out / "truth.json", truth)
+            paths, _ = write_capture(out, config, n, seed, args.hand)
     except OSError as exc:
         raise UserError(f"cannot write to {out}: {exc}") from None
     print(f"wrote {n} RGB-D frames of a {args.hand} hand (ring finger {config.ring_width_mm:g} mm, depth noise "

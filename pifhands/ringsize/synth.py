@@ -210,3 +210,21 @@ def write_frames(out_dir: str | Path, frames: list[RingHandFrame], with_3d: bool
     write_json_atomic(out / "predictions.json", entries)
     return {"images": out / "images", "depth": out / "depth", "intrinsics": out / "intrinsics.json",
             "predictions": out / "predictions.json"}
+
+
+def write_capture(out_dir: str | Path, config: "RingHandConfig", n_frames: int, seed: int = 0,
+                  hand: str = "right") -> tuple[dict[str, Path], dict[str, Any]]:
+    """A ring-size capture of `n_frames` rendered frames (`write_frames`) and its truth, `truth.json`: the
+    ring-finger width, the ring sizes it gives, the hand, its length, the frames, the seed and the config.
+    Returns the paths written and the truth."""
+    from pifhands._util.atomic import write_json_atomic
+    from pifhands.ringsize.sizes import sizes_for
+
+    frames = render_frames(config, n_frames, seed)
+    out = Path(out_dir)
+    paths = write_frames(out, frames)
+    truth = {"ring_width_mm": config.ring_width_mm, "sizes": sizes_for(config.ring_width_mm), "hand": hand,
+             "hand_length_mm": frames[0].hand_length_mm, "frames": n_frames, "seed": seed,
+             "config": config.to_dict()}
+    paths["truth"] = write_json_atomic(out / "truth.json", truth)
+    return paths, truth
