@@ -2,7 +2,7 @@
 registered, by name from then on, in this process (`get_model`, `list_models`, `register`, `forget`)."""
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -34,8 +34,11 @@ def register(model: KeypointModel) -> KeypointModel:
             # a description written before the models held 3D data (an older checkpoint) takes the built-in's
             model = replace(model, surface_offset_mm=builtin.surface_offset_mm, bone_length_mm=builtin.bone_length_mm)
         if model != builtin:
+            what = [f.name for f in fields(builtin) if getattr(model, f.name) != getattr(builtin, f.name)]
             raise KeypointModelError(f"keypoint model {model.name!r} differs from the built-in model of that "
-                                     "name: give it a name of its own")
+                                     f"name ({', '.join(what) or 'its data'}): a checkpoint trained with an "
+                                     "earlier definition of it must be trained again; a model of your own "
+                                     "needs a name of its own")
         return model
     known = _USER_MODELS.setdefault(model.name, model)
     if known != model:
