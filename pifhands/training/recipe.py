@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields as dataclass_fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -215,6 +216,21 @@ class DecoderSection:
         d = dict(data or {})
         return cls(dict(d.pop("default", {})), {k: dict(v) for k, v in d.items()})
 
+    def validate(self) -> None:
+        """Every set's keys known to the decoder (`DecoderConfig`) and its confidences in [0, 1]."""
+        from pifhands.inference.thresholds import as_decoder_config
+
+        for name, values in {"default": self.default, **self.datasets}.items():
+            if not isinstance(values, Mapping):
+                raise UserError(f"decoder.{name} must be a set of decoder settings, not {values!r}")
+            try:
+                as_decoder_config(values)
+            except (TypeError, ValueError) as exc:
+                raise UserError(f"decoder.{name}: {exc}") from None
+            for key in DECODER_FRACTIONS:
+                if key in values and values[key] is not None:
+                    _number_in(f"decoder.{name}.{key}", values[key], 0.0, 1.0)
+
     def _recipe(self) -> dict[str, Any]:
         return {"decoder": {"default": dict(self.default), **{k: dict(v) for k, v in self.datasets.items()}}}
 
@@ -252,10 +268,114 @@ class Recipe:
         if isinstance(config, Recipe):
             return config
         c = merged_config(config)
-        return cls(str(c["model"]), str(c["dataset"]), dict(c["data"]), NetworkSettings.from_dict(c["network"]),
+        recipe = cls(str(c["model"]), str(c["dataset"]), dict(c["data"]), NetworkSettings.from_dict(c["network"]),
                    field_config(c), loss_config(c), augment_config(c), _section(OptimSettings, "optim", c["optim"]),
                    _section(TrainSettings, "train", c["train"]), MaskConfig.from_dict(c["masking"]),
                    DecoderSection.from_dict(c["decoder"]), ZoomSettings.from_dict(c["hand_zoom"]), c)
+        validate_recipe(recipe)
+        return recipe
+
+
+# ---- the one validator -------------------------------------------------------------------------
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _positive_int(key: str, value: Any, *, optional: bool = False) -> None:
+    if optional and value is None:
+        return
+    if not (isinstance(value, int) and not isinstance(value, bool) and value > 0):
+        raise UserError(f"{key} must be a positive integer{' (or null)' if optional else ''}, not {value!r}")
+
+
+def _nonnegative_int(key: str, value: Any) -> None:
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
+        raise UserError(f"{key} must be an integer of 0 or more, not {value!r}")
+
+
+def _number_in(key: str, value: Any, low: float, high: float, *, low_open: bool = False, high_open: bool = False,
+               optional: bool = False) -> None:
+    """`value` a finite number in [low, high] (an open end where asked; inf: unbounded)."""
+    if optional and value is None:
+        return
+    ok = _is_number(value) and math.isfinite(value)
+    ok = ok and (value > low if low_open else value >= low) and (value < high if high_open else value <= high)
+    if ok:
+        return
+    if math.isinf(high):
+        what = f"a finite number {'above' if low_open else 'of at least'} {low:g}"
+        what = {"a finite number above 0": "a finite positive number",
+                "a finite number of at least 0": "a finite number of 0 or more"}.get(what, what)
+    elif (low, high, low_open, high_open) == (0.0, 1.0, False, False):
+        what = "a number from 0 to 1"
+    else:
+        what = f"a number in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    raise UserError(f"{key} must be {what}{' (or null)' if optional else ''}, not {value!r}")
+
+
+#: the decoder settings that are confidences (each in [0, 1]), in every set of the `decoder` section
+DECODER_FRACTIONS = ("seed_threshold", "instance_threshold", "keypoint_threshold", "cif_threshold", "caf_threshold")
+
+
+def validate_recipe(recipe: "Recipe") -> None:
+    """Every value of a typed recipe checked against its allowed range: the one rule, whichever road a value
+    came by (a flag, `--set`, a recipe file, a checkpoint's stored recipe). A `UserError` names the dotted key,
+    the value and what is allowed."""
+    t, o, a, lo, f = recipe.train, recipe.optim, recipe.augment, recipe.loss, recipe.fields
+    d = recipe.data
+    # train
+    for key in ("epochs", "batch_size"):
+        _positive_int(f"train.{key}", getattr(t, key))
+    _positive_int("train.max_steps", t.max_steps, optional=True)
+    _positive_int("train.threads", t.threads, optional=True)
+    for key in ("workers", "checkpoint_every", "keep_epochs", "val_images", "log_every", "val_every"):
+        _nonnegative_int(f"train.{key}", getattr(t, key))
+    _number_in("train.max_minutes", t.max_minutes, 0.0, math.inf, low_open=True, optional=True)
+    # optim
+    _number_in("optim.lr", o.lr, 0.0, math.inf, low_open=True)
+    for key in ("momentum", "min_lr_ratio"):
+        _number_in(f"optim.{key}", getattr(o, key), 0.0, 1.0)
+    _number_in("optim.step_gamma", o.step_gamma, 0.0, math.inf)
+    _number_in("optim.ema_decay", o.ema_decay, 0.0, 1.0, high_open=True)
+    _number_in("optim.weight_decay", o.weight_decay, 0.0, math.inf)
+    _number_in("optim.clip_grad_norm", o.clip_grad_norm, 0.0, math.inf)
+    _nonnegative_int("optim.warmup_steps", o.warmup_steps)
+    for i, m in enumerate(o.step_milestones):
+        _number_in(f"optim.step_milestones[{i}]", m, 0.0, 1.0)
+    # augment
+    _positive_int("augment.crop_size", a.crop_size)
+    _number_in("augment.base_scale", a.base_scale, 0.0, math.inf, low_open=True)
+    if len(a.scale_range) != 2:
+        raise UserError(f"augment.scale_range must be two numbers [low, high], not {list(a.scale_range)!r}")
+    for i, s in enumerate(a.scale_range):
+        _number_in(f"augment.scale_range[{i}]", s, 0.0, math.inf, low_open=True)
+    if a.scale_range[0] > a.scale_range[1]:
+        raise UserError(f"augment.scale_range must be [low, high] with low <= high, not {list(a.scale_range)!r}")
+    _number_in("augment.rotate_degrees", a.rotate_degrees, 0.0, 180.0)
+    for key in ("flip_probability", "crop_bias", "blur_probability"):
+        _number_in(f"augment.{key}", getattr(a, key), 0.0, 1.0)
+    _number_in("augment.jitter", a.jitter, 0.0, math.inf)
+    # loss: (confidence, regression, scale) weights of each field
+    for key in ("cif_weights", "caf_weights"):
+        weights = getattr(lo, key)
+        if len(weights) != 3:
+            raise UserError(f"loss.{key} must be three weights [confidence, regression, scale], "
+                            f"not {list(weights)!r}")
+        for i, w in enumerate(weights):
+            _number_in(f"loss.{key}[{i}]", w, 0.0, math.inf)
+    for key in ("focal_gamma", "background_weight", "position_l1"):
+        _number_in(f"loss.{key}", getattr(lo, key), 0.0, math.inf)
+    # fields
+    _positive_int("fields.stride", f.stride)
+    for key in ("cif_radius", "caf_radius", "min_scale"):
+        _number_in(f"fields.{key}", getattr(f, key), 0.0, math.inf, low_open=True)
+    _number_in("fields.caf_trim", f.caf_trim, 0.0, 0.5, high_open=True)
+    # data
+    _positive_int("data.train_images", d.get("train_images"))
+    _positive_int("data.synthetic_workers", d.get("synthetic_workers"), optional=True)
+    # hand zoom: its plan settings check themselves (`ZoomSettings.__post_init__`)
+    # decoder: every threshold set, checked as the decoder reads it
+    recipe.decoder.validate()
 
 
 # ---- defaults, reading, overrides --------------------------------------------------------------
