@@ -11,7 +11,9 @@ A recipe (`configs/<model>.json`, shipped in the wheel as `pifhands/configs`) ov
 merged dict is what the JSON-lines log and every checkpoint store. `Recipe.from_config` gives a
 frozen, typed view of each section; the decoder thresholds are resolved by one function
 (`pifhands.inference.thresholds.resolve_decoder_config`: overrides > `decoder.<dataset>` >
-`decoder.default` > `DecoderConfig()`), which `decoder_config` applies to a recipe.
+`decoder.default` > `DecoderConfig()`), which `decoder_config` applies to a recipe. Making the view
+checks every value's range (`validate_recipe`), so a value given by a flag, `--set`, a recipe file or a
+checkpoint's stored recipe meets one rule.
 
 Every default lives here once: in the settings dataclasses, which `default_config()` serialises.
 `merged_config` gives the dict a run stores (retired settings of older recipes dropped), and
@@ -264,7 +266,8 @@ class Recipe:
 
     @classmethod
     def from_config(cls, config: "Mapping[str, Any] | Recipe") -> "Recipe":
-        """The view of `config` over the defaults (sections it lacks take `default_config()`'s)."""
+        """The view of `config` over the defaults (sections it lacks take `default_config()`'s), every value
+        checked (`validate_recipe`: a `UserError` names the key, the value and its range)."""
         if isinstance(config, Recipe):
             return config
         c = merged_config(config)
