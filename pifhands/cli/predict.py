@@ -9,7 +9,7 @@ from pathlib import Path
 
 from pifhands._util.outputs_guard import claim_outputs
 from pifhands.errors import UserError
-from pifhands.inference.inputs import OVERLAY_SUFFIX, collect_inputs, expand_paths  # noqa: F401  (the command's inputs)
+from pifhands.inference.inputs import OVERLAY_SUFFIX, collect_inputs
 from pifhands.inference.outputs import (WriteStopped as _WriteStopped, image_record, output_folders, output_names,
                                         write_outputs)
 from pifhands.cli.common import (add_decoder_arguments, add_hand_zoom_argument, command_inputs, positive_float,

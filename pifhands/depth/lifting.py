@@ -407,13 +407,6 @@ def _bone_arrays(model: KeypointModel, config: LiftConfig) -> tuple[np.ndarray, 
     return bones[:, 0], bones[:, 1], limit
 
 
-def reject_detached(points: np.ndarray, xy: np.ndarray, accepted: np.ndarray, model: KeypointModel,
-                    intr: Intrinsics, config: LiftConfig, support: np.ndarray | None = None) -> np.ndarray:
-    """(N, K) bool: the accepted joints `judge_islands` rejects, for either reason."""
-    wrong, detached = judge_islands(points, xy, accepted, model, intr, config, support)
-    return wrong | detached
-
-
 def infer_from_neighbours(z: np.ndarray, known: np.ndarray, want: np.ndarray,
                           model: KeypointModel) -> tuple[np.ndarray, np.ndarray]:
     """Depths for the `want` joints without a known depth: the mean of known neighbours, spread along the bones."""

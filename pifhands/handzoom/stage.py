@@ -263,8 +263,3 @@ def suppress_duplicates(annotations: list[Annotation], model: KeypointModel, thr
         if not duplicate:
             kept.append(i)
     return [annotations[i] for i in kept]
-
-
-def available_groups(model: KeypointModel) -> list[Hand]:
-    """The hand groups the zoom stage would refine for a model (empty: the stage does nothing)."""
-    return list(model.hands())

@@ -96,8 +96,3 @@ def collect_inputs(items: list[str], exclude: Iterable[Path] = ()) -> tuple[list
             seen.add(key)
             paths.append(q)
     return paths, problems
-
-
-def expand_paths(items: list[str]) -> list[Path]:
-    """The image files `collect_inputs` finds (problems left out)."""
-    return collect_inputs(items)[0]

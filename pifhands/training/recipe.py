@@ -64,11 +64,6 @@ def read_recipe(model: str) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
-def recipe_for_model(model: str, stored: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The model's recipe file when there is one, else `stored` (e.g. the recipe a checkpoint holds)."""
-    return read_recipe(model) if recipe_file(model).is_file() else dict(stored or {})
-
-
 # ---- typed views ------------------------------------------------------------------------------
 def _plain(value: Any) -> Any:
     """Tuples as lists, recursively (what a JSON round trip gives)."""
