@@ -91,17 +91,14 @@ class StoredRecipe:
 
     def decoder_settings(self, dataset: str | None = None) -> dict[str, Any]:
         """`decoder.default` updated by `decoder.<dataset>` (None: the training dataset's)."""
-        name = self.dataset if dataset is None else dataset
-        out = dict(self.decoder_sets.get("default", {}))
-        if name:
-            out.update(self.decoder_sets.get(name, {}))
-        return out
+        return recipe_decoder_settings({"decoder": self.decoder_sets}, self.dataset if dataset is None else dataset)
 
     def decoder_config(self, dataset: str | None = None,
                        overrides: Mapping[str, Any] | None = None) -> DecoderConfig:
         """The decoder settings in force: overrides > `decoder.<dataset>` (None: the training dataset)
-        > `decoder.default` > `DecoderConfig()`."""
-        return as_decoder_config(self.decoder_settings(dataset)).updated(**dict(overrides or {}))
+        > `decoder.default` > `DecoderConfig()` (`resolve_decoder_config`)."""
+        return resolve_decoder_config({"decoder": self.decoder_sets}, self.dataset if dataset is None else dataset,
+                                      overrides)
 
 
 def training_dataset(recipe: Mapping[str, Any] | None) -> str | None:
