@@ -161,7 +161,8 @@ def is_empty_bin(column: str, v: Any) -> bool:
 _COCO_BINS = ("APs", "APm", "APl", "ARs", "ARm", "ARl")
 
 
-def _fmt_bin(column: str, v: Any) -> str:
+def fmt_bin(column: str, v: Any) -> str:
+    """A printed figure of a table column: `NO_BIN` for a size bin without ground truth, else 3 decimals."""
     return NO_BIN if is_empty_bin(column, v) else _fmt(v)
 
 
@@ -184,7 +185,7 @@ def format_report(stats: Mapping[str, Any]) -> str:
     elif oks:
         lines.append("OKS keypoint AP/AR (pycocotools COCOeval, model sigmas, up to 100 detections per image)")
         cols = ("AP", "AP50", "AP75", "AR", "AP_small", "AP_large", "n_gt")
-        lines += _table(("part",) + cols, [[part] + [_fmt_bin(c, r.get(c)) for c in cols] for part, r in oks.items()])
+        lines += _table(("part",) + cols, [[part] + [fmt_bin(c, r.get(c)) for c in cols] for part, r in oks.items()])
         if any(is_empty_bin(c, r.get(c)) for r in oks.values() for c in cols):
             lines.append(f"  {NO_BIN_NOTE}; small: area < 32^2 px, large: the rest")
     pckh = stats.get("pckh")

@@ -9,7 +9,7 @@ from typing import Any, Mapping, Sequence
 
 from pifhands.annotations.sample import Annotation, Sample
 from pifhands.errors import UserError
-from pifhands.evaluation.report import NO_BIN, NO_BIN_NOTE, is_empty_bin
+from pifhands.evaluation.report import NO_BIN_NOTE, fmt_bin, is_empty_bin
 from pifhands.skeletons import KeypointModel, get_model
 
 @dataclass(frozen=True)
@@ -131,12 +131,6 @@ def score_results_file(annotations: str | Path, results: str | Path, name: str |
             "results": scored}
 
 
-def _fmt(v: Any, column: str = "") -> str:
-    if is_empty_bin(column, v):
-        return NO_BIN
-    return "-" if v is None else f"{v:.3f}" if isinstance(v, float) else str(v)
-
-
 def format_protocol(stats: Mapping[str, Any]) -> str:
     """The protocol's figures as a printable table."""
     lines = [f"protocol {stats['protocol']} ({stats.get('chosen', '')}): {stats['reproduces']}"]
@@ -147,7 +141,7 @@ def format_protocol(stats: Mapping[str, Any]) -> str:
     if stats["protocol"] == "mpii-pckh":
         for key in ("PCKh@0.5", "PCKh@0.1"):
             table = results.get(key) or {}
-            lines.append(f"  {key}: " + "  ".join(f"{c} {_fmt(v)}" for c, v in table.items()))
+            lines.append(f"  {key}: " + "  ".join(f"{c} {fmt_bin('', v)}" for c, v in table.items()))
         return "\n".join(lines)
     cols: list[str] = []
     for r in rows.values():
@@ -155,7 +149,7 @@ def format_protocol(stats: Mapping[str, Any]) -> str:
     width = max([len(k) for k in rows] + [4])
     lines.append("  " + "part".ljust(width) + "  " + "  ".join(f"{c:>8}" for c in cols))
     for part, r in rows.items():
-        lines.append("  " + part.ljust(width) + "  " + "  ".join(f"{_fmt(r.get(c), c):>8}" for c in cols))
+        lines.append("  " + part.ljust(width) + "  " + "  ".join(f"{fmt_bin(c, r.get(c)):>8}" for c in cols))
     if any(is_empty_bin(c, r.get(c)) for r in rows.values() for c in cols):
         lines.append("  " + NO_BIN_NOTE)
     return "\n".join(lines)
