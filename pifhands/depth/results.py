@@ -255,8 +255,9 @@ def lift_file(predictions: str | Path, depth: str | Path, intr: Intrinsics, out:
     depth = Path(depth)
     pairs = lift_targets(predictions, out, [depth, *other_inputs])
     files = [read_prediction_file(src) for src, _ in pairs]
-    if depth.is_file() and len(_images_named(files)) > 1:
-        raise UserError(f"depth {depth} is one depth map but the predictions hold {len(_images_named(files))} "
+    images = _images_named(files)
+    if depth.is_file() and len(images) > 1:
+        raise UserError(f"depth {depth} is one depth map but the predictions hold {len(images)} "
                         "images; give a folder of depth maps named like the images")
     lifted = [_lift_file(pf, depth, intr, config, model, str(src), prior, visibility)
               for pf, (src, _) in zip(files, pairs)]
