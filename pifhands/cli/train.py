@@ -224,13 +224,12 @@ def train_run(args: argparse.Namespace, config: dict, ctx: Any) -> int:
         if held is not None and held.removed:
             LOG.info("removed %d files of a previous run or of killed writes in %s", len(held.removed), out)
         barrier(ctx)  # the folder is checked (and --force has cleared it) before any process goes on
-        finished = finished_run(config, resume_checkpoint(args)) if args.resume else None
+        recipe = Recipe.from_config(config)  # made and checked once, handed to every step below
+        finished = finished_run(recipe, resume_checkpoint(args)) if args.resume else None
         if finished is not None:
             if ctx.is_main:
-                print(finished_message(config, out, finished))
+                print(finished_message(recipe, out, finished))
             return 0
-
-        recipe = Recipe.from_config(config)
 
         def load() -> tuple[list, list]:
             try:
@@ -241,8 +240,8 @@ def train_run(args: argparse.Namespace, config: dict, ctx: Any) -> int:
                 raise UserError(f"{exc} (data.root is --data-root, the dataset --dataset)") from None
             return train, val
         train, val = in_turn(ctx, load)  # one process renders a synthetic cache, the others read it
-        prepare_process(config)  # threads and global seeds, as the recipe says
-        trainer = Trainer(config, out, train, val, resume=args.resume and resume_checkpoint(args), progress=progress,
+        prepare_process(recipe)  # threads and global seeds, as the recipe says
+        trainer = Trainer(recipe, out, train, val, resume=args.resume and resume_checkpoint(args), progress=progress,
                           dist=ctx)
         try:
             rows = train_networks(trainer, train, progress)
